@@ -1,0 +1,291 @@
+"""Closed-form dynamics of the Capri arm (capri-model.md section 2), written once.
+
+The compiled kernels (leading underscore) work on scalars and a flat parameter array
+``P`` (layout below, built by :func:`plant_array`); the simulation core, the controllers
+(with their *belief* parameters) and the public numpy functions all call these kernels.
+
+State order: x = [p11, p12, p22, p11', p12', p22'] (rad, rad/s); p12 and p22 are absolute
+angles in the base frame. Torques tau = [tau1, tau2] are link side (N m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from capri_gym.model.params import PlantParams
+
+__all__ = [
+    "Friction",
+    "plant_array",
+    "accelerations",
+    "energy",
+    "inertia_matrix",
+    "coriolis_matrix",
+    "flexible_mode",
+    "inverse_dynamics",
+    "P_D11", "P_D22", "P_H", "P_J22", "P_K", "P_FRIC", "NP",
+]
+
+# Layout of the compiled parameter array P (float64).
+P_D11, P_D22, P_H, P_J22, P_K = 0, 1, 2, 3, 4
+P_FRIC = 5  # 1.0: motor friction on (then P_B1..P_VS2 are used)
+P_B1, P_FC1, P_VS1, P_B2, P_FC2, P_VS2 = 6, 7, 8, 9, 10, 11
+NP = 12
+
+
+@dataclass(frozen=True)
+class Friction:
+    """Unmodelled motor friction f(v) = b v + Fc tanh(v / vs), link side, per chain.
+
+    Attributes
+    ----------
+    b : (float, float)
+        Viscous coefficients of chains 1 and 2 (N m s/rad).
+    Fc : (float, float)
+        Coulomb levels (N m).
+    vs : (float, float)
+        Regularisation speeds of the sign function (rad/s), > 0.
+    """
+
+    b: tuple[float, float] = (6.25e-3, 6.25e-3)
+    Fc: tuple[float, float] = (0.25, 0.25)
+    vs: tuple[float, float] = (0.01, 0.01)
+
+    def __post_init__(self) -> None:
+        for name in ("b", "Fc", "vs"):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(math.isfinite(x) and x >= 0 for x in v):
+                raise ValueError(f"Friction.{name} must be two finite values >= 0, got {v!r}")
+        if min(self.vs) <= 0:
+            raise ValueError(f"Friction.vs must be > 0, got {self.vs!r}")
+
+
+def plant_array(params: PlantParams, friction: Friction | None = None) -> np.ndarray:
+    """Flat float64 parameter array of length ``NP`` for the compiled kernels."""
+    P = np.zeros(NP)
+    P[P_D11], P[P_D22], P[P_H] = params.d11, params.d22, params.h
+    P[P_J22], P[P_K] = params.J22, params.k
+    if friction is not None:
+        P[P_FRIC] = 1.0
+        P[P_B1], P[P_FC1], P[P_VS1] = friction.b[0], friction.Fc[0], friction.vs[0]
+        P[P_B2], P[P_FC2], P[P_VS2] = friction.b[1], friction.Fc[1], friction.vs[1]
+    return P
+
+
+# ---- compiled kernels ---------------------------------------------------------------------
+@njit(cache=True, nogil=True, inline="always")
+def _link_accel(P, p11, p12, p22, v11, v12, tau1):
+    """Link accelerations (p11'', p12'') from D a = w (section 2), rad/s^2."""
+    phi = p12 - p11
+    hc = P[P_H] * math.cos(phi)
+    hs = P[P_H] * math.sin(phi)
+    w1 = tau1 + hs * v12 * v12
+    w2 = -hs * v11 * v11 - P[P_K] * (p12 - p22)
+    inv_det = 1.0 / (P[P_D11] * P[P_D22] - hc * hc)
+    a11 = (P[P_D22] * w1 - hc * w2) * inv_det
+    a12 = (P[P_D11] * w2 - hc * w1) * inv_det
+    return a11, a12
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _accel(P, p11, p12, p22, v11, v12, v22, tau1, tau2):
+    """Accelerations (p11'', p12'', p22'') for link-side torques, without friction."""
+    a11, a12 = _link_accel(P, p11, p12, p22, v11, v12, tau1)
+    a22 = (tau2 + P[P_K] * (p12 - p22)) / P[P_J22]
+    return a11, a12, a22
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rhs(P, x0, x1, x2, x3, x4, x5, tau1, tau2):
+    """State derivative, with the motor friction of P when it is switched on."""
+    if P[P_FRIC] != 0.0:
+        tau1 = tau1 - (P[P_B1] * x3 + P[P_FC1] * math.tanh(x3 / P[P_VS1]))
+        tau2 = tau2 - (P[P_B2] * x5 + P[P_FC2] * math.tanh(x5 / P[P_VS2]))
+    a11, a12, a22 = _accel(P, x0, x1, x2, x3, x4, x5, tau1, tau2)
+    return x3, x4, x5, a11, a12, a22
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rk4(P, x, tau1, tau2, dt):
+    """One classical RK4 step of length dt (s) with torques held; x is a 6-tuple."""
+    x0, x1, x2, x3, x4, x5 = x
+    h2 = 0.5 * dt
+    k10, k11, k12, k13, k14, k15 = _rhs(P, x0, x1, x2, x3, x4, x5, tau1, tau2)
+    k20, k21, k22, k23, k24, k25 = _rhs(
+        P, x0 + h2 * k10, x1 + h2 * k11, x2 + h2 * k12,
+        x3 + h2 * k13, x4 + h2 * k14, x5 + h2 * k15, tau1, tau2)
+    k30, k31, k32, k33, k34, k35 = _rhs(
+        P, x0 + h2 * k20, x1 + h2 * k21, x2 + h2 * k22,
+        x3 + h2 * k23, x4 + h2 * k24, x5 + h2 * k25, tau1, tau2)
+    k40, k41, k42, k43, k44, k45 = _rhs(
+        P, x0 + dt * k30, x1 + dt * k31, x2 + dt * k32,
+        x3 + dt * k33, x4 + dt * k34, x5 + dt * k35, tau1, tau2)
+    d6 = dt / 6.0
+    return (
+        x0 + d6 * (k10 + 2.0 * k20 + 2.0 * k30 + k40),
+        x1 + d6 * (k11 + 2.0 * k21 + 2.0 * k31 + k41),
+        x2 + d6 * (k12 + 2.0 * k22 + 2.0 * k32 + k42),
+        x3 + d6 * (k13 + 2.0 * k23 + 2.0 * k33 + k43),
+        x4 + d6 * (k14 + 2.0 * k24 + 2.0 * k34 + k44),
+        x5 + d6 * (k15 + 2.0 * k25 + 2.0 * k35 + k45),
+    )
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _integrate_period(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
+    """Integrate one control period Ts with ``substeps`` RK4 steps (zero-order hold).
+
+    Substeps j < n_delay use the previous applied torque (computation delay), the others
+    the new one.
+    """
+    dt = Ts / substeps
+    for j in range(substeps):
+        if j < n_delay:
+            x = _rk4(P, x, tau_prev1, tau_prev2, dt)
+        else:
+            x = _rk4(P, x, tau1, tau2, dt)
+    return x
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _energy(P, x0, x1, x2, x3, x4, x5):
+    """Total energy E = 1/2 p1'^T D p1' + 1/2 J22 p22'^2 + 1/2 k (p12 - p22)^2 (J)."""
+    hc = P[P_H] * math.cos(x1 - x0)
+    kin = 0.5 * (P[P_D11] * x3 * x3 + 2.0 * hc * x3 * x4 + P[P_D22] * x4 * x4)
+    dq = x1 - x2
+    return kin + 0.5 * P[P_J22] * x5 * x5 + 0.5 * P[P_K] * dq * dq
+
+
+@njit(cache=True)
+def _accel_many(P, X, T, out):
+    for i in range(X.shape[0]):
+        a11, a12, a22 = _accel(P, X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5],
+                               T[i, 0], T[i, 1])
+        out[i, 0], out[i, 1], out[i, 2] = a11, a12, a22
+
+
+@njit(cache=True)
+def _energy_many(P, X, out):
+    for i in range(X.shape[0]):
+        out[i] = _energy(P, X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5])
+
+
+# ---- public numpy front ends -----------------------------------------------------------------
+def _as_last_dim(a: np.ndarray | list, n: int, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 0 or a.shape[-1] != n:
+        raise ValueError(f"{name} must have shape (..., {n}), got {a.shape}")
+    return a
+
+
+def accelerations(params: PlantParams, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Accelerations of p11, p12, p22 (rad/s^2).
+
+    Parameters
+    ----------
+    params
+        Plant parameters.
+    x
+        States, shape (..., 6): [p11, p12, p22, p11', p12', p22'] (rad, rad/s).
+    tau
+        Link-side torques, shape (..., 2) with the same leading shape as ``x`` (N m).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (..., 3): [p11'', p12'', p22''].
+    """
+    x = _as_last_dim(x, 6, "x")
+    tau = _as_last_dim(tau, 2, "tau")
+    if x.shape[:-1] != tau.shape[:-1]:
+        raise ValueError(f"x {x.shape} and tau {tau.shape} must share their leading shape")
+    X = np.ascontiguousarray(x.reshape(-1, 6))
+    out = np.empty((X.shape[0], 3))
+    _accel_many(plant_array(params), X, np.ascontiguousarray(tau.reshape(-1, 2)), out)
+    return out.reshape(x.shape[:-1] + (3,))
+
+
+def energy(params: PlantParams, x: np.ndarray) -> np.ndarray:
+    """Total mechanical energy (J) of states of shape (..., 6); returns shape (...)."""
+    x = _as_last_dim(x, 6, "x")
+    X = np.ascontiguousarray(x.reshape(-1, 6))
+    out = np.empty(X.shape[0])
+    _energy_many(plant_array(params), X, out)
+    return out.reshape(x.shape[:-1])
+
+
+def inertia_matrix(params: PlantParams, p1: np.ndarray) -> np.ndarray:
+    """D(p1) of section 2 for link angles p1 = [p11, p12], shape (..., 2) -> (..., 2, 2)."""
+    p1 = _as_last_dim(p1, 2, "p1")
+    hc = params.h * np.cos(p1[..., 1] - p1[..., 0])
+    D = np.empty(p1.shape[:-1] + (2, 2))
+    D[..., 0, 0], D[..., 1, 1] = params.d11, params.d22
+    D[..., 0, 1] = D[..., 1, 0] = hc
+    return D
+
+
+def coriolis_matrix(params: PlantParams, p1: np.ndarray, p1dot: np.ndarray) -> np.ndarray:
+    """C(p1, p1') of section 2 (Christoffel form), shape (..., 2, 2), N m s/rad."""
+    p1 = _as_last_dim(p1, 2, "p1")
+    p1dot = _as_last_dim(p1dot, 2, "p1dot")
+    hs = params.h * np.sin(p1[..., 1] - p1[..., 0])
+    C = np.zeros(np.broadcast_shapes(p1.shape, p1dot.shape)[:-1] + (2, 2))
+    C[..., 0, 1] = -hs * p1dot[..., 1]
+    C[..., 1, 0] = hs * p1dot[..., 0]
+    return C
+
+
+def flexible_mode(params: PlantParams, phi: float = 0.0) -> float:
+    """Natural frequency of the flexible mode linearised at rest and relative angle phi.
+
+    omega^2 = k (1/d22* + 1/J22) with d22* = d22 - h^2 cos^2(phi) / d11 (section 4).
+
+    Returns
+    -------
+    float
+        rad/s.
+    """
+    d22s = params.d22 - params.h**2 * math.cos(phi) ** 2 / params.d11
+    return math.sqrt(params.k * (1.0 / d22s + 1.0 / params.J22))
+
+
+def inverse_dynamics(params: PlantParams, p1d: np.ndarray) -> dict[str, np.ndarray]:
+    """Exact feed-forward along a desired link motion (the plant is flat in p1).
+
+    Parameters
+    ----------
+    params
+        Plant parameters.
+    p1d
+        Desired link angles and derivatives, shape (2, >=5, ...): [p11d, p12d] x orders 0..4
+        (rad, rad/s, ...), as returned by a reference of :mod:`capri_gym.trajectories`.
+
+    Returns
+    -------
+    dict
+        ``tau`` (2, ...) link-side torques (N m); ``p22`` (3, ...) motor-2 angle and its first
+        two derivatives along the motion (rad, rad/s, rad/s^2).
+    """
+    p1d = np.asarray(p1d, dtype=float)
+    if p1d.ndim < 2 or p1d.shape[0] != 2 or p1d.shape[1] < 5:
+        raise ValueError(f"p1d must have shape (2, >=5, ...), got {p1d.shape}")
+    (q1, v1, a1, j1, s1), (q2, v2, a2, j2, s2) = p1d[0, :5], p1d[1, :5]
+    h, d11, d22, k, J22 = params.h, params.d11, params.d22, params.k, params.J22
+    phi, dphi, ddphi = q2 - q1, v2 - v1, a2 - a1
+    c, s = np.cos(phi), np.sin(phi)
+    tau1 = d11 * a1 + h * c * a2 - h * s * v2**2
+    Y = h * c * a1 + d22 * a2 + h * s * v1**2
+    dY = -h * s * dphi * a1 + h * c * j1 + d22 * j2 + h * c * dphi * v1**2 + 2 * h * s * v1 * a1
+    ddY = (
+        -h * c * dphi**2 * a1 - h * s * ddphi * a1 - 2 * h * s * dphi * j1
+        + h * c * s1 + d22 * s2
+        - h * s * dphi**2 * v1**2 + h * c * ddphi * v1**2 + 4 * h * c * dphi * v1 * a1
+        + 2 * h * s * a1**2 + 2 * h * s * v1 * j1
+    )
+    p22 = np.stack([q2 + Y / k, v2 + dY / k, a2 + ddY / k])
+    tau2 = J22 * p22[2] + Y
+    return {"tau": np.stack([tau1, tau2]), "p22": p22}

@@ -1,0 +1,220 @@
+"""Python front end of the compiled core: validated inputs in, traces out.
+
+:func:`run_batch` is the batched evaluator every experiment uses (N lanes, each with its
+own true plant, belief, gains, artefact array and seed); :func:`open_loop` integrates the
+plant alone for a torque sequence.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba.typed import List
+
+from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH, streams
+from capri_gym.controllers.laws import NO
+from capri_gym.model.dynamics import NP, plant_array
+from capri_gym.model.params import PlantParams
+from capri_gym.sim import core
+
+__all__ = ["SimConfig", "BatchResult", "run_batch", "open_loop"]
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Sampling, integration and divergence settings.
+
+    Attributes
+    ----------
+    Ts
+        Control period (s), 1 ms in the paper.
+    substeps
+        RK4 steps per control period (the spec's reference: 10, i.e. 0.1 ms).
+    T
+        Episode length (s).
+    max_angle, max_speed
+        Divergence bounds on |p11|, |p12|, |p22| (rad) and on the speeds (rad/s).
+    """
+
+    Ts: float = 1e-3
+    substeps: int = 10
+    T: float = 20.0
+    max_angle: float = 20.0
+    max_speed: float = 500.0
+
+    def __post_init__(self) -> None:
+        for name in ("Ts", "T", "max_angle", "max_speed"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"SimConfig.{name} must be finite and > 0, got {v!r}")
+        if not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
+            raise ValueError(f"SimConfig.substeps must be an integer >= 1, got {self.substeps!r}")
+        if abs(self.T / self.Ts - round(self.T / self.Ts)) > 1e-9:
+            raise ValueError(f"SimConfig.T={self.T!r} must be a multiple of Ts={self.Ts!r}")
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control periods; samples are k = 0 .. n_steps."""
+        return int(round(self.T / self.Ts))
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times t_k = k Ts (s), shape (n_steps + 1,)."""
+        return np.arange(self.n_steps + 1) * self.Ts
+
+
+@dataclass
+class BatchResult:
+    """Traces and status of N lanes.
+
+    Attributes
+    ----------
+    err
+        (N, n+1, 3): e11, e12 on the true angles and e12m on the measured p12 (rad).
+    cmd
+        (N, n, 2): computed current commands Ic1, Ic2 before saturation (A).
+    full
+        (N, n+1, 17) with columns ``core.FULL_COLS`` when recorded, else ``None``.
+    status
+        (N,) divergence codes (``core.REASONS``), 0 = completed.
+    t_end
+        (N,) time the lane stopped (s).
+    """
+
+    err: np.ndarray
+    cmd: np.ndarray
+    full: np.ndarray | None
+    status: np.ndarray
+    t_end: np.ndarray
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """(N,) bool."""
+        return self.status != core.OK
+
+    def reasons(self) -> list[str]:
+        """Human-readable reason per lane ('' when completed)."""
+        return [core.REASONS[int(s)] for s in self.status]
+
+
+def _rows(values: np.ndarray | Sequence, n: int, width: int, name: str) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 1:
+        a = np.broadcast_to(a, (n, a.shape[0]))
+    if a.shape != (n, width):
+        raise ValueError(f"{name} must have shape ({width},) or ({n}, {width}), got {a.shape}")
+    if not np.all(np.isfinite(a)) and name != "artefact arrays":
+        raise ValueError(f"{name} must be finite")
+    return np.array(a, dtype=float, order="C")  # writable copy: one compiled signature
+
+
+def _generators(seeds: np.ndarray, index: int) -> List:
+    return List([streams(int(s))[index] for s in seeds])
+
+
+def run_batch(
+    cid: int,
+    gains: np.ndarray,
+    options: np.ndarray,
+    plants: np.ndarray,
+    beliefs: np.ndarray,
+    artefacts: np.ndarray,
+    ref: np.ndarray,
+    x0: np.ndarray,
+    seeds: Sequence[int] | np.ndarray,
+    sim: SimConfig = SimConfig(),
+    record_full: bool = False,
+) -> BatchResult:
+    """Run N closed-loop lanes through the compiled core in one call.
+
+    Parameters
+    ----------
+    cid
+        Controller id (``capri_gym.controllers.laws.CID_*``).
+    gains
+        (N, G) or (G,) gain vectors in link-side SI.
+    options
+        (NO,) controller options (``laws.O_*``).
+    plants, beliefs
+        (N, NP) or (NP,) true and belief plant arrays (:func:`capri_gym.model.plant_array`).
+    artefacts
+        (N, NA) or (NA,) artefact arrays (:meth:`ArtefactConfig.to_array`).
+    ref
+        (n+1, 2, 5) reference samples (``Reference.sample(sim.T, sim.Ts)``).
+    x0
+        (N, 6) or (6,) initial states.
+    seeds
+        (N,) non-negative run seeds (noise streams of section 4).
+    sim
+        Sampling and integration settings.
+    record_full
+        Also return the full trace (states, measurements, torques, V).
+    """
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    n = seeds.shape[0]
+    n_steps = sim.n_steps
+    ref = np.require(ref, dtype=float, requirements=["C", "W"])
+    if ref.shape != (n_steps + 1, 2, 5):
+        raise ValueError(f"ref must have shape ({n_steps + 1}, 2, 5) for T={sim.T}, got {ref.shape}")
+    gains = np.asarray(gains, dtype=float)
+    G = _rows(gains, n, gains.shape[-1], "gains")
+    o = np.ascontiguousarray(options, dtype=float)
+    if o.shape != (NO,):
+        raise ValueError(f"options must have shape ({NO},), got {o.shape}")
+    P = _rows(plants, n, NP, "plant arrays")
+    Pb = _rows(beliefs, n, NP, "belief arrays")
+    A = _rows(artefacts, n, artefacts.shape[-1], "artefact arrays")
+    X0 = _rows(x0, n, 6, "x0")
+    err = np.empty((n, n_steps + 1, 3))
+    cmd = np.empty((n, n_steps, 2))
+    full = np.empty((n, n_steps + 1, core.NFULL)) if record_full else np.empty((1, 1, core.NFULL))
+    status = np.zeros(n, dtype=np.int64)
+    t_end = np.zeros(n)
+    core._run_lanes(P, Pb, int(cid), G, o, A, ref, X0, _generators(seeds, STREAM_POT),
+                    _generators(seeds, STREAM_TACH), n_steps, int(sim.substeps), float(sim.Ts),
+                    float(sim.max_angle), float(sim.max_speed), err, cmd, full,
+                    bool(record_full), status, t_end)
+    return BatchResult(err, cmd, full if record_full else None, status, t_end)
+
+
+def open_loop(
+    params: PlantParams,
+    x0: np.ndarray,
+    taus: np.ndarray,
+    Ts: float = 1e-3,
+    substeps: int = 10,
+) -> np.ndarray:
+    """Integrate the plant alone under held torques.
+
+    Parameters
+    ----------
+    params
+        Plant parameters.
+    x0
+        (6,) initial state.
+    taus
+        (n, 2) link-side torques (N m), taus[k] held on [k Ts, (k+1) Ts).
+    Ts, substeps
+        Hold period (s) and RK4 steps per period.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n+1, 6) states at t_k.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    taus = np.ascontiguousarray(taus, dtype=float)
+    if x0.shape != (6,):
+        raise ValueError(f"x0 must have shape (6,), got {x0.shape}")
+    if taus.ndim != 2 or taus.shape[1] != 2:
+        raise ValueError(f"taus must have shape (n, 2), got {taus.shape}")
+    SimConfig(Ts=Ts, substeps=substeps, T=Ts)
+    out = np.empty((taus.shape[0] + 1, 6))
+    core._open_loop(plant_array(params), x0, taus, int(substeps), float(Ts), out)
+    return out
+
+
+
