@@ -10,8 +10,9 @@ from capri_gym.artefacts.config import (
     VelocityEstimator,
     streams,
 )
+from capri_gym.artefacts.profiles import get_profile, profile_names
 
 __all__ = [
     "ArtefactConfig", "Encoders", "Potentiometer", "VelocityEstimator", "Tachometers", "DAC",
-    "Mismatch", "streams",
+    "Mismatch", "streams", "get_profile", "profile_names",
 ]
