@@ -1,0 +1,1 @@
+"""Subcommands of the ``capri`` command line."""
