@@ -179,8 +179,10 @@ def test_check5_flexible_mode_equals_the_linearisation(plant, phi0, expected):
         dx = np.zeros(6)
         dx[j] = 1e-7
         x0 = np.array([0.0, phi0, phi0, 0, 0, 0])
-        J[:, j] = (accelerations(plant, x0 + dx, np.zeros(2)) - accelerations(plant, x0 - dx, np.zeros(2))) / 2e-7
-    assert np.sqrt(np.max(np.abs(np.linalg.eigvals(-J)))) == pytest.approx(flexible_mode(plant, phi0), rel=1e-6)
+        tau = np.zeros(2)
+        J[:, j] = (accelerations(plant, x0 + dx, tau) - accelerations(plant, x0 - dx, tau)) / 2e-7
+    omega = np.sqrt(np.max(np.abs(np.linalg.eigvals(-J))))
+    assert omega == pytest.approx(flexible_mode(plant, phi0), rel=1e-6)
 
 
 def test_check5_free_oscillation_frequency(plant):
