@@ -1,3 +1,8 @@
 """capri-gym: the Capri flexible-joint robot as a benchmark."""
 
 __version__ = "0.1.0"
+
+from capri_gym.controllers import get_controller  # noqa: E402
+from capri_gym.rollout import rollout, rollout_batch  # noqa: E402
+
+__all__ = ["__version__", "get_controller", "rollout", "rollout_batch"]
