@@ -1,0 +1,136 @@
+"""``capri simulate``: one closed-loop run of a paper controller, summary, JSON or figure."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from capri_gym.cli import UsageError
+from capri_gym.commands.info import parse_saturation
+
+HELP = "simulate a paper controller on a trajectory: err1/err2, torques, --json, --plot"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``capri simulate``."""
+    parser.add_argument("--controller", required=True, help="pd, sli, spb, c1, c2, c3 or c4")
+    parser.add_argument("--traj", default="1", help="trajectory 1, 2, 3 or a user definition file")
+    parser.add_argument("--gains", default="paper",
+                        help="'paper' (the trajectory's column), 'paper:N' or a JSON gains file")
+    parser.add_argument("--x0", default="zero", help="'zero' (rest) or 'offset' (p12 = p22 = 0.4 rad)")
+    parser.add_argument("--saturation", default="7.5,7.5",
+                        help="torque limits 'tau1,tau2' (N m, link side) or 'none'")
+    parser.add_argument("--artefacts", default="ideal", help="artefact profile (ideal = exact state)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (noise, mismatch), >= 0")
+    parser.add_argument("--T", type=float, default=20.0, help="duration (s)")
+    parser.add_argument("--Ts", type=float, default=1e-3, help="control period (s)")
+    parser.add_argument("--substeps", type=int, default=10, help="RK4 steps per control period")
+    parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                        help="controller option, e.g. gain_scale=0.5, kc=50, spb_correction=position")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--plot", metavar="FILE.png", help="draw errors p11~, p12~ and inputs Ic1, Ic2")
+
+
+def parse_options(items: list[str]) -> dict[str, Any]:
+    """['kc=50', 'c4_base=p12'] -> {'kc': 50, 'c4_base': 'p12'} (values via yaml.safe_load)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--option {item!r}: expected KEY=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def git_commit() -> str | None:
+    """The repository's HEAD commit, when the package runs from a git checkout."""
+    try:
+        done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = done.stdout.strip()
+    return commit if done.returncode == 0 and commit else None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run, then print a summary or JSON and optionally save the figure."""
+    from capri_gym import __version__
+    from capri_gym.rollout import rollout
+    from capri_gym.sim import SimConfig
+
+    if args.x0 not in ("zero", "offset"):
+        raise UsageError(f"--x0 {args.x0!r}: expected 'zero' or 'offset'")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UsageError(f"--plot {args.plot!r}: expected a .png file name")
+    sim = SimConfig(Ts=args.Ts, substeps=args.substeps, T=args.T)
+    result = rollout(args.controller, traj=args.traj, gains=args.gains, T=args.T,
+                     x0="offset" if args.x0 == "offset" else None,
+                     saturation=parse_saturation(args.saturation), seed=args.seed,
+                     artefacts=args.artefacts, sim=sim, **parse_options(args.option))
+    if args.plot:
+        plot(result, args.plot)
+    summary = {**result.summary(), "gains_spec": args.gains, "version": __version__,
+               "git_commit": git_commit()}
+    if args.json:
+        print(json.dumps(_finite_or_null(summary)))
+    else:
+        print(_text(summary))
+    return 0
+
+
+def _text(s: dict[str, Any]) -> str:
+    status = f"diverged at {s['t_diverged']:.3f} s ({s['reason']})" if s["diverged"] else "completed"
+    gains = ", ".join(f"{k}={v:g}" for k, v in s["gains"].items())
+    w0, w1 = s["window"]
+    return "\n".join([
+        f"controller {s['controller']} on trajectory {s['trajectory'].get('trajectory', '?')} "
+        f"({s['gains_spec']}: {gains}), {s['T']:g} s, Ts {s['Ts']:g} s: {status}",
+        f"err1 = {s['err1']:.4g}, err2 = {s['err2']:.4g} (1e-4 rad^2 s, {w0:g}-{w1:g} s); "
+        f"RMS e12 = {s['rms_e12']:.3g} rad",
+        f"max |tau| computed ({s['max_abs_tau'][0]:.3g}, {s['max_abs_tau'][1]:.3g}) N m, "
+        f"applied ({s['max_abs_tau_applied'][0]:.3g}, {s['max_abs_tau_applied'][1]:.3g}) N m; "
+        f"saturated {100 * s['sat_frac1']:.1f} / {100 * s['sat_frac2']:.1f} % of the time",
+    ])
+
+
+def _finite_or_null(value: Any) -> Any:
+    """JSON has no nan/inf: replace them by null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_null(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_null(v) for v in value]
+    return value
+
+
+def plot(result: Any, path: str) -> None:
+    """The paper's figure layout: p11~, p12~ (rad) and Ic1, Ic2 (A) versus time (s)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    t = result.t
+    panels = [(result.e[:, 0], "p11~ (rad)"), (result.e[:, 1], "p12~ (rad)"),
+              (result.ic[:, 0], "Ic1 (A)"), (result.ic[:, 1], "Ic2 (A)")]
+    for ax, (values, label) in zip(axes.flat, panels):
+        ax.plot(t[: values.shape[0]], values, lw=0.8)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("t (s)")
+    traj = result.provenance["trajectory"].get("trajectory", "?")
+    fig.suptitle(f"{result.controller} on trajectory {traj}: "
+                 f"err1 = {result.err1:.3g}, err2 = {result.err2:.3g} (1e-4 rad^2 s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
