@@ -1,5 +1,6 @@
 """Sensor and actuator artefacts of the Capri rig (capri-artefacts.md)."""
 
+from capri_gym.artefacts.chain import actuate_sequence, measure_sequence
 from capri_gym.artefacts.config import (
     DAC,
     ArtefactConfig,
@@ -8,11 +9,19 @@ from capri_gym.artefacts.config import (
     Potentiometer,
     Tachometers,
     VelocityEstimator,
+    noise_blocks,
     streams,
 )
-from capri_gym.artefacts.profiles import get_profile, profile_names
+from capri_gym.artefacts.profiles import (
+    add_artefact_arguments,
+    artefacts_from_args,
+    get_profile,
+    parse_overrides,
+    profile_names,
+)
 
 __all__ = [
     "ArtefactConfig", "Encoders", "Potentiometer", "VelocityEstimator", "Tachometers", "DAC",
-    "Mismatch", "streams", "get_profile", "profile_names",
+    "Mismatch", "streams", "noise_blocks", "get_profile", "profile_names", "parse_overrides",
+    "add_artefact_arguments", "artefacts_from_args", "measure_sequence", "actuate_sequence",
 ]

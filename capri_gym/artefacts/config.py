@@ -8,21 +8,25 @@ mismatch, and packs itself into the flat array read by :mod:`capri_gym.artefacts
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from capri_gym.artefacts import stages as st
-from capri_gym.model.dynamics import Friction
+from capri_gym.model.dynamics import Friction, plant_array
 from capri_gym.model.params import PlantParams
 
 __all__ = [
     "Encoders", "Potentiometer", "VelocityEstimator", "Tachometers", "DAC", "Mismatch",
-    "ArtefactConfig", "streams", "STREAM_POT", "STREAM_TACH", "STREAM_MISMATCH",
+    "ArtefactConfig", "streams", "noise_blocks", "STREAM_POT", "STREAM_TACH", "STREAM_MISMATCH",
+    "NXI",
 ]
 
 STREAM_POT, STREAM_TACH, STREAM_MISMATCH = 0, 1, 2
+NXI = 7
+"""Width of one period's noise block: [xi_pot, tach (2 channels x [ripple, additive, burst])]."""
 
 
 def _positive(obj: object, *names: str) -> None:
@@ -248,6 +252,27 @@ class ArtefactConfig:
         """The plant a run with this seed actually has (mismatch applied when on)."""
         return params if self.mismatch is None else self.mismatch.apply(params, seed)
 
+    def true_plant_array(self, params: PlantParams, seed: int) -> np.ndarray:
+        """The compiled plant array of a run: mismatch of this seed and motor friction applied.
+
+        Parameters
+        ----------
+        params
+            The nominal plant (the controllers' belief).
+        seed
+            Run seed (its ``mismatch`` stream is drawn when mismatch is on).
+
+        Returns
+        -------
+        numpy.ndarray
+            (NP,) array for :mod:`capri_gym.sim.core`.
+        """
+        return plant_array(self.true_plant(params, seed), self.friction)
+
+    def to_dict(self) -> dict:
+        """Every field as plain data (for provenance records)."""
+        return dataclasses.asdict(self)
+
 
 def streams(seed: int) -> list[np.random.Generator]:
     """The three random streams of a run (section 4): [pot, tach, mismatch]."""
@@ -257,3 +282,40 @@ def streams(seed: int) -> list[np.random.Generator]:
         np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy=int(seed), spawn_key=(i,))))
         for i in range(3)
     ]
+
+
+def noise_blocks(
+    random_stages: tuple[bool, bool],
+    pot: np.random.Generator,
+    tach: np.random.Generator,
+    n: int,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """The next ``n`` periods' noise blocks of a run, drawn as section 4 prescribes.
+
+    One call for n periods gives the same numbers as n per-period draws (and as the
+    compiled core's draws from the same streams): column 0 is the pot block, columns 1-6
+    the tach block [p11' channel, p22' channel] x [ripple, additive, burst]. A disabled
+    stage leaves its columns at 0 and does not touch its stream.
+
+    Parameters
+    ----------
+    random_stages
+        (pot on, tach on), :attr:`ArtefactConfig.random_stages`.
+    pot, tach
+        The run's streams (:func:`streams` entries 0 and 1).
+    n
+        Number of periods.
+    out
+        Optional (n, 7) float64 C-contiguous array to fill.
+
+    Returns
+    -------
+    numpy.ndarray
+        (n, 7) standard normals.
+    """
+    out = np.empty((n, NXI)) if out is None else out
+    pot_on, tach_on = random_stages
+    out[:, 0] = pot.standard_normal(n) if pot_on else 0.0
+    out[:, 1:] = tach.standard_normal((n, 6)) if tach_on else 0.0
+    return out
