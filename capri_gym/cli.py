@@ -17,6 +17,7 @@ __all__ = ["main", "UsageError", "COMMANDS"]
 # name -> module implementing it
 COMMANDS: dict[str, str] = {
     "info": "capri_gym.commands.info",
+    "tune": "capri_gym.commands.tune",
     "simulate": "capri_gym.commands.simulate",
 }
 

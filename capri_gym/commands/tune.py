@@ -1,0 +1,191 @@
+"""``tune`` (also ``capri tune``): automatic gain tuning and gain transfer.
+
+Stage 1 enqueues the cvxpy pole-placement gains and the paper's gains, stage 2 tunes on the
+chosen trajectory through the batched evaluator, stage 3 evaluates the frozen best gains on
+every trajectory (``--retune``: also re-tunes on each). Rerunning the same command resumes
+its study. See :mod:`tuning.run` for the run directory.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+_TYPED: list[str] = []
+"""The command line as typed, when started through :func:`main` (the ``tune`` script)."""
+HELP = "tune a controller's gains (Optuna or scipy) and evaluate them on every trajectory"
+CONTROLLERS = ("pd", "sli", "spb", "c1", "c2", "c3", "c4")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``tune``."""
+    parser.add_argument("--controller", default=None, metavar="NAME",
+                        help=f"{', '.join(CONTROLLERS)} or all")
+    parser.add_argument("--traj", default="1", metavar="N",
+                        help="trajectory 1, 2, 3 or a user file (default 1)")
+    parser.add_argument("--sampler", default=None, help="tpe (default), cmaes, random or de (scipy)")
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--trials", type=int, default=None,
+                        help="new trials in this invocation (default 192)")
+    budget.add_argument("--time-budget", type=float, default=None, metavar="S",
+                        help="seconds of tuning instead of a trial count")
+    parser.add_argument("--seeds", type=int, default=None, metavar="K",
+                        help="noise seeds per trial, the same for every trial (default 4)")
+    parser.add_argument("--artefacts", default=None, metavar="PROFILE",
+                        help="artefact profile (default paper)")
+    parser.add_argument("--retune", action="store_true", default=None,
+                        help="also re-tune on every other trajectory of the transfer matrix")
+    parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes")
+    parser.add_argument("--storage", default=None, metavar="URL",
+                        help="sqlite:///F.db, journal:///F or postgresql+psycopg://USER@HOST:PORT/DB")
+    parser.add_argument("--out", default="results", metavar="DIR", help="results root (default results)")
+    parser.add_argument("--resume", nargs="?", const="", default=None, metavar="RUN_DIR",
+                        help="continue an existing run (this command's, or RUN_DIR with its saved settings)")
+    parser.add_argument("--config", default=None, metavar="FILE",
+                        help="tuning settings (default configs/tuning.yaml)")
+    parser.add_argument("--bound", action="append", default=[], metavar="NAME=LOW:HIGH",
+                        help="replace one gain's search bounds (table units); repeatable")
+    parser.add_argument("--transfer", action="append", default=None, metavar="TRAJ",
+                        help="trajectories of the transfer matrix (default 1 2 3); repeatable")
+    parser.add_argument("--T", type=float, default=None, help="episode length (s, default 20)")
+    parser.add_argument("--batch-size", type=int, default=None, help="trials per batched call (default 16)")
+    parser.add_argument("--sampler-seed", type=int, default=None, help="seed of the sampler (default 0)")
+    parser.add_argument("--no-stage1", action="store_true", help="do not enqueue pole-placement gains")
+    parser.add_argument("--no-plots", action="store_true", help="do not write PNGs")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+_CLI_KEYS = {"sampler": "sampler", "trials": "trials", "time_budget": "time_budget", "seeds": "seeds",
+             "artefacts": "artefacts", "retune": "retune", "workers": "workers", "storage": "storage",
+             "T": "T", "batch_size": "batch_size", "sampler_seed": "sampler_seed"}
+
+
+def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None):  # noqa: ANN202
+    from tuning.config import RUNTIME_KEYS, TuneConfig, load_tune_config
+    from tuning.space import parse_bound
+
+    if saved is not None:
+        cfg = TuneConfig().replace(**{k: v for k, v in saved.items() if k not in RUNTIME_KEYS})
+        allowed = set(RUNTIME_KEYS)
+    else:
+        cfg = load_tune_config(args.config)
+        allowed = set(_CLI_KEYS.values())
+    changes: dict[str, Any] = {}
+    for attr, key in _CLI_KEYS.items():
+        value = getattr(args, attr)
+        if value is not None:
+            if key not in allowed:
+                raise ValueError(f"--{attr.replace('_', '-')} cannot change a resumed run's settings; "
+                                 "allowed with --resume RUN_DIR: --trials, --time-budget, --workers, "
+                                 "--storage")
+            changes[key] = value
+    if args.time_budget is not None:
+        changes["time_budget"] = args.time_budget
+    elif args.trials is not None:
+        changes["time_budget"] = None
+    if saved is None:
+        if args.bound:
+            bounds = {k: dict(v) for k, v in cfg.bounds.items()}
+            for item in args.bound:
+                name, rng = parse_bound(item)
+                for c in _controllers(args.controller):
+                    bounds.setdefault(c, {})[name] = list(rng)
+            changes["bounds"] = bounds
+        if args.transfer is not None:
+            changes["transfer_trajectories"] = tuple(args.transfer)
+        if args.no_stage1:
+            changes["stage1"] = False
+    changes["progress"] = not args.no_progress
+    changes["plots"] = not args.no_plots
+    return cfg.replace(**changes)
+
+
+def _controllers(name: str) -> tuple[str, ...]:
+    key = name.strip().lower()
+    if key == "all":
+        return CONTROLLERS
+    if key not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}, all")
+    return (key,)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Tune, write the run directories, print the summary table."""
+    import optuna
+
+    from tuning.run import resolve_traj, tune
+    from tuning.summary import print_run_summary, write_all_summary
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    command = _TYPED or [Path(sys.argv[0]).name, *sys.argv[1:]]
+    if args.resume:
+        return _resume_dir(args, command)
+    if args.controller is None:
+        raise ValueError(f"--controller is required; allowed: {', '.join(CONTROLLERS)}, all")
+    controllers = _controllers(args.controller)
+    traj = resolve_traj(args.traj)
+    cfg = _config(args)
+    for name in controllers:  # validate every controller's bounds before the first run starts
+        _check_bounds(name, traj, cfg)
+    results = {}
+    for name in controllers:
+        results[name] = tune(name, traj, cfg, Path(args.out), command, resume=args.resume == "")
+        print_run_summary(results[name])
+    if len(controllers) > 1:
+        path = write_all_summary(results, traj, cfg, Path(args.out), command)
+        print(f"\nsummary of every controller: {path}")
+    return 0
+
+
+def _check_bounds(name: str, traj: Any, cfg: Any) -> None:
+    from capri_gym.controllers import get_controller
+    from tuning.run import paper_gains
+    from tuning.space import SearchSpace
+
+    ctrl = get_controller(name)
+    label, paper = paper_gains(ctrl, traj)
+    space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(name))
+    space.check_contains(paper, f"the paper's gain ({label})")
+
+
+def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
+    from tuning.run import tune
+    from tuning.summary import print_run_summary
+
+    run_dir = Path(args.resume)
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise ValueError(f"--resume {str(run_dir)!r}: not a run directory (no config.json); allowed: "
+                         f"a directory <out>/<controller>/traj<N>/<run-id> written by tune")
+    saved = json.loads(path.read_text())
+    name = saved["controller"]
+    if args.controller is not None and args.controller.strip().lower() != name:
+        raise ValueError(f"--resume {str(run_dir)!r} is a run of controller {name!r}, "
+                         f"not {args.controller!r}")
+    cfg = _config(args, saved["tune"])
+    extra = [(o, g) for o, g in saved.get("extra_initial", [])]
+    result = tune(name, saved["trajectory"], cfg, run_dir.parent.parent.parent, command, extra, resume=True)
+    if result.run_dir.resolve() != run_dir.resolve():
+        raise ValueError(f"--resume {str(run_dir)!r}: its settings give run {result.run_dir}")
+    print_run_summary(result)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``tune`` console script: ``capri tune`` with ``argv``."""
+    from capri_gym.cli import main as capri_main
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _TYPED[:] = ["tune", *argv]
+    try:
+        return capri_main(["tune", *argv])
+    finally:
+        _TYPED.clear()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

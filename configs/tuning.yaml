@@ -1,0 +1,43 @@
+# Settings of `tune` (tuning/config.py holds the defaults and documents every key; this file
+# lists the ones a user is most likely to change, at their default values). Unknown keys are
+# errors. Command-line options override this file.
+
+# Budget of one invocation (rerunning the same command resumes the study and adds as many).
+sampler: tpe            # tpe | cmaes | random | de
+trials: 192             # new trials per invocation (or time_budget: seconds)
+batch_size: 16          # trials asked at once, evaluated in one batched call
+
+# Common random numbers: every trial runs on noise seeds seed_base .. seed_base + seeds - 1.
+seeds: 4
+seed_base: 0
+
+# The paper's gains were tuned on the rig: sensor and actuator artefacts on (case (c)).
+artefacts: paper
+T: 20.0
+substeps: 10
+
+# The objective (tuning/objective.py): per seed
+#   err1 * err1 + err2 * err2                     (1e-4 rad^2 s over 10-20 s)
+#   + input * (Ic1 RMS + Ic2 RMS)                 (A)
+#   + chattering * (chattering1 + chattering2)    (A per sample)
+#   + saturation * (sat_frac1 + sat_frac2)
+# a diverged lane costs divergence * (2 - t_end / T); mean or CVaR over the seeds.
+objective:
+  err1: 1.0
+  err2: 1.0
+  input: 1.0
+  chattering: 100.0
+  saturation: 100.0
+  divergence: 1.0e+6
+  aggregation: mean     # mean | cvar
+  cvar_alpha: 0.25
+
+# Per-controller bounds replacing those of configs/controllers.yaml (table units), e.g.
+#   bounds: {sli: {kd22: [0.5, 60]}}
+bounds: {}
+
+# Stage 1 (cvxpy pole placement, tuning/poles.py) gains enqueued with the paper's.
+stage1: true
+
+# Stage 3: the frozen best gains on these trajectories (1, 2, 3 or user trajectory files).
+transfer_trajectories: [1, 2, 3]

@@ -1,0 +1,322 @@
+"""One ``tune`` run: stage 1 (pole placement), stage 2 (the study), stage 3 (transfer).
+
+:func:`tune` tunes one controller on one trajectory and writes its run directory
+``<out>/<controller>/traj<N>/<run-id>/``:
+
+=================  ===========================================================================
+``config.json``    the resolved configuration (tuning settings, search space, seeds, setting)
+``command.txt``    every command line that ran in this directory, with its time
+``provenance.json`` package version, git commit, library versions, host, seeds
+``study.db``       the Optuna study (SQLite; ``journal.log`` with ``--workers``)
+``trials.csv``     every trial: gains, objective, criteria
+``best.json``      named gains, ``objective``, each criterion, ``paper_objective``
+``transfer.json``  the transfer matrix (frozen gains on every trajectory)
+``*.png``          history, transfer heatmap, time series of tuned vs paper gains
+=================  ===========================================================================
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.util
+import json
+import shlex
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+
+from capri_gym.artefacts import get_profile
+from capri_gym.controllers import Controller, get_controller
+from capri_gym.provenance import provenance, write_json
+from capri_gym.sim import SimConfig
+from capri_gym.trajectories import make_reference
+from tuning import report
+from tuning.config import TuneConfig
+from tuning.evaluator import Setting
+from tuning.objective import Objective
+from tuning.space import SearchSpace
+from tuning.storage import StorageSpec, parse_storage
+from tuning.study import Budget, Job, prepare_study, run_study
+from tuning.transfer import traj_label, transfer_matrix
+
+__all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains",
+           "storage_for", "evaluate_gains"]
+
+
+@dataclass
+class RunResult:
+    """What a run produced (also written to its directory).
+
+    Attributes
+    ----------
+    run_dir
+        The run directory.
+    best
+        Content of ``best.json``.
+    transfer
+        {traj label: {gain set: cell}} (empty without transfer trajectories).
+    trials_added
+        Trials told in this invocation.
+    """
+
+    run_dir: Path
+    best: dict[str, Any]
+    transfer: dict[str, Any] = field(default_factory=dict)
+    trials_added: int = 0
+
+
+def resolve_traj(text: Any) -> int | str:
+    """``"1"``/``1`` .. ``3`` -> int; an existing user trajectory file -> its path.
+
+    Raises
+    ------
+    ValueError
+        Anything else, naming the value and what is allowed.
+    """
+    if isinstance(text, (int, np.integer)) and not isinstance(text, bool) and int(text) in (1, 2, 3):
+        return int(text)
+    s = str(text).strip()
+    if s in ("1", "2", "3"):
+        return int(s)
+    if Path(s).suffix.lower() in (".yaml", ".yml", ".json") and Path(s).is_file():
+        make_reference(s)
+        return s
+    raise ValueError(f"unknown trajectory {text!r}; allowed: 1, 2, 3 or a user trajectory file "
+                     f"(.yaml/.json)")
+
+
+def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig) -> Setting:
+    """The controller on ``traj`` with the configured artefacts and sampling."""
+    ctrl = get_controller(controller)
+    return Setting(ctrl, traj, get_profile(cfg.artefacts), SimConfig(T=cfg.T, substeps=cfg.substeps))
+
+
+def paper_gains(controller: Controller, traj: Any) -> tuple[str, np.ndarray]:
+    """The paper's gains to compare with on ``traj``: its own column, ``paper:1`` otherwise."""
+    column = int(traj) if isinstance(traj, int) else 1
+    return f"paper:{column}", controller.spec.paper_values(column)
+
+
+def _complex_list(values: Any) -> list[list[float]]:
+    return [[float(np.real(v)), float(np.imag(v))] for v in np.ravel(np.asarray(values))]
+
+
+def stage1_gains(controller: Controller, cfg: TuneConfig,
+                 space: SearchSpace) -> tuple[list[tuple[str, np.ndarray]], dict[str, Any]]:
+    """Stage 1: the cvxpy pole-placement gains (``tuning.poles``), clipped into the box.
+
+    Returns
+    -------
+    (initial, report)
+        ``[("stage1", gains)]`` when the controller's linearisation supports it (else
+        empty) and a JSON-ready report: target and achieved poles ([re, im]), relative error.
+    """
+    if not cfg.stage1:
+        return [], {"enabled": False}
+    if importlib.util.find_spec("tuning.poles") is None:
+        return [], {"enabled": True, "supported": False, "why": "tuning.poles is not installed"}
+    from tuning import poles
+
+    box = {n: (float(lo), float(hi)) for n, lo, hi in zip(space.names, space.low, space.high)}
+    p = poles.initial_gains(controller.name, speed=cfg.stage1_speed, plant=controller.belief,
+                            gain_scale=controller.gain_scale, bounds=box)
+    info: dict[str, Any] = {"enabled": True, "supported": bool(p.supported), "report": poles.format_report(p)}
+    if not p.supported:
+        return [], info
+    gains = space.vector(p.gains)
+    info.update(gains=space.params(gains), clipped=space.params(space.clip(gains)),
+                target_poles={k: _complex_list(v) for k, v in p.target_poles.items()},
+                achieved_poles={k: _complex_list(v) for k, v in p.achieved_poles.items()},
+                max_rel_pole_error=float(p.max_rel_pole_error))
+    return [("stage1", space.clip(gains))], info
+
+
+def storage_for(cfg: TuneConfig, run_dir: Path) -> StorageSpec:
+    """``--storage`` validated, or the default file in the run directory."""
+    if cfg.storage:
+        spec = parse_storage(cfg.storage)
+        if cfg.workers > 1 and not spec.shared:
+            raise ValueError(f"--workers {cfg.workers} needs a journal or postgresql storage, not "
+                             f"{cfg.storage!r}; allowed: journal:///PATH, postgresql+psycopg://...")
+        return spec
+    if cfg.workers > 1:
+        return parse_storage(f"journal:///{(run_dir / 'journal.log').resolve()}")
+    return parse_storage(f"sqlite:///{(run_dir / 'study.db').resolve()}")
+
+
+def evaluate_gains(objective: Objective, sets: Mapping[str, np.ndarray]) -> dict[str, dict[str, Any]]:
+    """{label: {objective, criteria}} of gain sets, in one batched call."""
+    labels = list(sets)
+    res = objective(np.array([sets[k] for k in labels]))
+    return {k: {"objective": float(c), "criteria": cr} for k, c, cr in zip(labels, res.costs, res.criteria)}
+
+
+def _write_command(run_dir: Path, command: Sequence[str]) -> None:
+    stamp = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    with (run_dir / "command.txt").open("a") as fh:
+        fh.write(f"# {stamp}\n{shlex.join(command)}\n")
+
+
+def tune(
+    controller: str,
+    traj: int | str,
+    cfg: TuneConfig,
+    out: Path,
+    command: Sequence[str] = ("tune",),
+    extra_initial: Sequence[tuple[str, np.ndarray]] = (),
+    resume: bool = False,
+    log: Any = print,
+) -> RunResult:
+    """Tune ``controller`` on ``traj`` (stages 1-3) and write the run directory.
+
+    Parameters
+    ----------
+    controller
+        Registry name.
+    traj
+        1, 2, 3 or a user trajectory file (:func:`resolve_traj`).
+    cfg
+        Settings (budget, sampler, seeds, objective, storage, ...).
+    out
+        Results root; the run goes to ``out/<controller>/<traj label>/<run id>``.
+    command
+        The command line as typed (appended to ``command.txt``).
+    extra_initial
+        More (origin, gains) to enqueue after stage 1 and the paper's gains (re-tuning
+        starts from the frozen gains this way).
+    resume
+        Require an existing run directory.
+    log
+        Where progress messages go.
+
+    Raises
+    ------
+    ValueError
+        Bad input (bounds excluding the paper's gains, malformed storage, ...): exit code 2.
+    """
+    setting = make_setting(controller, traj, cfg)
+    setting.reference  # noqa: B018 - validates the trajectory before anything is written
+    ctrl = setting.controller
+    space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(ctrl.name))
+    paper_label, paper = paper_gains(ctrl, traj)
+    space.check_contains(paper, f"the paper's gain ({paper_label})")
+    extra = [(o, np.asarray(g, dtype=float)) for o, g in extra_initial]
+    run_id = cfg.run_id(ctrl.name, traj, {"initial": [(o, list(map(float, g))) for o, g in extra]})
+    run_dir = Path(out) / ctrl.name / traj_label(traj) / run_id
+    if resume and not (run_dir / "config.json").is_file():
+        raise ValueError(f"--resume: no run to resume at {run_dir}; allowed: an existing run "
+                         f"(run the same command without --resume to start it)")
+    storage_spec = storage_for(cfg, run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _write_command(run_dir, command)
+    stage1, stage1_info = stage1_gains(ctrl, cfg, space)
+    if stage1_info.get("report"):
+        log(stage1_info["report"])
+    study_name = f"{ctrl.name}-{traj_label(traj)}-{run_id}"
+    config = {"run_id": run_id, "controller": ctrl.name, "trajectory": traj, "tune": cfg.to_dict(),
+              "search_space": space.describe(), "seeds": list(cfg.seed_list),
+              "setting": setting.describe(), "stage1": stage1_info, "storage": storage_spec.redacted(),
+              "study_name": study_name, "paper_gains": {paper_label: space.params(paper)},
+              "initial": [o for o, _ in stage1] + [paper_label] + [o for o, _ in extra],
+              "extra_initial": [(o, [float(v) for v in g]) for o, g in extra]}
+    write_json(run_dir / "config.json", config)
+    write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
+                                                       command=list(command)))
+    objective = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
+    job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
+              (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
+              cfg.grace_period, cfg.max_retry)
+    storage = job.open()
+    prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
+    budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
+    added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
+    study = optuna.load_study(study_name=study_name, storage=storage)
+    best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
+    report.write_trials_csv(study, space.names, run_dir / "trials.csv")
+    result = RunResult(run_dir, best, trials_added=added)
+    if cfg.plots:
+        report.plot_history(study, best["paper_objective"], run_dir / "history.png",
+                            f"{ctrl.name} {traj_label(traj)}: {len(study.trials)} trials")
+    if cfg.transfer_trajectories:
+        result.transfer = _transfer(setting, cfg, objective, space, best, paper_label, paper, out, command,
+                                    run_dir, log)
+    return result
+
+
+def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objective: Objective,
+                ctrl: Controller, cfg: TuneConfig, traj: Any, paper_set: tuple[str, np.ndarray],
+                run_id: str) -> dict[str, Any]:
+    """Re-evaluate the best trial's gains beside the paper's on the same seeds -> best.json."""
+    paper_label, paper = paper_set
+    trial = study.best_trial
+    gains = space.vector(trial.params)
+    ev = evaluate_gains(objective, {"tuned": gains, paper_label: paper})
+    tuned, pap = ev["tuned"], ev[paper_label]
+    best = {
+        "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
+        "objective": tuned["objective"], "criteria": tuned["criteria"],
+        "paper_gains": space.params(paper), "paper_label": paper_label,
+        "paper_objective": pap["objective"], "paper_criteria": pap["criteria"],
+        "improvement": 1.0 - tuned["objective"] / pap["objective"],
+        "trial": trial.number, "trial_value": trial.value,
+        "origin": trial.user_attrs.get("origin", cfg.sampler),
+        "n_trials": len(study.trials),
+        "n_complete": len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))),
+        "seeds": list(cfg.seed_list), "objective_config": cfg.objective.to_dict(),
+        "trajectory": traj, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
+        "controller_options": ctrl.describe(),
+        "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),
+    }
+    text = json.dumps(_jsonable(best), indent=2) + "\n"
+    report.atomic_write_text(run_dir / "best.json", text)
+    return best
+
+
+def _jsonable(data: Any) -> Any:
+    from capri_gym.provenance import to_jsonable
+
+    return to_jsonable(data)
+
+
+def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: SearchSpace,
+              best: Mapping[str, Any], paper_label: str, paper: np.ndarray, out: Path,
+              command: Sequence[str], run_dir: Path, log: Any) -> dict[str, Any]:
+    """Stage 3: frozen gains on every trajectory, optionally re-tuned on the others."""
+    ctrl, traj = setting.controller, setting.traj
+    tuned = space.vector(best["gains"])
+    trajs = [resolve_traj(t) for t in cfg.transfer_trajectories]
+    per_traj: dict[Any, dict[str, np.ndarray]] = {}
+    retuned: dict[str, str] = {}
+    for t in trajs:
+        own = {}
+        if isinstance(t, int) and not np.array_equal(ctrl.spec.paper_values(t), paper):
+            own["paper"] = ctrl.spec.paper_values(t)  # the paper's re-tuned gains differ
+        if cfg.retune and t != traj:
+            sub_cfg = cfg.replace(transfer_trajectories=(), retune=False)
+            log(f"re-tuning {ctrl.name} on {traj_label(t)} from the {traj_label(traj)} gains")
+            sub = tune(ctrl.name, t, sub_cfg, out, command, [(f"tuned:{traj_label(traj)}", tuned)], log=log)
+            own["retuned"] = space.vector(sub.best["gains"])
+            retuned[traj_label(t)] = str(sub.run_dir)
+        per_traj[t] = own
+    matrix = transfer_matrix(setting, {"tuned": tuned, paper_label: paper}, trajs, objective, per_traj)
+    data = {"controller": ctrl.name, "tuned_on": traj_label(traj), "seeds": list(cfg.seed_list),
+            "rows": {"tuned": "best gains of this run, frozen", paper_label: "the paper's gains, frozen",
+                     "paper": "the paper's gains for that trajectory",
+                     "retuned": "re-tuned on that trajectory (--retune)"},
+            "matrix": matrix, "retune_runs": retuned,
+            "provenance": provenance(seeds=list(cfg.seed_list), run_dir=str(run_dir))}
+    write_json(run_dir / "transfer.json", data)
+    if cfg.plots:
+        title = f"{ctrl.name}: objective of frozen gains (tuned on {traj_label(traj)})"
+        report.plot_transfer(matrix, run_dir / "transfer.png", title)
+        sets = {t: {"tuned": tuned, **({"paper": ctrl.spec.paper_values(t)} if isinstance(t, int)
+                                       else {paper_label: paper})} for t in trajs}
+        report.plot_time_series(setting, sets, cfg.seed_list[0], run_dir / "time_series.png",
+                                f"{ctrl.name}: tuned ({traj_label(traj)}) vs paper gains, seed "
+                                f"{cfg.seed_list[0]}")
+    return matrix
+

@@ -1,0 +1,206 @@
+"""Where a study lives: validated storage URLs and the Optuna storages they open.
+
+Allowed forms (``--storage``):
+
+- ``sqlite:///PATH.db``: one process on this machine (the default: ``study.db`` in the run
+  directory);
+- ``journal:///PATH``: an Optuna journal file (``JournalFileBackend``), for ``--workers N``
+  processes on this machine (the default when ``--workers`` > 1);
+- ``postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB`` (or ``postgresql+psycopg2://``,
+  ``postgresql://``): workers on many machines share one study, with heartbeats and retry of
+  the trials whose worker died.
+
+Trials of a local worker that died (killed, crashed) are found at start-up by their
+``worker`` attribute (host and pid, set right after ``ask``) and failed and re-queued;
+on PostgreSQL the heartbeat does the same across machines.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import inspect
+import os
+import socket
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import optuna
+from optuna.trial import TrialState
+
+__all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER", "recover_dead_local_trials",
+           "ALLOWED_FORMS"]
+
+ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH",
+                 "postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB",
+                 "postgresql+psycopg2://USER[:PASSWORD]@HOST[:PORT]/DB")
+_PG_DRIVERS = {"postgresql": "psycopg2", "postgresql+psycopg2": "psycopg2", "postgresql+psycopg": "psycopg"}
+WORKER = f"{socket.gethostname()}:{os.getpid()}"
+"""This process as ``host:pid``, stored with every trial it asks for."""
+
+
+@dataclass(frozen=True)
+class StorageSpec:
+    """A validated storage URL.
+
+    Attributes
+    ----------
+    kind
+        ``"sqlite"``, ``"journal"`` or ``"postgresql"``.
+    url
+        The URL as given (SQLAlchemy form for sqlite and postgresql).
+    path
+        The file of a sqlite or journal storage, else ``None``.
+    """
+
+    kind: str
+    url: str
+    path: Path | None = None
+
+    @property
+    def shared(self) -> bool:
+        """Several processes may use it at once."""
+        return self.kind in ("journal", "postgresql")
+
+    def redacted(self) -> str:
+        """The URL without a password (for provenance records)."""
+        if self.kind != "postgresql":
+            return self.url
+        from sqlalchemy.engine import make_url
+
+        return make_url(self.url).render_as_string(hide_password=True)
+
+
+def _malformed(url: str, why: str) -> ValueError:
+    return ValueError(f"malformed --storage {url!r}: {why}; allowed forms: {', '.join(ALLOWED_FORMS)}")
+
+
+def parse_storage(url: str) -> StorageSpec:
+    """Validate a storage URL.
+
+    Raises
+    ------
+    ValueError
+        A malformed URL, naming it and listing :data:`ALLOWED_FORMS`; or a PostgreSQL URL
+        whose driver is not installed.
+    """
+    scheme, sep, rest = url.partition("://")
+    if not sep:
+        raise _malformed(url, "no scheme")
+    if scheme in ("sqlite", "journal"):
+        if not rest.startswith("/") or rest in ("/", "//"):
+            raise _malformed(url, f"{scheme} needs a file path after '{scheme}:///'")
+        path = Path(rest[1:])
+        if scheme == "sqlite" and path.suffix not in (".db", ".sqlite", ".sqlite3"):
+            raise _malformed(url, "a sqlite file name ends in .db, .sqlite or .sqlite3")
+        return StorageSpec(scheme, url, path)
+    if scheme not in _PG_DRIVERS:
+        raise _malformed(url, f"unknown scheme {scheme!r}")
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+        port = parsed.port
+    except (ArgumentError, ValueError) as exc:
+        raise _malformed(url, str(exc)) from None
+    if not parsed.host or not parsed.database or not parsed.username:
+        raise _malformed(url, "a postgresql URL needs a user, a host and a database")
+    if port is not None and not 0 < port < 65536:
+        raise _malformed(url, f"port {port} out of range")
+    driver = _PG_DRIVERS[scheme]
+    if importlib.util.find_spec(driver) is None:
+        raise ValueError(f"--storage {scheme}:// needs the {driver} package: "
+                         f"pip install 'capri-gym[postgres]'")
+    return StorageSpec("postgresql", url)
+
+
+def _retry_callback(max_retry: int) -> tuple[str, object]:
+    """Optuna's retry-on-stale callback (renamed in Optuna 4.9) and the keyword it goes by."""
+    params = inspect.signature(optuna.storages.RDBStorage).parameters
+    if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):
+        callback = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
+    else:  # pragma: no cover - older Optuna
+        callback = optuna.storages.RetryFailedTrialCallback(max_retry=max_retry)
+    key = "heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in params else \
+        "failed_trial_callback"
+    return key, callback
+
+
+def open_storage(spec: StorageSpec, heartbeat_interval: int = 10, grace_period: int = 60,
+                 max_retry: int = 2) -> optuna.storages.BaseStorage:
+    """Open the Optuna storage of ``spec`` (creating the folder of a file storage).
+
+    Parameters
+    ----------
+    spec
+        A validated URL (:func:`parse_storage`).
+    heartbeat_interval, grace_period
+        PostgreSQL only: seconds between a running trial's heartbeats, and the silence after
+        which another worker fails it (and re-queues its parameters, at most ``max_retry``
+        times).
+    """
+    if spec.path is not None:
+        spec.path.parent.mkdir(parents=True, exist_ok=True)
+    if spec.kind == "sqlite":
+        return optuna.storages.RDBStorage(spec.url, engine_kwargs={"creator": _sqlite_connector(spec.path)})
+    if spec.kind == "journal":
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(str(spec.path)))
+    key, callback = _retry_callback(max_retry)
+    return optuna.storages.RDBStorage(
+        spec.url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
+        engine_kwargs={"pool_pre_ping": True}, **{key: callback},
+    )
+
+
+def _sqlite_connector(path: Path) -> Callable[[], sqlite3.Connection]:
+    """Connections in WAL mode with ``synchronous=NORMAL``: a commit survives the death of
+    the process (SIGKILL) without an fsync per write, which made every Optuna call ~30 ms."""
+    def connect() -> sqlite3.Connection:
+        conn = sqlite3.connect(str(path), timeout=60, check_same_thread=False)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=NORMAL")
+        return conn
+
+    return connect
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def recover_dead_local_trials(study: optuna.Study, max_retry: int = 2) -> list[int]:
+    """Fail the RUNNING trials of dead processes on this host and re-queue their parameters.
+
+    A trial counts as dead when its ``worker`` attribute names this host and a pid that no
+    longer runs. Its parameters go back into the queue (with ``retry_of``), at most
+    ``max_retry`` times along one chain.
+
+    Returns
+    -------
+    list of int
+        Numbers of the trials failed.
+    """
+    host = socket.gethostname()
+    failed = []
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = str(t.user_attrs.get("worker", ""))
+        name, _, pid = worker.rpartition(":")
+        if name != host or not pid.isdigit() or _pid_alive(int(pid)):
+            continue
+        study.tell(t.number, state=TrialState.FAIL)
+        failed.append(t.number)
+        retries = int(t.user_attrs.get("retries", 0))
+        if retries < max_retry:
+            keep = {k: v for k, v in t.user_attrs.items() if k in ("origin",)}
+            study.enqueue_trial(t.params, user_attrs={**keep, "retry_of": t.number, "retries": retries + 1})
+    return failed

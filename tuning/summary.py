@@ -1,0 +1,113 @@
+"""Summaries of tuning runs: the terminal table of one run, and the table of every controller.
+
+The table of ``tune --controller all`` (``<out>/all/<traj>/summary.md`` and ``summary.json``
+with provenance) lists, per controller, the tuned gains, the objective of the tuned and the
+paper's gains on the tuning trajectory (same seeds), and the transfer matrix to the other
+trajectories (frozen tuned gains against the paper's).
+"""
+
+from __future__ import annotations
+
+import shlex
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from capri_gym.provenance import provenance, write_json
+from tuning import report
+from tuning.config import TuneConfig
+from tuning.run import RunResult
+from tuning.transfer import traj_label
+
+__all__ = ["print_run_summary", "write_all_summary", "all_rows"]
+
+
+def _g(v: Any) -> str:
+    return "x" if v is None else f"{v:.4g}"
+
+
+def print_run_summary(result: RunResult, out: Any = print) -> None:
+    """Best vs paper on the tuning trajectory, then the transfer matrix."""
+    b = result.best
+    gains = ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items())
+    out(f"\n{b['controller']} on {traj_label(b['trajectory'])}: {b['n_complete']} trials "
+        f"({result.trials_added} new), run {result.run_dir}")
+    out(f"  tuned gains: {gains}")
+    verdict = (f"{100 * b['improvement']:.1f} % lower than the paper's" if b["improvement"] >= 0
+               else "the paper's gains are better")
+    out(f"  objective: tuned {_g(b['objective'])}, paper ({b['paper_label']}) {_g(b['paper_objective'])} "
+        f"on seeds {b['seeds']}: {verdict}")
+    if result.transfer:
+        out(report.text_table(report.transfer_table(result.transfer)))
+
+
+def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
+    """One row per controller: tuned gains, objectives, and the transfer cells."""
+    trajs = list(dict.fromkeys(t for r in results.values() for t in r.transfer))
+    head = ["controller", "tuned gains (table units)", "objective tuned", "objective paper", "gain"]
+    for t in trajs:
+        head += [f"{t} tuned", f"{t} paper:1", f"{t} paper own"]
+    rows = [head]
+    for name, r in results.items():
+        b = r.best
+        row = [name, ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items()), _g(b["objective"]),
+               _g(b["paper_objective"]), f"{100 * b['improvement']:.1f} %"]
+        for t in trajs:
+            cells = r.transfer.get(t, {})
+            own = cells.get("paper", cells.get(b["paper_label"], {}))
+            row += [_g(cells.get("tuned", {}).get("objective")),
+                    _g(cells.get(b["paper_label"], {}).get("objective")), _g(own.get("objective"))]
+        rows.append(row)
+    return rows
+
+
+def _err_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
+    rows = [["controller", "trajectory", "gains", "err1", "err2", "chattering2", "diverged (of seeds)"]]
+    for name, r in results.items():
+        for t, cells in r.transfer.items():
+            for label, c in cells.items():
+                rows.append([name, t, label, _g(c["err1"]), _g(c["err2"]), _g(c["chattering2"]),
+                             str(c["n_diverged"])])
+    return rows
+
+
+def write_all_summary(results: Mapping[str, RunResult], traj: Any, cfg: TuneConfig, out: Path,
+                      command: Sequence[str]) -> Path:
+    """Write ``<out>/all/<traj>/summary.md`` and ``summary.json``; return the markdown path."""
+    folder = Path(out) / "all" / traj_label(traj)
+    prov = provenance(seeds=list(cfg.seed_list), command=list(command))
+    rows = all_rows(results)
+    lines = [
+        f"# Tuned gains on {traj_label(traj)} and their transfer",
+        "",
+        f"Command: `{shlex.join(command)}`",
+        "",
+        f"Objective (lower is better): err1 + err2 (1e-4 rad^2 s, 10-20 s) + {cfg.objective.input:g} x input "
+        f"RMS + {cfg.objective.chattering:g} x chattering + {cfg.objective.saturation:g} x saturation "
+        f"fraction, {cfg.objective.aggregation} over noise seeds {list(cfg.seed_list)}; a diverged "
+        f"seed costs {cfg.objective.divergence:g} x (2 - t_end/T). Artefacts `{cfg.artefacts}`, "
+        f"T = {cfg.T:g} s, "
+        f"sampler `{cfg.sampler}`, {cfg.trials if cfg.time_budget is None else f'{cfg.time_budget:g} s'} "
+        f"trials per controller. `paper:1` = the paper's trajectory-1 gains (the paper's brackets), "
+        f"`paper own` = the paper's gains for that trajectory.",
+        "",
+        report.markdown_table(rows),
+        "## Errors behind each cell",
+        "",
+        report.markdown_table(_err_rows(results)),
+        "## Provenance",
+        "",
+        f"capri-gym {prov['version']}, commit {prov['git']['commit']} (dirty: {prov['git']['dirty']}), "
+        f"python {prov['python']}, " + ", ".join(f"{k} {v}" for k, v in prov["versions"].items() if v)
+        + f", {prov['time_utc']}. Run directories: "
+        + ", ".join(f"`{r.run_dir}`" for r in results.values()) + ".",
+        "",
+    ]
+    path = report.atomic_write_text(folder / "summary.md", "\n".join(lines))
+    write_json(folder / "summary.json", {
+        "trajectory": traj, "rows": rows,
+        "runs": {k: {"run_dir": str(r.run_dir), "best": {x: r.best[x] for x in (
+            "gains", "objective", "paper_objective", "improvement", "criteria", "paper_criteria")},
+            "transfer": r.transfer} for k, r in results.items()},
+        "config": cfg.to_dict(), "provenance": prov})
+    return path
