@@ -18,6 +18,7 @@ __all__ = ["main", "UsageError", "COMMANDS"]
 COMMANDS: dict[str, str] = {
     "info": "capri_gym.commands.info",
     "tune": "capri_gym.commands.tune",
+    "transfer": "capri_gym.commands.transfer",
     "simulate": "capri_gym.commands.simulate",
 }
 

@@ -143,9 +143,13 @@ def storage_for(cfg: TuneConfig, run_dir: Path) -> StorageSpec:
             raise ValueError(f"--workers {cfg.workers} needs a journal or postgresql storage, not "
                              f"{cfg.storage!r}; allowed: journal:///PATH, postgresql+psycopg://...")
         return spec
-    if cfg.workers > 1:
-        return parse_storage(f"journal:///{(run_dir / 'journal.log').resolve()}")
-    return parse_storage(f"sqlite:///{(run_dir / 'study.db').resolve()}")
+    journal, sqlite = run_dir / "journal.log", run_dir / "study.db"
+    if cfg.workers > 1 and sqlite.is_file() and not journal.is_file():
+        raise ValueError(f"--workers {cfg.workers}: this run's study is in {sqlite} (SQLite, one process); "
+                         "allowed: rerun without --workers, or --storage journal:///PATH for a new study")
+    if cfg.workers > 1 or journal.is_file():
+        return parse_storage(f"journal:///{journal.resolve()}")
+    return parse_storage(f"sqlite:///{sqlite.resolve()}")
 
 
 def evaluate_gains(objective: Objective, sets: Mapping[str, np.ndarray]) -> dict[str, dict[str, Any]]:
