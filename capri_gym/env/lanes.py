@@ -1,0 +1,272 @@
+"""N closed-loop lanes stepped by one compiled call: the engine of the single and vector env.
+
+The kernels call the simulation core's own period functions (:func:`capri_gym.sim.core._advance`,
+``_check``, ``_measure_step``), so an env step is the core's period with the controller
+replaced by the action: actuate (limit, DAC, delay) and integrate [t_k, t_k + Ts), check
+divergence, then draw the period's noise block and measure at t_(k+1). The noise comes from
+the same section-4 streams as the core, drawn in chunks by :func:`noise_blocks`
+(bit-identical to the core's per-period draws).
+
+Array layouts (lane i = row i): ``IDX[i]`` = [k, noise row, status, active]; ``OUT[i]`` =
+[reward, tracking e11 term, tracking e12 term, input term, termination term, e11, e12, e12m];
+``CFG`` = the constants ``C_*``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from capri_gym.artefacts.config import NXI, noise_blocks, streams
+from capri_gym.artefacts.stages import A_IUNIT, NA, NS, _reset_state
+from capri_gym.env.layout import NOBS, OBS_PREV, OBS_REF, OBS_Y, observation_bounds
+from capri_gym.env.setup import EnvSetup
+from capri_gym.metrics import PAPER_ERR_UNIT
+from capri_gym.model.dynamics import NP
+from capri_gym.sim.core import NONFINITE_STATE, OK, _advance, _check, _measure_step
+
+__all__ = ["LaneBatch", "OUT_NAMES"]
+
+I_K, I_POS, I_STATUS, I_ACTIVE = 0, 1, 2, 3
+OUT_NAMES = ("reward", "reward_e11", "reward_e12", "reward_input", "reward_termination",
+             "e11", "e12", "e12m")
+NOUT = len(OUT_NAMES)
+O_REW, O_R11, O_R12, O_RU, O_RT, O_E11, O_E12, O_E12M = range(NOUT)
+# Columns of the lane array L: plant, artefacts, stage state, state, measurement, action, outputs.
+L_P = 0
+L_A = L_P + NP
+L_S = L_A + NA
+L_X = L_S + NS
+L_Y = L_X + 6
+L_U = L_Y + 6
+L_OUT = L_U + 2
+NL = L_OUT + NOUT
+# Constants array K: settings, then the observation bounds.
+K_SUBSTEPS, K_TS, K_MAXANG, K_MAXSPD, K_W11, K_W12, K_WU, K_WTERM, K_RECORD = range(9)
+K_HIGH = 9
+NK = K_HIGH + NOBS
+# Trace columns (row k): e11, e12, e12m at t_k; Ic1, Ic2 of period k (A, before saturation).
+NTR = 5
+BAD_ACTION = -1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _observe(L, i, xi, r, K, obs):
+    """Measure the lane's state (steps 2-5 of a period): fill y, the errors and obs."""
+    A, S = L[i, L_A:L_S], L[i, L_S:L_X]
+    x = (L[i, L_X], L[i, L_X + 1], L[i, L_X + 2], L[i, L_X + 3], L[i, L_X + 4], L[i, L_X + 5])
+    y = _measure_step(A, S, x, xi, K[K_TS])
+    for j in range(6):
+        L[i, L_Y + j] = y[j]
+        obs[OBS_Y + j] = _clip(y[j], -K[K_HIGH + OBS_Y + j], K[K_HIGH + OBS_Y + j])
+    for j in range(2):
+        for m in range(5):
+            c = OBS_REF + 5 * j + m
+            obs[c] = _clip(r[j, m], -K[K_HIGH + c], K[K_HIGH + c])
+    obs[OBS_PREV] = _clip(L[i, L_U], -1.0, 1.0)
+    obs[OBS_PREV + 1] = _clip(L[i, L_U + 1], -1.0, 1.0)
+    L[i, L_OUT + O_E11] = x[0] - r[0, 0]
+    L[i, L_OUT + O_E12] = x[1] - r[1, 0]
+    L[i, L_OUT + O_E12M] = y[1] - r[1, 0]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _record_errors(L, i, TR, k):
+    TR[i, k, 0] = L[i, L_OUT + O_E11]
+    TR[i, k, 1] = L[i, L_OUT + O_E12]
+    TR[i, k, 2] = L[i, L_OUT + O_E12M]
+
+
+@njit(cache=True, nogil=True)
+def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
+    """Start the lanes of ``mask`` at their state columns (set by the caller); observe t_0."""
+    record = K[K_RECORD] != 0.0
+    for i in range(L.shape[0]):
+        if not mask[i]:
+            continue
+        _reset_state(L[i, L_S:L_X])
+        L[i, L_U], L[i, L_U + 1] = 0.0, 0.0
+        L[i, L_OUT:L_OUT + NOUT] = 0.0
+        _observe(L, i, XI[i, 0], ref[0], K, OBS[i])
+        IDX[i, I_K], IDX[i, I_POS], IDX[i, I_STATUS], IDX[i, I_ACTIVE] = 0, 1, OK, 1
+        if record:
+            TR[i, :, :] = math.nan
+            _record_errors(L, i, TR, 0)
+
+
+@njit(cache=True, nogil=True)
+def _step_lanes(L, IDX, XI, ref, K, OBS, TR):
+    """One control period of every active lane under its action columns (units of A_IUNIT).
+
+    Returns BAD_ACTION (and changes nothing) if an active lane's action is not finite.
+    """
+    n = L.shape[0]
+    for i in range(n):
+        if IDX[i, I_ACTIVE] != 0 and not (math.isfinite(L[i, L_U]) and math.isfinite(L[i, L_U + 1])):
+            return BAD_ACTION
+    substeps, Ts = int(K[K_SUBSTEPS]), K[K_TS]
+    record = K[K_RECORD] != 0.0
+    escale = Ts / PAPER_ERR_UNIT
+    for i in range(n):
+        if IDX[i, I_ACTIVE] == 0:
+            continue
+        k = IDX[i, I_K]
+        P, A, S = L[i, L_P:L_A], L[i, L_A:L_S], L[i, L_S:L_X]
+        u1, u2 = L[i, L_U], L[i, L_U + 1]
+        if record:
+            TR[i, k, 3] = u1 * A[A_IUNIT]
+            TR[i, k, 4] = u2 * A[A_IUNIT]
+        x = (L[i, L_X], L[i, L_X + 1], L[i, L_X + 2], L[i, L_X + 3], L[i, L_X + 4], L[i, L_X + 5])
+        x, _, _ = _advance(P, A, S, x, u1, u2, substeps, Ts)
+        code = _check(x, K[K_MAXANG], K[K_MAXSPD])
+        k += 1
+        IDX[i, I_K], IDX[i, I_STATUS] = k, code
+        if code == NONFINITE_STATE:  # keep the last finite state, observation and errors
+            OBS[i, OBS_PREV] = _clip(u1, -1.0, 1.0)
+            OBS[i, OBS_PREV + 1] = _clip(u2, -1.0, 1.0)
+        else:
+            for j in range(6):
+                L[i, L_X + j] = x[j]
+            pos = IDX[i, I_POS]
+            IDX[i, I_POS] = pos + 1
+            _observe(L, i, XI[i, pos], ref[k], K, OBS[i])
+            if record and code == OK:
+                _record_errors(L, i, TR, k)
+        o = L_OUT
+        emax = K[K_HIGH + OBS_Y]  # errors clipped (a diverging step only): finite rewards
+        e11, e12 = _clip(L[i, o + O_E11], -emax, emax), _clip(L[i, o + O_E12], -emax, emax)
+        c1, c2 = _clip(u1, -1.0, 1.0), _clip(u2, -1.0, 1.0)
+        r11 = -K[K_W11] * e11 * e11 * escale
+        r12 = -K[K_W12] * e12 * e12 * escale
+        ru = -K[K_WU] * (c1 * c1 + c2 * c2)
+        rt = -K[K_WTERM] if code != OK else 0.0
+        L[i, o + O_R11], L[i, o + O_R12], L[i, o + O_RU], L[i, o + O_RT] = r11, r12, ru, rt
+        L[i, o + O_REW] = r11 + r12 + ru + rt
+        if code != OK or k == ref.shape[0] - 1:
+            IDX[i, I_ACTIVE] = 0
+    return OK
+
+
+class LaneBatch:
+    """State, noise and traces of N lanes of one :class:`EnvSetup`.
+
+    Parameters
+    ----------
+    n_lanes
+        Number of lanes N.
+    setup
+        The env settings (artefacts, plants, sampling, reward weights).
+    record_traces
+        Keep the error and command traces the episode metrics need ((N, n+1, 5) floats).
+    chunk
+        Periods of noise drawn at once per lane.
+
+    Attributes
+    ----------
+    P, A, S, X, Y, U, OUT
+        (N, .) views of the lane array: true plant, artefacts, stage state, true state x(t_k),
+        measurement y(t_k), action, outputs (``OUT_NAMES``).
+    OBS
+        (N, NOBS) float32 observations.
+    """
+
+    def __init__(self, n_lanes: int, setup: EnvSetup, record_traces: bool = True, chunk: int = 1024):
+        sim, n = setup.sim, setup.sim.n_steps
+        self.setup, self.n_lanes, self.chunk, self.n_steps = setup, n_lanes, chunk, n
+        self.L = np.zeros((n_lanes, NL))
+        self.P, self.A, self.S = self.L[:, L_P:L_A], self.L[:, L_A:L_S], self.L[:, L_S:L_X]
+        self.X, self.Y = self.L[:, L_X:L_Y], self.L[:, L_Y:L_U]
+        self.U, self.OUT = self.L[:, L_U:L_OUT], self.L[:, L_OUT:NL]
+        self.A[:] = setup.artefacts.to_array(setup.plant, sim.Ts, sim.substeps)
+        self.XI = np.zeros((n_lanes, chunk, NXI))
+        self.IDX = np.zeros((n_lanes, 4), dtype=np.int64)
+        self.OBS = np.zeros((n_lanes, NOBS), dtype=np.float32)
+        self.record_traces = record_traces
+        self.TR = np.full((n_lanes, n + 1, NTR) if record_traces else (1, 1, NTR), np.nan)
+        w = setup.weights
+        self.K = np.concatenate([
+            [sim.substeps, sim.Ts, sim.max_angle, sim.max_speed, w.e11, w.e12, w.input,
+             w.termination, float(record_traces)],
+            observation_bounds(sim.max_angle, sim.max_speed).astype(float),
+        ])
+        self.ref = np.require(setup.reference_samples(setup.trajectory), requirements=["C", "W"])
+        self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
+        self._gens: list[list[np.random.Generator]] = [[] for _ in range(n_lanes)]
+        self._random = setup.artefacts.random_stages
+        self._max_pos = chunk  # an upper bound of the noise rows used by any lane
+        assert self.K.shape[0] == NK
+
+    # ---- episode control --------------------------------------------------------------
+    def set_reference(self, ref: np.ndarray) -> None:
+        """Use new (n+1, 2, 5) reference samples (for every lane)."""
+        if ref.shape != self.ref.shape:
+            raise ValueError(f"reference samples must have shape {self.ref.shape}, got {ref.shape}")
+        self.ref = np.require(ref, dtype=float, requirements=["C", "W"])
+
+    def reset(self, lanes: np.ndarray, run_seeds: np.ndarray, x0: np.ndarray) -> None:
+        """Start new episodes on ``lanes`` with their run seeds and initial states (N_l, 6)."""
+        mask = np.zeros(self.n_lanes, dtype=np.bool_)
+        mask[lanes] = True
+        for i, seed in zip(lanes, run_seeds):
+            seed = int(seed)
+            gp, gt, _ = streams(seed)
+            self._gens[i] = [gp, gt]
+            self.run_seeds[i] = seed
+            self.P[i] = self.setup.plant_array(seed)
+            noise_blocks(self._random, gp, gt, self.chunk, self.XI[i])
+        self.X[lanes] = x0
+        _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask)
+        self._max_pos = int(self.IDX[:, I_POS].max())
+
+    def step(self) -> None:
+        """Advance every active lane one period under the actions in ``U`` (N, 2).
+
+        Raises
+        ------
+        ValueError
+            If an active lane's action is not finite (nothing is changed).
+        """
+        if self._max_pos >= self.chunk:
+            for i in np.flatnonzero(self.IDX[:, I_POS] >= self.chunk):
+                gp, gt = self._gens[i]
+                noise_blocks(self._random, gp, gt, self.chunk, self.XI[i])
+                self.IDX[i, I_POS] = 0
+            self._max_pos = int(self.IDX[:, I_POS].max())
+        if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR) == BAD_ACTION:
+            bad = self.U[~np.isfinite(self.U).all(axis=1)]
+            raise ValueError(f"actions must be finite (current commands in units of 2.4 A), "
+                             f"got {bad.tolist()}")
+        self._max_pos += 1
+
+    # ---- views ------------------------------------------------------------------------
+    @property
+    def err(self) -> np.ndarray:
+        """(N, n+1, 3) view: e11, e12 (true angles) and e12m (measured p12) at t_k (rad)."""
+        return self.TR[:, :, :3]
+
+    @property
+    def cmd(self) -> np.ndarray:
+        """(N, n, 2) view: computed current commands Ic1, Ic2 of periods 0..n-1 (A)."""
+        return self.TR[:, :-1, 3:]
+
+    @property
+    def k(self) -> np.ndarray:
+        """(N,) current sample index of each lane."""
+        return self.IDX[:, I_K]
+
+    @property
+    def status(self) -> np.ndarray:
+        """(N,) divergence code of each lane (``capri_gym.sim.core.REASONS``)."""
+        return self.IDX[:, I_STATUS]
+
+    @property
+    def active(self) -> np.ndarray:
+        """(N,) bool: the lane may be stepped (neither diverged nor at the time limit)."""
+        return self.IDX[:, I_ACTIVE] != 0
