@@ -3,6 +3,9 @@
 __version__ = "0.1.0"
 
 from capri_gym.controllers import get_controller  # noqa: E402
+from capri_gym.env import ControllerPolicy, register_envs  # noqa: E402
 from capri_gym.rollout import rollout, rollout_batch  # noqa: E402
 
-__all__ = ["__version__", "get_controller", "rollout", "rollout_batch"]
+register_envs()
+
+__all__ = ["__version__", "get_controller", "rollout", "rollout_batch", "ControllerPolicy"]
