@@ -104,6 +104,28 @@ def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None):  # n
     return cfg.replace(**changes)
 
 
+def _command(args: argparse.Namespace) -> list[str]:
+    """The command line as typed (the ``tune`` script, ``capri tune``), or rebuilt from the
+    parsed options when ``capri_gym.cli.main`` was called with an argument list."""
+    if _TYPED:
+        return list(_TYPED)
+    if sys.argv[1:2] == ["tune"]:
+        return [Path(sys.argv[0]).name, *sys.argv[1:]]
+    out = ["capri", "tune"]
+    for key, value in vars(args).items():
+        flag = "--" + key.replace("_", "-")
+        if key.startswith("_") or key == "command" or value in (None, False, []):
+            continue
+        if value is True:
+            out.append(flag)
+        elif isinstance(value, list):
+            for v in value:
+                out += [flag, str(v)]
+        else:
+            out += [flag, str(value)] if value != "" else [flag]
+    return out
+
+
 def _controllers(name: str) -> tuple[str, ...]:
     key = name.strip().lower()
     if key == "all":
@@ -121,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     from tuning.summary import print_run_summary, write_all_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    command = _TYPED or [Path(sys.argv[0]).name, *sys.argv[1:]]
+    command = _command(args)
     if args.resume:
         return _resume_dir(args, command)
     if args.controller is None:

@@ -1,0 +1,173 @@
+"""``tune`` end to end on tiny budgets: resume, journal workers, SIGKILL, bad input, best.json.
+
+Runs are 2 s long (metrics over 1-2 s), one or two noise seeds, a few trials of two per batch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+
+from capri_gym.cli import main
+from capri_gym.controllers import get_controller
+from tuning.config import TuneConfig
+from tuning.objective import Objective, ObjectiveConfig
+from tuning.run import make_setting
+from tuning.storage import open_storage, parse_storage
+
+TINY = ["tune", "--controller", "pd", "--traj", "1", "--T", "2", "--seeds", "1", "--batch-size", "2",
+        "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1"]
+COMPLETE = (optuna.trial.TrialState.COMPLETE,)
+
+
+def _run_dir(out: Path, controller: str = "pd") -> Path:
+    (run,) = (out / controller / "traj1").iterdir()
+    return run
+
+
+def _study(run_dir: Path) -> optuna.Study:
+    cfg = json.loads((run_dir / "config.json").read_text())
+    url = cfg["storage"]
+    return optuna.load_study(study_name=cfg["study_name"], storage=open_storage(parse_storage(url)))
+
+
+def test_rerunning_the_same_command_resumes_and_trial_counts_add_up(tmp_path):
+    args = [*TINY, "--trials", "4", "--out", str(tmp_path)]
+    assert main(args) == 0
+    run = _run_dir(tmp_path)
+    assert main(args) == 0
+    assert main([*args, "--resume"]) == 0
+    study = _study(run)
+    trials = study.get_trials(states=COMPLETE)
+    assert [t.number for t in trials] == list(range(12))
+    assert [t.user_attrs.get("origin") for t in trials].count("paper:1") == 1  # enqueued once
+    assert (run / "command.txt").read_text().count("tune --controller pd") == 3
+    for name in ("config.json", "provenance.json", "trials.csv", "best.json", "transfer.json", "study.db"):
+        assert (run / name).is_file(), name
+    assert len((run / "trials.csv").read_text().splitlines()) == 13
+    best = json.loads((run / "best.json").read_text())
+    assert best["n_complete"] == 12 and best["objective"] <= best["paper_objective"]
+    # --resume of a run that does not exist (another seed count) is an error, and writes nothing.
+    assert main([*args[:-2], "--seeds", "2", "--out", str(tmp_path), "--resume"]) == 2
+    assert len(list((tmp_path / "pd" / "traj1").iterdir())) == 1
+
+
+def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
+    assert main([*TINY, "--trials", "4", "--seeds", "2", "--out", str(tmp_path)]) == 0
+    run = _run_dir(tmp_path)
+    best = json.loads((run / "best.json").read_text())
+    gains = get_controller("pd").gains(run / "best.json")  # the controller's own gains-file reader
+    saved = json.loads((run / "config.json").read_text())["tune"]
+    cfg = TuneConfig().replace(**{k: v for k, v in saved.items() if k != "objective"})
+    objective = Objective(make_setting("pd", 1, cfg).evaluate, tuple(best["seeds"]), best["T"],
+                          ObjectiveConfig(**best["objective_config"]))
+    again = objective(np.array([gains]))
+    assert again.costs[0] == best["objective"] == best["trial_value"]
+    # and through the transfer command
+    assert main(["transfer", "--controller", "pd", "--gains", str(run / "best.json"), "--traj", "1",
+                 "--T", "2", "--seeds", "2", "--out", str(tmp_path / "tr")]) == 0
+    cell = json.loads((tmp_path / "tr" / "transfer.json").read_text())["matrix"]["traj1"]["best.json"]
+    assert cell["objective"] == best["objective"]
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["--controller", "xyz"], "unknown controller 'xyz'; allowed: pd, sli, spb, c1, c2, c3, c4, all"),
+    (["--traj", "7"], "unknown trajectory '7'; allowed: 1, 2, 3"),
+    (["--storage", "mongodb://h/db"], "malformed --storage 'mongodb://h/db'"),
+    (["--storage", "postgresql+psycopg://nohost"], "allowed forms: sqlite:///PATH.db"),
+    (["--bound", "kp1=1:10"], "exclude the paper's gain (paper:1) kp1 = 1500"),
+    (["--bound", "kq=1:10"], "unknown gain name(s) in the bounds of controller pd ['kq']"),
+    (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cmaes, random, de"),
+])
+def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
+    base = [a for a in TINY]
+    for flag, value in zip(argv[::2], argv[1::2]):
+        if flag in base:
+            base[base.index(flag) + 1] = value
+        else:
+            base += [flag, value]
+    assert main([*base, "--trials", "2", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+    assert not (tmp_path / "pd").exists()
+
+
+def test_a_gains_file_of_another_controller_exits_2(tmp_path, capsys):
+    path = tmp_path / "pd.json"
+    path.write_text(json.dumps({"controller": "pd", "gains": {"kp1": 1500, "kp2": 250, "kd1": 30, "kd2": 5}}))
+    assert main(["transfer", "--controller", "sli", "--gains", str(path), "--T", "2"]) == 2
+    assert "the gains are for controller 'pd', not 'sli'" in capsys.readouterr().err
+
+
+def test_two_journal_workers_share_one_study_without_duplicates(tmp_path):
+    args = [*TINY, "--trials", "8", "--workers", "2", "--out", str(tmp_path)]
+    assert main(args) == 0
+    run = _run_dir(tmp_path)
+    assert (run / "journal.log").is_file() and not (run / "study.db").exists()
+    trials = _study(run).get_trials(states=COMPLETE)
+    workers = {t.user_attrs["worker"] for t in trials}
+    assert len(trials) == 8 and len(workers) == 2 and f":{os.getpid()}" not in " ".join(workers)
+    # Rerun in this process: the run keeps its journal, and the counts add up.
+    assert main([*args[:-4], "--trials", "4", "--out", str(tmp_path)]) == 0
+    trials = _study(run).get_trials(states=COMPLETE)
+    numbers = [t.number for t in trials]
+    assert sorted(numbers) == list(range(12)) and len(set(numbers)) == 12
+
+
+def _env() -> dict[str, str]:
+    root = str(Path(__file__).resolve().parent.parent)
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+
+
+def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
+    args = [*TINY, "--trials", "1000", "--out", str(tmp_path)]
+    proc = subprocess.Popen([sys.executable, "-m", "capri_gym.cli", *args], env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            runs = list((tmp_path / "pd" / "traj1").glob("*/study.db"))
+            if runs and (tmp_path / "pd" / "traj1" / runs[0].parent.name / "config.json").is_file():
+                try:
+                    if len(_study(runs[0].parent).get_trials(states=COMPLETE)) >= 6:
+                        break
+                except KeyError:  # the study is not created yet
+                    continue
+        assert proc.poll() is None, proc.stderr.read().decode()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    run = _run_dir(tmp_path)
+    before = {t.number: (t.value, t.params) for t in _study(run).get_trials(states=COMPLETE)}
+    assert len(before) >= 6
+    assert main([*args[:-4], "--trials", "4", "--out", str(tmp_path)]) == 0
+    study = _study(run)
+    after = {t.number: (t.value, t.params) for t in study.get_trials(states=COMPLETE)}
+    assert all(after[n] == before[n] for n in before)
+    assert len(after) == len(before) + 4
+    assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
+    for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,)):  # killed mid-batch: re-queued
+        assert any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
+
+
+def test_tune_all_writes_one_summary_table(tmp_path):
+    args = ["tune", "--controller", "all", "--traj", "1", "--T", "1", "--seeds", "1", "--batch-size", "2",
+            "--trials", "2", "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1",
+            "--out", str(tmp_path)]
+    assert main(args) == 0
+    text = (tmp_path / "all" / "traj1" / "summary.md").read_text()
+    for name in ("pd", "sli", "spb", "c1", "c2", "c3", "c4"):
+        assert f"| {name} |" in text
+    summary = json.loads((tmp_path / "all" / "traj1" / "summary.json").read_text())
+    assert summary["provenance"]["git"]
+    assert set(summary["runs"]) == {"pd", "sli", "spb", "c1", "c2", "c3", "c4"}
