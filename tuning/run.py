@@ -39,7 +39,7 @@ from tuning.config import TuneConfig
 from tuning.evaluator import Setting
 from tuning.objective import Objective
 from tuning.space import SearchSpace
-from tuning.storage import StorageSpec, parse_storage
+from tuning.storage import StorageSpec, exclusive, parse_storage
 from tuning.study import Budget, Job, prepare_study, run_study
 from tuning.transfer import traj_label, transfer_matrix
 
@@ -235,7 +235,8 @@ def tune(
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
               cfg.grace_period, cfg.max_retry)
     storage = job.open()
-    prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
+    with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
+        prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
     budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
     added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
     study = optuna.load_study(study_name=study_name, storage=storage)

@@ -17,12 +17,14 @@ on PostgreSQL the heartbeat does the same across machines.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import inspect
 import os
 import socket
 import sqlite3
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +32,7 @@ import optuna
 from optuna.trial import TrialState
 
 __all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER", "recover_dead_local_trials",
-           "ALLOWED_FORMS"]
+           "ALLOWED_FORMS", "exclusive"]
 
 ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH",
                  "postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB",
@@ -119,10 +121,12 @@ def parse_storage(url: str) -> StorageSpec:
 def _retry_callback(max_retry: int) -> tuple[str, object]:
     """Optuna's retry-on-stale callback (renamed in Optuna 4.9) and the keyword it goes by."""
     params = inspect.signature(optuna.storages.RDBStorage).parameters
-    if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):
-        callback = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
-    else:  # pragma: no cover - older Optuna
-        callback = optuna.storages.RetryFailedTrialCallback(max_retry=max_retry)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):
+            callback = optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=max_retry)
+        else:  # pragma: no cover - older Optuna
+            callback = optuna.storages.RetryFailedTrialCallback(max_retry=max_retry)
     key = "heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in params else \
         "failed_trial_callback"
     return key, callback
@@ -150,10 +154,42 @@ def open_storage(spec: StorageSpec, heartbeat_interval: int = 10, grace_period: 
 
         return optuna.storages.JournalStorage(JournalFileBackend(str(spec.path)))
     key, callback = _retry_callback(max_retry)
-    return optuna.storages.RDBStorage(
-        spec.url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
-        engine_kwargs={"pool_pre_ping": True}, **{key: callback},
-    )
+    with exclusive(spec), warnings.catch_warnings():  # workers starting together must not race
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)  # to create the tables
+        return optuna.storages.RDBStorage(
+            spec.url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
+            engine_kwargs={"pool_pre_ping": True}, **{key: callback},
+        )
+
+
+_LOCK_KEY = 0x4361_7072  # "Capr": the advisory lock of capri-gym's tuner
+
+
+@contextlib.contextmanager
+def exclusive(spec: StorageSpec) -> Iterator[None]:
+    """Hold a PostgreSQL advisory lock (session level) for the block; a no-op for the local
+    storages, whose workers are started only after the study is prepared."""
+    if spec.kind != "postgresql":
+        yield
+        return
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(spec.url, poolclass=_null_pool())
+    try:
+        with engine.connect() as conn:
+            conn.execute(text(f"SELECT pg_advisory_lock({_LOCK_KEY})"))
+            try:
+                yield
+            finally:
+                conn.execute(text(f"SELECT pg_advisory_unlock({_LOCK_KEY})"))
+    finally:
+        engine.dispose()
+
+
+def _null_pool() -> type:
+    from sqlalchemy.pool import NullPool
+
+    return NullPool
 
 
 def _sqlite_connector(path: Path) -> Callable[[], sqlite3.Connection]:

@@ -143,7 +143,9 @@ def optimize(study: optuna.Study, objective: Objective, space: SearchSpace, budg
     done = 0
     while (k := budget.next_batch(done, batch_size)) > 0:
         if heartbeat:
-            optuna.storages.fail_stale_trials(study)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                optuna.storages.fail_stale_trials(study)
         trials = [_ask(study, distributions) for _ in range(k)]
         gains = np.array([space.vector(t.params) for t in trials])
         with _Heartbeat(study, trials, heartbeat):
