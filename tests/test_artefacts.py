@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from capri_gym import rollout_batch
 from capri_gym.artefacts import (
     actuate_sequence,
     add_artefact_arguments,
@@ -377,3 +378,112 @@ def test_bad_profile_names_and_override_strings():
         get_profile("papr")
     with pytest.raises(ValueError, match="must look like stage.param=value"):
         parse_overrides(["tachometers.clip"])
+
+
+# ---- reference results (section 7), through the batched evaluator -----------------------------------
+# The env reproduces these lanes bit for bit (tests/test_env.py). Tolerance of section 7.5: means
+# over the seeds to 1 % (plus half a unit of the printed last digit); failures for the same seeds.
+def _mean_metrics(name, traj, gains, profile, seeds):
+    m = rollout_batch(name, gains, traj, np.asarray(seeds), artefacts=profile).metrics
+    ok = ~m["failed"]
+    return {k: float(np.mean(v[ok])) if ok.any() else None for k, v in m.items()}, int((~ok).sum())
+
+
+def _close(value, printed, rel=0.01):
+    """Within ``rel`` of the printed value plus half a unit of its last printed digit."""
+    significant = len(f"{printed:.3g}".replace(".", "").lstrip("0"))
+    half_unit = 0.5 * 10 ** (math.floor(math.log10(abs(printed))) - significant + 1)
+    return abs(value - printed) <= rel * abs(printed) + half_unit
+
+
+X = None  # failed in every seed
+#  controller: {(traj, gains): (err2, err1, failures of 8)}   capri-artefacts.md 7.4, case (c)
+TABLE_74_C = {
+    "pd": {(1, 1): (226, 1.67, 0), (2, 2): (5280, 3.55, 0), (2, 1): (2140, 6.11, 4),
+           (3, 3): (99.2, 22.5, 0)},
+    "sli": {(1, 1): (34.8, 0.442, 0), (2, 2): (257, 0.783, 7), (2, 1): (299, 0.485, 0),
+            (3, 3): (81.6, 13.7, 0)},
+    "spb": {(1, 1): (22.7, 1.28, 0), (2, 2): (137, 1.05, 0), (3, 3): (81.0, 24.5, 0)},
+    "c1": {(1, 1): (X, X, 8), (2, 2): (939, 25.2, 0), (3, 3): (390, 221, 0), (3, 1): (271, 225, 0)},
+    "c3": {(1, 1): (188, 12.7, 0), (2, 2): (13.7, 1.50, 0), (2, 1): (66.2, 2.16, 0),
+           (3, 3): (142, 45.1, 0)},
+    "c4": {(1, 1): (9.30, 2.22, 0), (2, 2): (5.59, 1.43, 0), (2, 1): (2.88, 1.37, 0),
+           (3, 3): (65.4, 40.7, 0)},
+    "c2": {(1, 1): (X, X, 8), (2, 2): (X, X, 8), (3, 3): (X, X, 8)},
+}
+BISTABLE = {("pd", 2, 1), ("sli", 2, 2)}  # only the failure fraction is reproducible (7.5)
+
+
+@pytest.mark.parametrize("name", sorted(TABLE_74_C))
+def test_section_7_4_case_c_tables_1_2_layout(name):
+    for (traj, g), (err2, err1, failures) in TABLE_74_C[name].items():
+        m, failed = _mean_metrics(name, traj, f"paper:{g}", "paper", range(8))
+        if (name, traj, g) in BISTABLE:
+            assert abs(failed - failures) <= 3, (traj, g)
+            continue
+        assert failed == failures, (traj, g)
+        if err2 is not None:
+            assert _close(m["err2"], err2) and _close(m["err1"], err1), (traj, g, m["err2"], m["err1"])
+
+
+#  controller: (err1, err2) on trajectory 1, seeds 0-7 (7.1); None = fails in 8/8
+TABLE_71 = {
+    "realistic": {"pd": (1.58, 237), "sli": (0.357, 33.2), "spb": (1.01, 40.7), "c1": None,
+                  "c3": (19.9, 628), "c4": (1.45, 3.03)},
+    "all_nosat_mm_fr": {"pd": (1.45, 228), "sli": (0.0291, 37.1), "spb": (0.241, 35.8),
+                        "c1": (0.196, 73.1), "c3": (0.124, 9.34), "c4": (0.315, 7.06)},
+}
+
+
+@pytest.mark.parametrize("profile", sorted(TABLE_71))
+def test_section_7_1_cases_d_and_d_prime_on_trajectory_1(profile):
+    for name, row in TABLE_71[profile].items():
+        m, failed = _mean_metrics(name, 1, "paper", profile, range(8))
+        assert failed == (8 if row is None else 0), name
+        if row is not None:
+            assert _close(m["err1"], row[0]) and _close(m["err2"], row[1]), (name, m["err1"], m["err2"])
+
+
+#  controller: Ic2 RMS, Ic2 peak, chattering Ic2, Ic2 > 50 Hz RMS, chattering Ic1 (7.2, case (c))
+TABLE_72_C = {"pd": (0.553, 2.23, 0.0138, 0.0198, 0.076), "sli": (0.463, 1.82, 0.0336, 0.0502, 0.141),
+              "spb": (0.460, 1.97, 0.0425, 0.0473, 0.105), "c3": (0.758, 7.21, 0.243, 0.324, 0.104),
+              "c4": (0.424, 1.39, 0.104, 0.091, 0.052)}
+
+
+@pytest.mark.parametrize("name", sorted(TABLE_72_C))
+def test_section_7_2_inputs_on_trajectory_1_case_c(name):
+    m, failed = _mean_metrics(name, 1, "paper", "paper", range(8))
+    assert failed == 0
+    got = (m["ic_rms2"], m["ic_peak2"], m["chattering2"], m["hf_rms2"], m["chattering1"])
+    for value, printed in zip(got, TABLE_72_C[name]):
+        assert _close(value, printed), (got, TABLE_72_C[name])
+    assert m["sat_frac2"] == (pytest.approx(0.015, abs=5e-4) if name == "c3" else 0.0)
+
+
+#  profile: err2 of PD, SLI, SPB, C1, C3, C4 on trajectory 1 (7.3; None = fails in 4/4)
+TABLE_73 = {
+    "enc": (220, 36.6, 17.8, 0.00389, 0.00115, 0.00311),
+    "pot": (220, 36.6, 17.8, 0.034, 0.0068, 0.0078),
+    "vel": (220, 36.6, 17.8, 1.82, 0.264, 0.761),
+    "potvel": (220, 36.6, 17.8, 1.75, 0.256, 0.776),
+    "tach": (226, 34.8, 23.0, None, 453, 10.1),
+    "tach_sat": (226, 34.8, 23.4, None, 514, 10.2),
+    "dac": (220, 36.6, 17.8, 0.00365, 0.00115, 0.00316),
+    "delay05": (221, 37.1, 18.5, 0.0147, 0.00506, 0.0133),
+    "delay1": (223, 37.4, 19.2, 0.0346, 0.0109, 0.0291),
+    "friction": (211, 32.7, 13.9, 61.9, 6.13, 6.40),
+    "mismatch": (260, 47, 36, 8.9, 3.1, 1.75),
+}
+
+
+@pytest.mark.parametrize("profile", sorted(TABLE_73))
+def test_section_7_3_each_stage_alone(profile):
+    seeds = range(4) if any(get_profile(profile).random_stages) or profile == "mismatch" else [0]
+    for name, printed in zip(("pd", "sli", "spb", "c1", "c3", "c4"), TABLE_73[profile]):
+        m, failed = _mean_metrics(name, 1, "paper", profile, seeds)
+        assert failed == (len(seeds) if printed is None else 0), name
+        if printed is None:
+            continue
+        # err2 below 0.01 sits on the quantisers' limit cycles: a 1e-12 change of the DAC step
+        # moves C1's 0.0036 by 4 %, so these entries get 5 % (section 7.5's "threshold decisions")
+        assert _close(m["err2"], printed, rel=0.05 if printed < 0.01 else 0.01), (name, m["err2"], printed)
