@@ -357,3 +357,13 @@ def test_human_mode_runs_headless(monkeypatch):
         for _ in range(10):
             env.step(np.zeros(2))
     env.close()
+
+
+def test_step_benchmark_reports_capri_against_cartpole():
+    from capri_gym.env.bench import env_step_benchmark, format_benchmark
+
+    result = env_step_benchmark(steps=300, lanes=4)
+    for key in ("capri_make_us", "capri_unwrapped_us", "cartpole_make_us", "cartpole_unwrapped_us",
+                "capri_vector_per_lane_us"):
+        assert 0 < result[key] < 1e5
+    assert "CartPole-v1" in format_benchmark(result)
