@@ -39,7 +39,8 @@ class TuneConfig:
     sampler_seed
         Seed of the sampler (re-derived on resume from it and the trials already done).
     trials, time_budget
-        Budget of this invocation: new trials, or seconds (``time_budget`` wins when set).
+        Budget of this invocation: new trials (0: only report on the trials so far), or
+        seconds (``time_budget`` wins when set).
     batch_size
         Trials asked at once and evaluated in one batched call (x ``seeds`` lanes).
     seeds, seed_base
@@ -105,9 +106,9 @@ class TuneConfig:
             raise ValueError(f"unknown sampler {self.sampler!r}; allowed: {', '.join(SAMPLERS)}")
         for name in ("trials", "batch_size", "seeds", "substeps", "workers", "de_popsize",
                      "heartbeat_interval", "grace_period"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+            v, low = getattr(self, name), 0 if name == "trials" else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time budget must be > 0 s, got {self.time_budget!r}")
         if self.de_polish not in ("powell", "nelder-mead"):

@@ -61,12 +61,15 @@ class RunResult:
         {traj label: {gain set: cell}} (empty without transfer trajectories).
     trials_added
         Trials told in this invocation.
+    stage1
+        The stage-1 report (pole placement), as in ``config.json``.
     """
 
     run_dir: Path
     best: dict[str, Any]
     transfer: dict[str, Any] = field(default_factory=dict)
     trials_added: int = 0
+    stage1: dict[str, Any] = field(default_factory=dict)
 
 
 def resolve_traj(text: Any) -> int | str:
@@ -242,7 +245,7 @@ def tune(
     study = optuna.load_study(study_name=study_name, storage=storage)
     best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
     report.write_trials_csv(study, space.names, run_dir / "trials.csv")
-    result = RunResult(run_dir, best, trials_added=added)
+    result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
     if cfg.plots:
         report.plot_history(study, best["paper_objective"], run_dir / "history.png",
                             f"{ctrl.name} {traj_label(traj)}: {len(study.trials)} trials")

@@ -44,14 +44,16 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
 def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
     """One row per controller: tuned gains, objectives, and the transfer cells."""
     trajs = list(dict.fromkeys(t for r in results.values() for t in r.transfer))
-    head = ["controller", "tuned gains (table units)", "objective tuned", "objective paper", "gain"]
+    head = ["controller", "stage 1: max rel. pole error", "tuned gains (table units)", "objective tuned",
+            "objective paper", "gain"]
     for t in trajs:
         head += [f"{t} tuned", f"{t} paper:1", f"{t} paper own"]
     rows = [head]
     for name, r in results.items():
         b = r.best
-        row = [name, ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items()), _g(b["objective"]),
-               _g(b["paper_objective"]), f"{100 * b['improvement']:.1f} %"]
+        gains = ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items())
+        row = [name, _stage1(r.stage1), gains, _g(b["objective"]), _g(b["paper_objective"]),
+               f"{100 * b['improvement']:.1f} %"]
         for t in trajs:
             cells = r.transfer.get(t, {})
             own = cells.get("paper", cells.get(b["paper_label"], {}))
@@ -59,6 +61,14 @@ def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
                     _g(cells.get(b["paper_label"], {}).get("objective")), _g(own.get("objective"))]
         rows.append(row)
     return rows
+
+
+def _stage1(info: Mapping[str, Any]) -> str:
+    if not info.get("enabled", False):
+        return "off"
+    if not info.get("supported", False):
+        return "not supported (paper gains)"
+    return f"{info['max_rel_pole_error']:.3g}"
 
 
 def _err_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
@@ -92,6 +102,10 @@ def write_all_summary(results: Mapping[str, RunResult], traj: Any, cfg: TuneConf
         f"`paper own` = the paper's gains for that trajectory.",
         "",
         report.markdown_table(rows),
+        "Stage 1 is the cvxpy pole placement of the single-link linearisation (`tuning/poles.py`); its "
+        "gains and the paper's were the first trials of each study. `gain` = how much lower the tuned "
+        "objective is than the paper gains' objective on the same seeds.",
+        "",
         "## Errors behind each cell",
         "",
         report.markdown_table(_err_rows(results)),

@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sampler", default=None, help="tpe (default), cmaes, random or de (scipy)")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--trials", type=int, default=None,
-                        help="new trials in this invocation (default 192)")
+                        help="new trials in this invocation (default 192; 0: only report)")
     budget.add_argument("--time-budget", type=float, default=None, metavar="S",
                         help="seconds of tuning instead of a trial count")
     parser.add_argument("--seeds", type=int, default=None, metavar="K",
