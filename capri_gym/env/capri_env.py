@@ -194,7 +194,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = gym.spaces.Box(-high, high, (NOBS,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.lanes = LaneBatch(1, self.setup, record_traces)
-        self._trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
+        self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
         _warn_if_clipped(self.lanes.ref)
         self._Ts = self.setup.sim.Ts
         self._done = True
@@ -294,7 +294,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
             ref = self.setup.reference_samples(options["trajectory"])
             _warn_if_clipped(ref)
             self.lanes.set_reference(ref)
-            self._trajectory = options["trajectory"]
+            self.trajectory = options["trajectory"]
         if "x0" in options:
             self._x0 = resolve_x0(options["x0"])
 

@@ -42,8 +42,8 @@ class ControllerPolicy:
         belief parameters.
     gains
         Gains in table units (any spec of :meth:`Controller.gains`: ``"paper"`` = the column of
-        the env's trajectory, trajectory 1 when unbound or for a user trajectory;
-        ``"paper:N"``, a file, a dict, a vector).
+        the env's current trajectory, resolved once here; trajectory 1 when unbound or for a
+        user trajectory; ``"paper:N"``, a file, a dict, a vector).
     env
         A :class:`CapriArmEnv` or :class:`CapriArmVectorEnv` (wrappers allowed). Bound, the
         policy reads the env's exact signals and its artefact array.
@@ -62,7 +62,7 @@ class ControllerPolicy:
         if isinstance(controller, str) and base is not None:
             controller = get_controller(controller, belief=base.setup.belief)
         self.controller = get_controller(controller)
-        traj = _paper_trajectory(base.setup.trajectory) if base is not None else 1
+        traj = _paper_trajectory(base.trajectory) if base is not None else 1
         self.controller = self.controller.bind(gains, traj if traj is not None else 1)
         self.env = base
         plant = base.setup.plant if base is not None else PlantParams.default()

@@ -95,7 +95,7 @@ class CapriArmVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.lanes = LaneBatch(self.num_envs, self.setup, record_traces)
-        self._x0 = np.array(self.setup.x0)
+        self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._needs_reset = np.zeros(self.num_envs, dtype=np.bool_)
         self._started = False
@@ -114,6 +114,7 @@ class CapriArmVectorEnv(VectorEnv):
             ref = self.setup.reference_samples(options["trajectory"])
             _warn_if_clipped(ref)
             self.lanes.set_reference(ref)
+            self.trajectory = options["trajectory"]
         if "x0" in options:
             self._x0 = resolve_x0(options["x0"])
         for i in lanes:
