@@ -57,10 +57,16 @@ def postgres_url() -> Iterator[str]:
 
     root = Path(tempfile.mkdtemp(prefix="capri-pg-"))
     prefix: list[str] = []
-    if os.geteuid() == 0:  # the server refuses to run as root
-        user = pwd.getpwnam("postgres")
+    if os.geteuid() == 0:  # the server refuses to run as root: use Debian's postgres user
+        name = "postgres"
+        try:
+            user = pwd.getpwnam(name)
+        except KeyError:  # binaries without the package's user: make a dedicated one
+            name = "capri-pg"
+            subprocess.run(["useradd", "--system", "--no-create-home", name], check=False)
+            user = pwd.getpwnam(name)
         os.chown(root, user.pw_uid, user.pw_gid)
-        prefix = ["runuser", "-u", "postgres", "--"]
+        prefix = ["runuser", "-u", name, "--"]
     data, port = root / "data", _free_port()
     subprocess.run([*prefix, str(bindir / "initdb"), "-D", str(data), "-A", "trust", "-U", "tune",
                     "-E", "UTF8", "--no-sync"], check=True, capture_output=True)

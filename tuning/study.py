@@ -16,7 +16,6 @@ criteria are stored as its user attribute ``criteria`` (one write per trial). Wi
 
 from __future__ import annotations
 
-import math
 import multiprocessing
 import os
 import sys
@@ -29,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import optuna
 from optuna.trial import TrialState
+from tqdm.auto import tqdm
 
 from tuning.objective import Objective, ObjectiveResult
 from tuning.space import SearchSpace
@@ -223,8 +223,11 @@ def optimize_de(study: optuna.Study, objective: Objective, space: SearchSpace, b
     start = _best_unit_points(study, space, 1)
     if len(start) and (total is None or done < total):
         method = "Powell" if polish == "powell" else "Nelder-Mead"
-        fun = lambda u: float(evaluate(space.from_unit(u)[None, :], "polish", total,  # noqa: E731
-                                       None if seconds is None else budget.start + seconds)[0])
+        end = None if seconds is None else budget.start + seconds
+
+        def fun(u: np.ndarray) -> float:
+            return float(evaluate(space.from_unit(u)[None, :], "polish", total, end)[0])
+
         try:
             minimize(fun, start[0], method=method, bounds=[(0.0, 1.0)] * G,
                      options={"maxfev": 10**9 if total is None else total - done, "xtol": 1e-4})
@@ -296,8 +299,7 @@ def _worker_main(job: Job, budget: Budget, worker: int) -> None:
     run_job(job, Budget(budget.trials, budget.seconds), worker)
 
 
-def _progress(total: int | None, desc: str, enabled: bool):  # noqa: ANN202 - tqdm type
-    from tqdm.auto import tqdm
+def _progress(total: int | None, desc: str, enabled: bool) -> tqdm:
 
     return tqdm(total=total, desc=desc, unit="trial", disable=not enabled, file=sys.stderr,
                 dynamic_ncols=True, mininterval=0.5)
@@ -327,7 +329,7 @@ def run_study(job: Job, budget: Budget, workers: int = 1, progress: bool = True,
         bar.close()
 
 
-def _run_workers(job: Job, budget: Budget, workers: int, bar) -> int:  # noqa: ANN001
+def _run_workers(job: Job, budget: Budget, workers: int, bar: tqdm) -> int:
     ctx = multiprocessing.get_context("spawn")
     threads = max(1, (os.cpu_count() or 1) // workers)
     old = os.environ.get("NUMBA_NUM_THREADS")
@@ -360,4 +362,4 @@ def _run_workers(job: Job, budget: Budget, workers: int, bar) -> int:  # noqa: A
         raise RuntimeError(f"{len(bad)} of {workers} tuning workers failed (exit codes {bad})")
     n = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) - start
     bar.update(n - shown)
-    return n if math.isfinite(n) else 0
+    return n

@@ -13,7 +13,10 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from tuning.config import TuneConfig
 
 _TYPED: list[str] = []
 """The command line as typed, when started through :func:`main` (the ``tune`` script)."""
@@ -64,7 +67,9 @@ _CLI_KEYS = {"sampler": "sampler", "trials": "trials", "time_budget": "time_budg
              "T": "T", "batch_size": "batch_size", "sampler_seed": "sampler_seed"}
 
 
-def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None):  # noqa: ANN202
+def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None) -> TuneConfig:
+    """The settings: ``configs/tuning.yaml`` (or ``--config``, or a resumed run's saved
+    settings) with the command-line options on top."""
     from tuning.config import RUNTIME_KEYS, TuneConfig, load_tune_config
     from tuning.space import parse_bound
 
