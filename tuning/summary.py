@@ -19,7 +19,7 @@ from tuning.config import TuneConfig
 from tuning.run import RunResult
 from tuning.transfer import traj_label
 
-__all__ = ["print_run_summary", "write_all_summary", "all_rows"]
+__all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows"]
 
 
 def _g(v: Any) -> str:
@@ -39,6 +39,32 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
         f"on seeds {b['seeds']}: {verdict}")
     if result.transfer:
         out(report.text_table(report.transfer_table(result.transfer)))
+
+
+def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
+    """``summary.md`` in the run directory: tuned vs paper gains and the transfer matrix."""
+    b = result.best
+    prov = b["provenance"]
+    lines = [
+        f"# {b['controller']} tuned on {traj_label(b['trajectory'])}",
+        "",
+        f"Command: `{shlex.join(command)}`",
+        "",
+        f"{b['n_complete']} completed trials; best trial {b['trial']} ({b['origin']}). Objective on noise "
+        f"seeds {b['seeds']}, artefacts `{b['artefacts']}`, T = {b['T']:g} s: tuned "
+        f"**{_g(b['objective'])}**, the paper's gains ({b['paper_label']}) **{_g(b['paper_objective'])}**: "
+        f"{100 * b['improvement']:.1f} % lower.",
+        "",
+        report.markdown_table([["gain", *b["gains"]], ["tuned", *(f"{v:.4g}" for v in b["gains"].values())],
+                               [b["paper_label"], *(f"{v:.4g}" for v in b["paper_gains"].values())]]),
+        "Transfer: the frozen gains on every trajectory (err in 1e-4 rad^2 s, means over the seeds).",
+        "",
+        report.markdown_table(report.transfer_table(result.transfer)) if result.transfer else "(none)\n",
+        f"capri-gym {prov['version']}, commit {prov['git']['commit']} (dirty: {prov['git']['dirty']}), "
+        + ", ".join(f"{k} {v}" for k, v in prov["versions"].items() if v) + f", {prov['time_utc']}.",
+        "",
+    ]
+    return report.atomic_write_text(result.run_dir / "summary.md", "\n".join(lines))
 
 
 def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:

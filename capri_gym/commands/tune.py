@@ -145,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     import optuna
 
     from tuning.run import resolve_traj, tune
-    from tuning.summary import print_run_summary, write_all_summary
+    from tuning.summary import print_run_summary, write_all_summary, write_run_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     command = _command(args)
@@ -162,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
     for name in controllers:
         results[name] = tune(name, traj, cfg, Path(args.out), command, resume=args.resume == "")
         print_run_summary(results[name])
+        write_run_summary(results[name], command)
     if len(controllers) > 1:
         path = write_all_summary(results, traj, cfg, Path(args.out), command)
         print(f"\nsummary of every controller: {path}")
@@ -181,7 +182,7 @@ def _check_bounds(name: str, traj: Any, cfg: Any) -> None:
 
 def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
     from tuning.run import tune
-    from tuning.summary import print_run_summary
+    from tuning.summary import print_run_summary, write_run_summary
 
     run_dir = Path(args.resume)
     path = run_dir / "config.json"
@@ -199,6 +200,7 @@ def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
     if result.run_dir.resolve() != run_dir.resolve():
         raise ValueError(f"--resume {str(run_dir)!r}: its settings give run {result.run_dir}")
     print_run_summary(result)
+    write_run_summary(result, command)
     return 0
 
 
