@@ -87,6 +87,7 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--bound", "kp1=1:10"], "exclude the paper's gain (paper:1) kp1 = 1500"),
     (["--bound", "kq=1:10"], "unknown gain name(s) in the bounds of controller pd ['kq']"),
     (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cmaes, random, de"),
+    (["--workers", "2", "--storage", "sqlite:///x.db"], "--workers 2 needs a journal or postgresql storage"),
 ])
 def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
     base = [a for a in TINY]

@@ -243,6 +243,8 @@ def tune(
     budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
     added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
     study = optuna.load_study(study_name=study_name, storage=storage)
+    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
     best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
     report.write_trials_csv(study, space.names, run_dir / "trials.csv")
     result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)

@@ -41,6 +41,13 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
         out(report.text_table(report.transfer_table(result.transfer)))
 
 
+def _commands(run_dir: Path, command: Sequence[str]) -> list[str]:
+    path = run_dir / "command.txt"
+    if not path.is_file():
+        return [shlex.join(command)]
+    return [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+
+
 def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
     """``summary.md`` in the run directory: tuned vs paper gains and the transfer matrix."""
     b = result.best
@@ -48,7 +55,9 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
     lines = [
         f"# {b['controller']} tuned on {traj_label(b['trajectory'])}",
         "",
-        f"Command: `{shlex.join(command)}`",
+        "Commands that ran in this run directory (`command.txt`):",
+        "",
+        *[f"    {line}" for line in _commands(result.run_dir, command)],
         "",
         f"{b['n_complete']} completed trials; best trial {b['trial']} ({b['origin']}). Objective on noise "
         f"seeds {b['seeds']}, artefacts `{b['artefacts']}`, T = {b['T']:g} s: tuned "
