@@ -257,3 +257,21 @@ def test_bad_options_and_rollout_arguments():
         rollout_batch("pd", np.tile(get_controller("pd").gains(), (3, 1)), seeds=[0, 1], T=1.0)
     with pytest.raises(ValueError, match="measurement must have shape"):
         get_controller("pd")(0.0, [0, 0], make_reference(1))
+
+
+def test_mismatch_changes_the_true_plant_per_seed_and_friction_enters_the_plant():
+    """The true plant of lane i is artefacts.true_plant(plant, seed_i); the belief stays nominal."""
+    from capri_gym.artefacts import ArtefactConfig, Mismatch
+    from capri_gym.model import Friction
+
+    mismatch = ArtefactConfig(mismatch=Mismatch(spread=0.1))
+    b = rollout_batch("c4", "paper", seeds=[3, 3, 4], T=1.0, artefacts=mismatch, record_full=True)
+    full = b.result.full
+    np.testing.assert_array_equal(full[0], full[1])
+    assert not np.array_equal(full[0], full[2])
+    plant = mismatch.true_plant(PlantParams.default(), 4)
+    by_hand = rollout_batch("c4", "paper", seeds=[4], T=1.0, plant=plant, record_full=True)
+    np.testing.assert_array_equal(by_hand.result.full[0], full[2])  # same plant, nominal belief
+    friction = rollout("c4", T=1.0, artefacts=ArtefactConfig(friction=Friction()))
+    assert not np.array_equal(friction.x, rollout("c4", T=1.0).x)
+    assert rollout("c4", artefacts="realistic", T=2.0).rms_e12 < 0.05
