@@ -2,6 +2,10 @@
 
 __version__ = "0.1.0"
 
+from capri_gym import _numba_cache  # noqa: E402
+
+_numba_cache.configure()  # before any module with compiled kernels is imported
+
 from capri_gym.controllers import get_controller  # noqa: E402
 from capri_gym.env import ControllerPolicy, register_envs  # noqa: E402
 from capri_gym.rollout import rollout, rollout_batch  # noqa: E402

@@ -1,0 +1,25 @@
+"""The numba cache folder follows every kernel source, so a stale compiled core cannot run."""
+
+import numba
+
+import capri_gym  # noqa: F401  (configures the cache on import)
+from capri_gym import _numba_cache
+
+
+def test_cache_folder_is_keyed_on_all_kernel_sources():
+    names = {p.name for p in _numba_cache.kernel_sources()}
+    assert {"laws.py", "dynamics.py", "stages.py", "core.py"} <= names
+    assert numba.config.CACHE_DIR == str(_numba_cache.cache_dir())
+
+
+def test_editing_a_kernel_source_changes_the_folder(tmp_path, monkeypatch):
+    root = tmp_path / "pkg"
+    (root / "sub").mkdir(parents=True)
+    laws = root / "sub" / "laws.py"
+    laws.write_text("@njit(cache=True)\ndef f(): return 1\n")
+    monkeypatch.setattr(_numba_cache, "_ROOT", root)
+    monkeypatch.setenv("CAPRI_GYM_NUMBA_CACHE", str(tmp_path / "cache"))
+    before = _numba_cache.cache_dir()
+    laws.write_text("@njit(cache=True)\ndef f(): return 2\n")
+    after = _numba_cache.cache_dir()
+    assert before != after and before.parent == after.parent == tmp_path / "cache"
