@@ -6,6 +6,9 @@ Allowed forms (``--storage``):
   directory);
 - ``journal:///PATH``: an Optuna journal file (``JournalFileBackend``), for ``--workers N``
   processes on this machine (the default when ``--workers`` > 1);
+
+  as in SQLAlchemy's sqlite URLs, ``PATH`` after three slashes is relative to the working
+  directory, and an absolute path makes four (``sqlite:////abs/study.db``);
 - ``postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB`` (or ``postgresql+psycopg2://``,
   ``postgresql://``): workers on many machines share one study, with heartbeats and retry of
   the trials whose worker died.
@@ -34,7 +37,7 @@ from optuna.trial import TrialState
 __all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER", "recover_dead_local_trials",
            "ALLOWED_FORMS", "exclusive"]
 
-ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH",
+ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH (relative PATH; four slashes for an absolute one)",
                  "postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB",
                  "postgresql+psycopg2://USER[:PASSWORD]@HOST[:PORT]/DB")
 _PG_DRIVERS = {"postgresql": "psycopg2", "postgresql+psycopg2": "psycopg2", "postgresql+psycopg": "psycopg"}

@@ -44,7 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also re-tune on every other trajectory of the transfer matrix")
     parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes")
     parser.add_argument("--storage", default=None, metavar="URL",
-                        help="sqlite:///F.db, journal:///F or postgresql+psycopg://USER@HOST:PORT/DB")
+                        help="sqlite:///F.db, journal:///F (relative F; sqlite:////ABS.db absolute) or "
+                             "postgresql+psycopg://USER@HOST:PORT/DB")
     parser.add_argument("--out", default="results", metavar="DIR", help="results root (default results)")
     parser.add_argument("--resume", nargs="?", const="", default=None, metavar="RUN_DIR",
                         help="continue an existing run (this command's, or RUN_DIR with its saved settings)")
