@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "tune": "capri_gym.commands.tune",
     "transfer": "capri_gym.commands.transfer",
     "simulate": "capri_gym.commands.simulate",
+    "rl": "capri_gym.commands.rl",
 }
 
 

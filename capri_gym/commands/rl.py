@@ -1,0 +1,139 @@
+"""``capri rl``: train SB3 agents on the Capri env, evaluate them, compare them with controllers.
+
+* ``capri rl train --algo {sac,td3,ppo} --traj N [--timesteps N] [--residual CONTROLLER
+  [--gains FILE|paper|paper:N] [--residual-scale S]] [--artefacts PROFILE] [--seed S] [--out DIR]``
+* ``capri rl eval MODEL [--traj 1 2 3] [--seeds K] [--out DIR]``: the agent's transfer matrix.
+* ``capri rl compare RUN ... [--controllers ...] [--out DIR]``: paper gains, tuned gains and
+  agents, one row each, on every trajectory (``results/rl/README.md``).
+
+Needs the ``rl`` extra (``pip install -e '.[rl]'``: stable-baselines3 and a CPU torch).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from capri_gym.cli import UsageError
+
+HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Subcommands ``train``, ``eval`` and ``compare``."""
+    sub = parser.add_subparsers(dest="rl_command", required=True, parser_class=type(parser))
+    t = sub.add_parser("train", help="train an agent; writes model, config, provenance, curves")
+    t.add_argument("--algo", required=True, choices=("sac", "td3", "ppo"))
+    t.add_argument("--traj", default="1", help="training trajectory: 1, 2, 3 or a user file (default 1)")
+    t.add_argument("--timesteps", type=int, default=20_000, help="training steps of 1 ms (default 20000)")
+    t.add_argument("--residual", default=None, metavar="CONTROLLER",
+                   help="residual RL on this controller (pd, sli, spb, c1, c3, c4)")
+    t.add_argument("--gains", default="paper", metavar="FILE|paper|paper:N",
+                   help="gains of the residual's controller (default: the paper's, training trajectory)")
+    t.add_argument("--residual-scale", type=float, default=0.1, metavar="S",
+                   help="correction = S x action, units of 2.4 A (default 0.1)")
+    t.add_argument("--artefacts", default="paper", metavar="PROFILE", help="artefact profile (default paper)")
+    t.add_argument("--seed", type=int, default=0, help="seed of torch, SB3 and the env (default 0)")
+    t.add_argument("--episode-length", type=float, default=2.0, metavar="S",
+                   help="training episode length (s, default 2); evaluations always last 20 s")
+    t.add_argument("--n-envs", type=int, default=0, metavar="N", help="env lanes (default 1; PPO 8)")
+    t.add_argument("--eval-every", type=int, default=0, metavar="N",
+                   help="timesteps between 20 s evaluations (default timesteps / 4)")
+    t.add_argument("--eval-seeds", type=int, default=1, metavar="K", help="seeds per evaluation (default 1)")
+    t.add_argument("--net", default="64,64", metavar="H1,H2", help="hidden layers (default 64,64)")
+    t.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
+                   help="SB3 hyperparameter override, e.g. learning_rate=1e-3 (repeatable)")
+    t.add_argument("--out", default=None, metavar="DIR",
+                   help="run directory (default results/rl/runs/<algo>[-res-<ctrl>]-traj<N>-s<seed>)")
+    t.set_defaults(_rl=_train)
+
+    e = sub.add_parser("eval", help="metrics of a trained agent on every trajectory (transfer matrix)")
+    e.add_argument("model", metavar="MODEL", help="a run directory of `capri rl train` or its model.zip")
+    e.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
+    e.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
+    e.add_argument("--artefacts", default=None, metavar="PROFILE", help="default: the training profile")
+    e.add_argument("--out", default=None, metavar="DIR", help="write eval.json here (default: the run dir)")
+    e.set_defaults(_rl=_eval)
+
+    c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
+    c.add_argument("runs", nargs="*", metavar="RUN", help="run directories of trained agents")
+    c.add_argument("--controllers", nargs="+", default=["pd", "sli", "spb", "c1", "c3", "c4"],
+                   help="classical rows (paper gains, and tuned gains where a best.json exists)")
+    c.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
+    c.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
+    c.add_argument("--artefacts", default="paper", metavar="PROFILE", help="artefact profile (default paper)")
+    c.add_argument("--tuned-root", default="results", metavar="DIR",
+                   help="where tune wrote <controller>/traj1/<run>/best.json (default results)")
+    c.add_argument("--notes", default=None, metavar="FILE", help="markdown appended to the README")
+    c.add_argument("--out", default=None, metavar="DIR", help="write README.md, comparison.json/.csv here")
+    c.set_defaults(_rl=_compare)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch to the subcommand (after checking that the rl extra is installed)."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(f"the rl extra is not installed ({exc.name} missing): "
+                         "pip install -e '.[rl]'") from None
+    return int(args._rl(args) or 0)
+
+
+def _traj(value: str) -> Any:
+    return int(value) if value.strip() in ("1", "2", "3") else value
+
+
+def _train(args: argparse.Namespace) -> int:
+    from capri_gym.commands.simulate import parse_options
+    from capri_gym.rl import Residual, RLConfig, train
+
+    try:
+        net = tuple(int(n) for n in args.net.split(","))
+    except ValueError:
+        raise UsageError(f"--net {args.net!r}: expected comma-separated layer sizes, e.g. 64,64") from None
+    traj = _traj(args.traj)
+    residual = None
+    if args.residual is not None:
+        residual = Residual.resolve(args.residual, args.gains, traj if isinstance(traj, int) else 1,
+                                    args.residual_scale)
+    config = RLConfig(algo=args.algo, traj=traj, timesteps=args.timesteps, seed=args.seed,
+                      artefacts=args.artefacts, residual=residual, episode_length=args.episode_length,
+                      n_envs=args.n_envs, eval_every=args.eval_every, eval_seeds=args.eval_seeds,
+                      net_arch=net, hyperparams=parse_options(args.hyper))
+    out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
+    train(config, out)
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from capri_gym.provenance import provenance, write_json
+    from capri_gym.rl import agent_act, load_agent, transfer
+    from capri_gym.rl.compare import transfer_text
+
+    model, config, run_dir = load_agent(args.model)
+    artefacts = args.artefacts or config.artefacts
+    env_kwargs = {**config.env_kwargs(), "artefacts": artefacts}
+    del env_kwargs["trajectory"], env_kwargs["episode_length"]
+    trajs, seeds = [_traj(t) for t in args.traj], list(range(args.seeds))
+    matrix = transfer(agent_act(model, config.residual), trajs, seeds, env_kwargs)
+    print(f"{config.name}: trained {config.timesteps} steps on trajectory {config.traj}; "
+          f"seeds {seeds}, artefacts {artefacts}, 20 s episodes")
+    print(transfer_text(matrix))
+    out = Path(args.out) if args.out else run_dir
+    path = write_json(out / "eval.json", {"agent": config.name, "config": config.to_dict(),
+                                          "artefacts": artefacts, "seeds": seeds, "matrix": matrix,
+                                          "provenance": provenance(seeds=seeds)})
+    print(f"wrote {path}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from capri_gym.rl.compare import compare
+
+    compare(args.runs, controllers=args.controllers, trajs=[_traj(t) for t in args.traj],
+            seeds=list(range(args.seeds)), artefacts=args.artefacts, tuned_root=Path(args.tuned_root),
+            out=Path(args.out) if args.out else None,
+            notes=Path(args.notes).read_text() if args.notes else "")
+    return 0

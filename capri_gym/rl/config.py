@@ -1,0 +1,160 @@
+"""The configuration of one RL training run: defaults in code, strict overrides.
+
+:class:`RLConfig` holds everything a run depends on; ``config.json`` of a run directory is
+its :meth:`RLConfig.to_dict` and :meth:`RLConfig.from_dict` reads it back (unknown keys are
+errors). The SB3 hyperparameters of each algorithm start from :data:`ALGO_DEFAULTS`;
+``hyperparams`` holds only what differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from capri_gym.config import check_keys
+from capri_gym.rl.interface import Residual
+
+__all__ = ["RLConfig", "ALGOS", "ALGO_DEFAULTS", "EVAL_EPISODE_S"]
+
+ALGOS = ("sac", "td3", "ppo")
+EVAL_EPISODE_S = 20.0
+"""Evaluation episodes are the paper's 20 s (metrics window 10-20 s)."""
+
+ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
+    "sac": {"learning_rate": 3e-4, "buffer_size": 200_000, "batch_size": 256, "learning_starts": 1000,
+            "gamma": 0.99, "tau": 0.005, "train_freq": 1, "gradient_steps": 1},
+    "td3": {"learning_rate": 1e-3, "buffer_size": 200_000, "batch_size": 256, "learning_starts": 1000,
+            "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "action_noise_sigma": 0.1},
+    "ppo": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 256, "n_epochs": 10, "gamma": 0.99,
+            "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0},
+}
+"""SB3 constructor arguments per algorithm (``action_noise_sigma``: TD3's Gaussian noise)."""
+
+
+@dataclass(frozen=True)
+class RLConfig:
+    """One training run.
+
+    Attributes
+    ----------
+    algo
+        ``sac``, ``td3`` or ``ppo``.
+    traj
+        Training trajectory (1, 2, 3 or a user definition file).
+    timesteps
+        Environment steps of training (1 step = 1 ms).
+    seed
+        Seeds torch, SB3 and the env lanes (lane i of the first reset: seed + i).
+    artefacts
+        Artefact profile of the env (training and evaluation).
+    residual
+        The controller under a residual agent (frozen gains), or ``None`` for a plain agent.
+    episode_length
+        Training episode length (s); evaluation episodes last :data:`EVAL_EPISODE_S`.
+    n_envs
+        Lanes of the vector env (default 1 for SAC/TD3, 8 for PPO).
+    eval_every
+        Timesteps between periodic evaluations (0: four per run, after the one at 0).
+    eval_seeds
+        Noise seeds (lanes) of each periodic evaluation: seeds 0 .. eval_seeds-1.
+    net_arch
+        Hidden layers of the actor and critic MLPs.
+    reward_weights
+        Reward weights of the env (``None``: the env's defaults).
+    hyperparams
+        SB3 arguments that differ from :data:`ALGO_DEFAULTS`.
+    """
+
+    algo: str = "sac"
+    traj: int | str = 1
+    timesteps: int = 20_000
+    seed: int = 0
+    artefacts: str = "paper"
+    residual: Residual | None = None
+    episode_length: float = 2.0
+    n_envs: int = 0
+    eval_every: int = 0
+    eval_seeds: int = 1
+    net_arch: tuple[int, ...] = (64, 64)
+    reward_weights: Mapping[str, float] | None = None
+    hyperparams: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        for name in ("timesteps", "eval_seeds"):
+            _check_int(name, getattr(self, name), 1)
+        _check_int("seed", self.seed, 0)
+        _check_int("n_envs", self.n_envs, 0)
+        _check_int("eval_every", self.eval_every, 0)
+        if not (isinstance(self.episode_length, (int, float)) and math.isfinite(self.episode_length)
+                and 0.0 < self.episode_length <= EVAL_EPISODE_S):
+            raise ValueError(f"episode_length must be in (0, {EVAL_EPISODE_S}] s, "
+                             f"got {self.episode_length!r}")
+        check_keys(self.hyperparams, tuple(ALGO_DEFAULTS[self.algo]) + _EXTRA_KEYS[self.algo],
+                   f"{self.algo} hyperparameter(s)")
+        if self.n_envs == 0:
+            object.__setattr__(self, "n_envs", 8 if self.algo == "ppo" else 1)
+        if self.eval_every == 0:
+            object.__setattr__(self, "eval_every", max(1, self.timesteps // 4))
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+
+    @property
+    def name(self) -> str:
+        """Short run name: ``sac-traj1-s0`` or ``sac-res-c4-traj1-s0``."""
+        res = f"-res-{self.residual.controller}" if self.residual is not None else ""
+        return f"{self.algo}{res}-traj{self.traj}-s{self.seed}"
+
+    def algo_kwargs(self) -> dict[str, Any]:
+        """SB3 constructor arguments: defaults, overrides, budget-bounded warm-up."""
+        kw = {**ALGO_DEFAULTS[self.algo], **dict(self.hyperparams)}
+        if "learning_starts" in kw:
+            kw["learning_starts"] = min(int(kw["learning_starts"]), self.timesteps // 2)
+        return kw
+
+    def env_kwargs(self, episode_length: float | None = None) -> dict[str, Any]:
+        """Keyword arguments of the env (training episodes unless ``episode_length`` is given)."""
+        kw: dict[str, Any] = {"trajectory": self.traj, "artefacts": self.artefacts,
+                              "episode_length": self.episode_length if episode_length is None
+                              else episode_length}
+        if self.reward_weights is not None:
+            kw["reward_weights"] = dict(self.reward_weights)
+        return kw
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (every field, resolved)."""
+        d = dataclasses.asdict(self)
+        d["residual"] = self.residual.to_dict() if self.residual is not None else None
+        d["net_arch"] = list(self.net_arch)
+        d["hyperparams"], d["resolved_hyperparams"] = dict(self.hyperparams), self.algo_kwargs()
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RLConfig:
+        """Read :meth:`to_dict` back; unknown keys are errors."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        check_keys(data, (*names, "resolved_hyperparams"), "RL config key(s)")
+        kw = {k: v for k, v in data.items() if k in names}
+        res = kw.get("residual")
+        if isinstance(res, Mapping):
+            check_keys(res, ("controller", "gains", "scale"), "residual key(s)")
+            kw["residual"] = Residual(res["controller"], dict(res.get("gains", {})),
+                                      float(res.get("scale", 0.1)))
+        if "net_arch" in kw:
+            kw["net_arch"] = tuple(kw["net_arch"])
+        return cls(**kw)
+
+
+_EXTRA_KEYS: dict[str, tuple[str, ...]] = {
+    "sac": ("ent_coef", "target_entropy", "use_sde"),
+    "td3": ("policy_delay", "target_policy_noise", "target_noise_clip", "tau"),
+    "ppo": ("vf_coef", "max_grad_norm", "target_kl", "use_sde", "normalize_advantage"),
+}
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
