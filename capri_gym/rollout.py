@@ -168,8 +168,8 @@ def rollout_batch(
     seeds: int | np.ndarray | list[int] = 0,
     T: float = 20.0,
     x0: Any = None,
-    saturation: tuple[float, float] | None = (7.5, 7.5),
-    artefacts: str | ArtefactConfig = "ideal",
+    saturation: tuple[float, float] | None | str = (7.5, 7.5),
+    artefacts: str | ArtefactConfig = "paper",
     plant: PlantParams | None = None,
     sim: SimConfig | None = None,
     record_full: bool = False,
@@ -196,9 +196,11 @@ def rollout_batch(
     x0
         ``None`` (rest at zero), ``"offset"`` (p12 = p22 = 0.4 rad) or a (6,) / (N, 6) state.
     saturation
-        Link-side torque limits (N m) per joint, or ``None``; replaces the profile's.
+        Link-side torque limits (N m) per joint, ``None`` for none, or ``"profile"`` to keep
+        the artefact profile's own limit; otherwise it replaces the profile's.
     artefacts
-        Artefact profile name or :class:`capri_gym.artefacts.ArtefactConfig`.
+        Artefact profile name or :class:`capri_gym.artefacts.ArtefactConfig`; default
+        ``"paper"`` (case (c) of capri-artefacts.md), ``"ideal"`` for the exact state.
     plant
         Nominal true plant (default :meth:`PlantParams.default`).
     sim
@@ -223,9 +225,10 @@ def rollout_batch(
     if G.shape[0] not in (1, n) or seeds.shape[0] not in (1, n):
         raise ValueError(f"{G.shape[0]} gain vectors and {seeds.shape[0]} seeds do not broadcast")
     G, seeds = np.broadcast_to(G, (n, G.shape[1])), np.broadcast_to(seeds, (n,))
-    sim = dataclasses.replace(sim or SimConfig(), T=float(T))
     art = get_profile(artefacts)
-    art = dataclasses.replace(art, saturation=None if saturation is None else tuple(saturation))
+    if saturation != "profile":
+        art = dataclasses.replace(art, saturation=None if saturation is None else tuple(saturation))
+    sim = dataclasses.replace(sim or SimConfig(), T=float(T)).resolved(art)
     plant = PlantParams.default() if plant is None else plant
     P = np.array([plant_array(art.true_plant(plant, int(s)), art.friction) for s in seeds])
     A = art.to_array(plant, sim.Ts, sim.substeps)
@@ -237,7 +240,7 @@ def rollout_batch(
     metrics = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window)
     provenance = {
         **ctrl.describe(), "trajectory": ref.describe(), "T": sim.T, "Ts": sim.Ts,
-        "substeps": sim.substeps, "artefacts": art.name, "saturation": saturation,
+        "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,
         "plant": plant.variant_name, "x0": _x0_label(x0),
     }
     return BatchRollout(ctrl, np.array(G), G_si, np.array(seeds), metrics, res, window, provenance)
@@ -249,9 +252,9 @@ def rollout(
     gains: GainsLike = "paper",
     T: float = 20.0,
     x0: Any = None,
-    saturation: tuple[float, float] | None = (7.5, 7.5),
+    saturation: tuple[float, float] | None | str = (7.5, 7.5),
     seed: int = 0,
-    artefacts: str | ArtefactConfig = "ideal",
+    artefacts: str | ArtefactConfig = "paper",
     plant: PlantParams | None = None,
     sim: SimConfig | None = None,
     **options: Any,

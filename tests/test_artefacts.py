@@ -188,7 +188,7 @@ def test_dac_step_and_the_current_limit():
 
 @pytest.mark.parametrize("profile, n_delay", [("delay05", 5), ("delay1", 10)])
 def test_computation_delay_uses_the_previous_command_for_the_first_substeps(plant, profile, n_delay):
-    A = get_profile(profile).to_array(plant)
+    A = get_profile(profile).to_array(plant, substeps=10)
     assert A[A_DELAY] == n_delay
     P, S = plant_array(plant), np.zeros(NS)
     _reset_state(S)
@@ -280,7 +280,7 @@ def test_ideal_measures_the_exact_state():
 @pytest.mark.parametrize("name", ["pd", "c4"])
 def test_with_every_stage_disabled_the_loop_is_exactly_ideal(plant, name):
     ctrl = get_controller(name)
-    sim = SimConfig(T=2.0)
+    sim = SimConfig(T=2.0).resolved(get_profile("ideal"))
     ref = make_reference(1).sample(sim.T, sim.Ts)
     runs = []
     for cfg in (get_profile("ideal"), get_profile("paper", ALL_OFF)):
@@ -383,8 +383,15 @@ def test_bad_profile_names_and_override_strings():
 # ---- reference results (section 7), through the batched evaluator -----------------------------------
 # The env reproduces these lanes bit for bit (tests/test_env.py). Tolerance of section 7.5: means
 # over the seeds to 1 % (plus half a unit of the printed last digit); failures for the same seeds.
+# The tables were made with the spec's reference integrator (RK4, 10 substeps); the default of 2
+# substeps agrees with it to 1e-6 rad deterministically, but with sensors on that difference
+# flips quantiser decisions and the runs then differ by the noise (section 4), beyond 1 % in a
+# few fragile entries (peaks). So these checks run the reference integrator.
+REFERENCE_SIM = SimConfig(substeps=10)
+
+
 def _mean_metrics(name, traj, gains, profile, seeds):
-    m = rollout_batch(name, gains, traj, np.asarray(seeds), artefacts=profile).metrics
+    m = rollout_batch(name, gains, traj, np.asarray(seeds), artefacts=profile, sim=REFERENCE_SIM).metrics
     ok = ~m["failed"]
     return {k: float(np.mean(v[ok])) if ok.any() else None for k, v in m.items()}, int((~ok).sum())
 

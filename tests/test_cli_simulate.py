@@ -14,7 +14,7 @@ def _json(capsys, *argv):
 
 
 def test_json_has_the_metrics_and_the_provenance(capsys):
-    out = _json(capsys, "--controller", "sli", "--traj", "1")
+    out = _json(capsys, "--controller", "sli", "--traj", "1", "--artefacts", "ideal")
     assert out["err1"] == pytest.approx(0.00234, rel=0.05) and out["err2"] == pytest.approx(36.6, rel=0.05)
     assert out["err2_si"] == pytest.approx(out["err2"] * 1e-4)
     assert 0 < out["rms_e12"] < 0.1 and len(out["max_abs_tau"]) == 2
@@ -25,8 +25,15 @@ def test_json_has_the_metrics_and_the_provenance(capsys):
     assert out["trajectory"]["trajectory"] == "1" and out["saturation"] == [7.5, 7.5]
 
 
+def test_default_artefacts_are_the_rigs(capsys):
+    """Without --artefacts the run has the paper's sensors: SLI err2 of capri-artefacts 7.1 (c)."""
+    out = _json(capsys, "--controller", "sli", "--traj", "1")
+    assert out["artefacts"] == "paper" and out["substeps"] == 2
+    assert out["err2"] == pytest.approx(34.8, rel=0.01)
+
+
 def test_divergence_is_reported_not_raised(capsys):
-    out = _json(capsys, "--controller", "c2", "--saturation", "none", "--T", "2")
+    out = _json(capsys, "--controller", "c2", "--saturation", "none", "--T", "2", "--artefacts", "ideal")
     assert out["diverged"] is True and 0.1 < out["t_diverged"] < 0.3 and out["reason"]
     assert out["err2"] is None  # nan is not JSON: null
 

@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from capri_gym import get_controller, rollout, rollout_batch
+from capri_gym import get_controller
+from capri_gym import rollout as _rollout
+from capri_gym import rollout_batch as _rollout_batch
 from capri_gym.controllers import CONTROLLER_NAMES
 from capri_gym.controllers.laws import O_C4_BASE_P12, O_KC, O_RIGID_J22, O_SPB_POS
 from capri_gym.model import PlantParams
@@ -17,6 +19,18 @@ ALL = list(CONTROLLER_NAMES)
 LYAPUNOV = ("c1", "c2", "c3", "c4")
 USER_TRAJ = {"type": "sines", "p11d": [{"amplitude": 0.2, "omega": 2.0}],
              "p12d": [{"amplitude": 0.1, "omega": 3.0}]}
+
+
+def rollout(*args, **kwargs):
+    """The section 8-12 checks are on the nominal loop: exact state unless a test says otherwise."""
+    kwargs.setdefault("artefacts", "ideal")
+    return _rollout(*args, **kwargs)
+
+
+def rollout_batch(*args, **kwargs):
+    """As :func:`rollout`: ideal sensors unless the test names a profile."""
+    kwargs.setdefault("artefacts", "ideal")
+    return _rollout_batch(*args, **kwargs)
 
 
 @pytest.fixture(params=ALL)
@@ -97,7 +111,7 @@ def test_python_policy_is_the_law_of_the_compiled_core(ctrl):
         assert [sig["tau1"], sig["tau2"]] == tau.tolist()
         np.testing.assert_array_equal(sig["V"], run.V[k])
         applied = plant.torque_per_amp * ((tau / scale) * 2.4)  # the actuator's arithmetic, no limit
-        x = open_loop(plant, x, applied[None, :])[1]
+        x = open_loop(plant, x, applied[None, :], substeps=run.provenance["substeps"])[1]
         np.testing.assert_array_equal(x, run.x[k + 1])
     # a Reference object works as well as its sampled block
     np.testing.assert_array_equal(policy(0.5, x, make_reference(1)), policy(0.5, x, make_reference(1)(0.5)))

@@ -52,7 +52,7 @@ def test_a_diverging_lane_stops_with_a_flag_and_the_others_go_on(plant):
 
 
 def test_angle_bound_is_configurable(plant):
-    sim = SimConfig(T=1.0, max_angle=0.05)
+    sim = SimConfig(T=1.0, max_angle=0.05, substeps=2)
     P = plant_array(plant)
     A = get_profile("ideal").to_array(plant)
     ref = make_reference(1).sample(sim.T, sim.Ts)
@@ -61,7 +61,7 @@ def test_angle_bound_is_configurable(plant):
 
 
 def test_run_batch_rejects_wrong_shapes(plant):
-    sim = SimConfig(T=0.1)
+    sim = SimConfig(T=0.1, substeps=2)
     P = plant_array(plant)
     A = get_profile("ideal").to_array(plant)
     ref = make_reference(1).sample(sim.T, sim.Ts)
@@ -73,10 +73,32 @@ def test_run_batch_rejects_wrong_shapes(plant):
         run_batch(CID_PD, PD_GAINS, np.zeros(NO), P, P, A, ref, np.full(6, np.nan), [0], sim)
     with pytest.raises(ValueError, match="seed must be a non-negative integer"):
         run_batch(CID_PD, PD_GAINS, np.zeros(NO), P, P, A, ref, np.zeros(6), [-1], sim)
-    with pytest.raises(ValueError, match="substeps must be an integer"):
+    with pytest.raises(ValueError, match=r"substeps must be None \(auto\) or an integer"):
         SimConfig(substeps=0)
     with pytest.raises(ValueError, match="multiple of Ts"):
         SimConfig(T=1.0005)
+
+
+def test_auto_substeps_follow_friction_and_delay():
+    assert SimConfig().resolved(get_profile("paper")).substeps == 2
+    assert SimConfig().resolved(get_profile("realistic")).substeps == 6  # friction
+    assert SimConfig().resolved(get_profile("delay05")).substeps == 2
+    assert SimConfig(substeps=10).resolved(get_profile("realistic")).substeps == 10
+    odd = get_profile("paper", {"delay_s": 3e-4})
+    assert SimConfig().resolved(odd).substeps == 10  # the first count whose substep divides 0.3 ms
+    with pytest.raises(ValueError, match="needs SimConfig.substeps set"):
+        _batch_unresolved()
+
+
+def _batch_unresolved():
+    from capri_gym.model import PlantParams
+
+    plant = PlantParams.default()
+    sim = SimConfig(T=0.1)
+    P = plant_array(plant)
+    A = get_profile("ideal").to_array(plant)
+    ref = make_reference(1).sample(sim.T, sim.Ts)
+    run_batch(CID_PD, PD_GAINS, np.zeros(NO), P, P, A, ref, np.zeros(6), [0], sim)
 
 
 def test_open_loop_validates_and_starts_at_x0(plant):

@@ -25,6 +25,30 @@ __all__ = [
 ]
 
 STREAM_POT, STREAM_TACH, STREAM_MISMATCH = 0, 1, 2
+
+AUTO_SUBSTEPS = 2
+"""RK4 steps per 1 ms period without friction: within 6e-7 rad of 10 substeps (measured)."""
+AUTO_SUBSTEPS_FRICTION = 6
+"""With motor friction (tanh of v / 0.01 rad/s): within 2e-7 rad of 10 substeps (measured)."""
+
+
+def auto_substeps(artefacts: ArtefactConfig, Ts: float = 1e-3) -> int:
+    """The default number of RK4 substeps per control period for these artefacts.
+
+    The smallest count from 2 (6 with friction) up to 20 whose substep divides the
+    computation delay; a delay on a finer grid needs ``SimConfig.substeps`` set explicitly.
+    """
+    start = AUTO_SUBSTEPS_FRICTION if artefacts.friction is not None else AUTO_SUBSTEPS
+    for n in range(start, 21):
+        try:
+            artefacts.delay_substeps(Ts, n)
+        except ValueError:
+            continue
+        return n
+    raise ValueError(
+        f"delay_s={artefacts.delay_s!r} must be a multiple of the substep Ts/n for some n in "
+        f"{start}..20 (or set SimConfig.substeps explicitly)"
+    )
 NXI = 7
 """Width of one period's noise block: [xi_pot, tach (2 channels x [ripple, additive, burst])]."""
 
@@ -223,8 +247,13 @@ class ArtefactConfig:
             )
         return int(round(n))
 
-    def to_array(self, params: PlantParams, Ts: float = 1e-3, substeps: int = 10) -> np.ndarray:
-        """Pack into the float64 array of :mod:`capri_gym.artefacts.stages` (length ``NA``)."""
+    def to_array(self, params: PlantParams, Ts: float = 1e-3, substeps: int | None = None) -> np.ndarray:
+        """Pack into the float64 array of :mod:`capri_gym.artefacts.stages` (length ``NA``).
+
+        ``substeps`` (RK4 steps per period; default :func:`auto_substeps`) sets the delay's
+        count of substeps.
+        """
+        substeps = auto_substeps(self, Ts) if substeps is None else substeps
         A = np.zeros(st.NA)
         N, nkt = params.N, params.torque_per_amp
         A[st.A_NKT], A[st.A_IUNIT] = nkt, self.current_unit_a

@@ -26,11 +26,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--x0", default="zero", help="'zero' (rest) or 'offset' (p12 = p22 = 0.4 rad)")
     parser.add_argument("--saturation", default="7.5,7.5",
                         help="torque limits 'tau1,tau2' (N m, link side) or 'none'")
-    parser.add_argument("--artefacts", default="ideal", help="artefact profile (ideal = exact state)")
+    parser.add_argument("--artefacts", default="paper",
+                        help="artefact profile: paper (default, the rig's sensors), ideal (exact state), ...")
     parser.add_argument("--seed", type=int, default=0, help="run seed (noise, mismatch), >= 0")
     parser.add_argument("--T", type=float, default=20.0, help="duration (s)")
     parser.add_argument("--Ts", type=float, default=1e-3, help="control period (s)")
-    parser.add_argument("--substeps", type=int, default=10, help="RK4 steps per control period")
+    parser.add_argument("--substeps", type=int, default=None,
+                        help="RK4 steps per control period (default: auto, 2; 6 with friction)")
     parser.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                         help="controller option, e.g. gain_scale=0.5, kc=50, spb_correction=position")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -113,24 +115,9 @@ def _finite_or_null(value: Any) -> Any:
 
 def plot(result: Any, path: str) -> None:
     """The paper's figure layout: p11~, p12~ (rad) and Ic1, Ic2 (A) versus time (s)."""
-    import matplotlib
+    from capri_gym.reproduce.figures import Trace, paper_layout
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
-    t = result.t
-    panels = [(result.e[:, 0], "p11~ (rad)"), (result.e[:, 1], "p12~ (rad)"),
-              (result.ic[:, 0], "Ic1 (A)"), (result.ic[:, 1], "Ic2 (A)")]
-    for ax, (values, label) in zip(axes.flat, panels):
-        ax.plot(t[: values.shape[0]], values, lw=0.8)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("t (s)")
     traj = result.provenance["trajectory"].get("trajectory", "?")
-    fig.suptitle(f"{result.controller} on trajectory {traj}: "
-                 f"err1 = {result.err1:.3g}, err2 = {result.err2:.3g} (1e-4 rad^2 s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    paper_layout(path, [Trace(result.t, result.e, result.ic)],
+                 f"{result.controller} on trajectory {traj}: "
+                 f"err1 = {result.err1:.3g}, err2 = {result.err2:.3g} (1e-4 rad^2 s)", dpi=120)

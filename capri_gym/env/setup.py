@@ -76,7 +76,7 @@ class EnvSetup:
         belief: PlantParams | str | None = None,
         episode_length: float = 20.0,
         control_period: float = 1e-3,
-        substeps: int = 10,
+        substeps: int | None = None,
         max_angle: float = 20.0,
         max_speed: float = 500.0,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
@@ -84,9 +84,9 @@ class EnvSetup:
     ) -> EnvSetup:
         """Validate the env's keyword arguments (see :class:`capri_gym.env.CapriArmEnv`)."""
         plant_p = resolve_plant(plant)
-        sim = SimConfig(Ts=control_period, substeps=substeps, T=episode_length,
-                        max_angle=max_angle, max_speed=max_speed)
         cfg = get_profile(artefacts, artefact_overrides)
+        sim = SimConfig(Ts=control_period, substeps=substeps, T=episode_length,
+                        max_angle=max_angle, max_speed=max_speed).resolved(cfg)
         cfg.to_array(plant_p, sim.Ts, sim.substeps)  # validates the delay against the substep
         setup = cls(trajectory, cfg, plant_p, resolve_plant(belief) if belief is not None else plant_p,
                     sim, RewardWeights.from_any(reward_weights), tuple(resolve_x0(x0)))

@@ -71,7 +71,7 @@ class CapriArmVectorEnv(VectorEnv):
         belief: PlantParams | str | None = None,
         episode_length: float = 20.0,
         control_period: float = 1e-3,
-        substeps: int = 10,
+        substeps: int | None = None,
         max_angle: float = 20.0,
         max_speed: float = 500.0,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,

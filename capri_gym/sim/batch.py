@@ -7,6 +7,7 @@ plant alone for a torque sequence.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,13 +15,21 @@ from dataclasses import dataclass
 import numpy as np
 from numba.typed import List
 
-from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH, streams
+from capri_gym.artefacts.config import (
+    AUTO_SUBSTEPS,
+    STREAM_POT,
+    STREAM_TACH,
+    ArtefactConfig,
+    auto_substeps,
+    streams,
+)
 from capri_gym.controllers.laws import NO
 from capri_gym.model.dynamics import NP, plant_array
 from capri_gym.model.params import PlantParams
 from capri_gym.sim import core
 
-__all__ = ["SimConfig", "BatchResult", "run_batch", "open_loop"]
+__all__ = ["SimConfig", "BatchResult", "run_batch", "open_loop", "auto_substeps"]
+
 
 
 @dataclass(frozen=True)
@@ -32,7 +41,11 @@ class SimConfig:
     Ts
         Control period (s), 1 ms in the paper.
     substeps
-        RK4 steps per control period (the spec's reference: 10, i.e. 0.1 ms).
+        RK4 steps per control period, or ``None`` (default) for :func:`auto_substeps` of the
+        artefact profile: 2 (0.5 ms), 6 with motor friction (its tanh is stiff), more where a
+        computation delay needs a finer grid. Both agree with the spec's reference of 10
+        substeps to better than 1e-6 rad in max |e12| over 20 s for every controller (measured
+        by ``capri bench``); set 10 to run the reference itself.
     T
         Episode length (s).
     max_angle, max_speed
@@ -40,7 +53,7 @@ class SimConfig:
     """
 
     Ts: float = 1e-3
-    substeps: int = 10
+    substeps: int | None = None
     T: float = 20.0
     max_angle: float = 20.0
     max_speed: float = 500.0
@@ -50,10 +63,21 @@ class SimConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"SimConfig.{name} must be finite and > 0, got {v!r}")
-        if not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
-            raise ValueError(f"SimConfig.substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.substeps is not None and (
+            isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer))
+            or self.substeps < 1
+        ):
+            raise ValueError(
+                f"SimConfig.substeps must be None (auto) or an integer >= 1, got {self.substeps!r}"
+            )
         if abs(self.T / self.Ts - round(self.T / self.Ts)) > 1e-9:
             raise ValueError(f"SimConfig.T={self.T!r} must be a multiple of Ts={self.Ts!r}")
+
+    def resolved(self, artefacts: ArtefactConfig) -> SimConfig:
+        """This config with ``substeps`` fixed for ``artefacts`` (unchanged when already set)."""
+        if self.substeps is not None:
+            return self
+        return dataclasses.replace(self, substeps=auto_substeps(artefacts, self.Ts))
 
     @property
     def n_steps(self) -> int:
@@ -153,6 +177,8 @@ def run_batch(
     record_full
         Also return the full trace (states, measurements, torques, V).
     """
+    if sim.substeps is None:
+        raise ValueError("run_batch needs SimConfig.substeps set: use sim.resolved(artefacts)")
     seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
     n = seeds.shape[0]
     n_steps = sim.n_steps
@@ -185,7 +211,7 @@ def open_loop(
     x0: np.ndarray,
     taus: np.ndarray,
     Ts: float = 1e-3,
-    substeps: int = 10,
+    substeps: int = AUTO_SUBSTEPS,
 ) -> np.ndarray:
     """Integrate the plant alone under held torques.
 
