@@ -56,7 +56,8 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     trajectories 1-3 or a user definition). It sees only what the rig's controllers saw: the
     encoder, potentiometer and tachometer readings of the artefact profile, never the true
     state (with ``artefacts="ideal"`` they coincide). The physics is the simulation core's
-    (closed-form dynamics, RK4 with 10 substeps of 0.1 ms, zero-order hold), the sensor and
+    (closed-form dynamics, zero-order hold, RK4 with 2 substeps of 0.5 ms by default, 6 with
+    friction; within 1e-6 rad of the spec's 10), the sensor and
     actuator stages those of ``capri-artefacts.md`` (section 3 order): a paper controller run
     through :class:`capri_gym.ControllerPolicy` gives bit for bit the errors of
     ``capri_gym.rollout`` and of the batched evaluator for the same seed and profile.
@@ -144,7 +145,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``plant``: true plant before mismatch (``PlantParams`` or a variant name; default
       ``chain25``); ``belief``: the parameters a controller believes (default: ``plant``).
     * ``episode_length`` (s, 20), ``control_period`` (s, 1e-3), ``substeps`` (RK4 steps per
-      period, 10), ``max_angle`` (rad, 20), ``max_speed`` (rad/s, 500).
+      period; default auto: 2, 6 with friction), ``max_angle`` (rad, 20), ``max_speed`` (rad/s, 500).
     * ``reward_weights``: mapping of ``e11``, ``e12``, ``input``, ``termination``.
     * ``x0``: initial state (6 values, rad and rad/s).
     * ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``; ``render_fps`` (50): human
