@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "transfer": "capri_gym.commands.transfer",
     "simulate": "capri_gym.commands.simulate",
     "rl": "capri_gym.commands.rl",
+    "reproduce": "capri_gym.commands.reproduce",
 }
 
 
