@@ -30,7 +30,7 @@ def compute_metrics(
     t_end: np.ndarray,
     Ts: float = 1e-3,
     window: tuple[float, float] = (10.0, 20.0),
-    i_max: float = 2.4,
+    i_max: float | tuple[float, float] = 2.4,
     hf_cutoff_hz: float = 50.0,
 ) -> dict[str, np.ndarray]:
     """Section-5 metrics per lane.
@@ -50,7 +50,8 @@ def compute_metrics(
     window
         Evaluation window (s) for err*, RMS, chattering and HF metrics (trapezoid rule).
     i_max
-        Current limit (A) for the saturation fraction.
+        Current limit (A) for the saturation fraction, one value or one per joint
+        (:meth:`capri_gym.artefacts.ArtefactConfig.current_limits`).
     hf_cutoff_hz
         Lower edge of the "HF RMS" band (Hz).
 
@@ -96,7 +97,8 @@ def compute_metrics(
     with np.errstate(invalid="ignore"):
         peak = np.nanmax(np.abs(cmd), axis=1, initial=0.0)
         ran = np.sum(np.isfinite(cmd[:, :, 0]), axis=1)
-        sat = np.sum(np.abs(np.nan_to_num(cmd, nan=0.0)) > i_max, axis=1) / np.maximum(ran, 1)[:, None]
+        over = np.abs(np.nan_to_num(cmd, nan=0.0)) > np.broadcast_to(np.asarray(i_max, float), (2,))
+        sat = np.sum(over, axis=1) / np.maximum(ran, 1)[:, None]
     for j in (0, 1):
         out[f"ic_rms{j + 1}"] = rms[:, j]
         out[f"chattering{j + 1}"] = chat[:, j]

@@ -237,7 +237,8 @@ def rollout_batch(
     res = run_batch(ctrl.cid, G_si, ctrl.options_array(), P, ctrl.belief_array(), A, samples,
                     _initial_state(x0, n), seeds, sim, record_full)
     window = metric_window(sim.T)
-    metrics = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window)
+    metrics = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window,
+                              i_max=art.current_limits(plant))
     provenance = {
         **ctrl.describe(), "trajectory": ref.describe(), "T": sim.T, "Ts": sim.Ts,
         "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,

@@ -138,3 +138,14 @@ def test_check6_rk4_agrees_with_dop853_over_2s_of_closed_loop(plant):
     ours = res.full[0, :, :6]
     exact = _sampled_loop_dop853(plant, CID_PD, PD_GAINS, ref, x0, sim.n_steps)
     assert np.max(np.abs(ours[:, :3] - exact[:, :3])) < 1e-9
+
+
+def test_saturation_fraction_uses_each_joints_limit(plant):
+    """With 7.5/4.75 N m the joint-2 fraction counts commands above 1.52 A, not 2.4 A."""
+    from capri_gym import rollout
+
+    sym = rollout("pd", traj=2, gains="paper:1", artefacts="ideal", T=4.0)
+    asym = rollout("pd", traj=2, gains="paper:1", artefacts="ideal", T=4.0, saturation=(7.5, 4.75))
+    ic2 = np.abs(asym.ic[:, 1])
+    assert asym.metrics["sat_frac2"] == pytest.approx(np.mean(ic2 > 4.75 / plant.torque_per_amp))
+    assert asym.metrics["sat_frac2"] > sym.metrics["sat_frac2"]

@@ -247,6 +247,12 @@ class ArtefactConfig:
             )
         return int(round(n))
 
+    def current_limits(self, params: PlantParams) -> tuple[float, float]:
+        """Software current limits (A) per joint: the saturation torques / (N Kt); inf if none."""
+        if self.saturation is None:
+            return (math.inf, math.inf)
+        return (self.saturation[0] / params.torque_per_amp, self.saturation[1] / params.torque_per_amp)
+
     def to_array(self, params: PlantParams, Ts: float = 1e-3, substeps: int | None = None) -> np.ndarray:
         """Pack into the float64 array of :mod:`capri_gym.artefacts.stages` (length ``NA``).
 

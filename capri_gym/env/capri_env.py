@@ -303,7 +303,8 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         end: dict[str, Any] = {"status": status, "reason": REASONS[status], "t_end": k * self.setup.sim.Ts}
         if self.lanes.record_traces:
             m = compute_metrics(self.lanes.err[0], self.lanes.cmd[0], status, end["t_end"],
-                                Ts=self.setup.sim.Ts, window=metrics_window(self.setup.sim.T))
+                                Ts=self.setup.sim.Ts, window=metrics_window(self.setup.sim.T),
+                                i_max=self.setup.artefacts.current_limits(self.setup.plant))
             end["metrics"] = {name: v.item() for name, v in m.items()}
         return end
 

@@ -205,7 +205,8 @@ class CapriArmVectorEnv(VectorEnv):
             infos[key], infos[f"_{key}"] = value, mask.copy()
         if lanes.record_traces:
             m = compute_metrics(lanes.err[ended], lanes.cmd[ended], status[ended], t_end[ended],
-                                Ts=Ts, window=metrics_window(self.setup.sim.T))
+                                Ts=Ts, window=metrics_window(self.setup.sim.T),
+                                i_max=self.setup.artefacts.current_limits(self.setup.plant))
             metrics: dict[str, Any] = {}
             for name, v in m.items():
                 full = np.zeros(n, dtype=v.dtype)
