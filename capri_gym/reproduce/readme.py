@@ -56,7 +56,8 @@ Brogliato, Rey, Pastore and Barnier (1998), reproduced on the simulated Capri ar
 - Command: `{prov.get('command')}`; commit `{commit}`; {prov.get('time_utc')}.
 - Cases: {cases}. All runs {fmt(r.cfg.T)} s from rest (the transients from p12(0) = p22(0) = 0.4 rad),
   saturation {r.cfg.saturation} N m, the paper's gains (Tables 3-8; C2 with C3's gains).
-- **Wall time of the whole run: {tm.get('total', float('nan')):.1f} s** (start-up and imports
+- **Wall time of the whole run: {tm.get('total', float('nan')):.1f} s**, from the start of the process
+  to the writing of this file (start-up and imports
   {tm.get('startup', 0.0):.1f} s, simulation {tm.get('simulation', float('nan')):.1f} s with the figures
   drawn alongside in a worker thread, {tm.get('figures_wait_after_simulation', 0.0):.1f} s waiting for the
   last figures, the rest judging and writing); CPU time {tm.get('cpu', float('nan')):.1f} s (all threads),
