@@ -315,7 +315,8 @@ def _transients(view: View, tr: Transients, th: Thresholds) -> Verdict:
     n_same = sum(same(v) for v in tr.values())
     checks = {f"every transient within {fmt(lo, 2)}-{fmt(hi, 2)} s": about,
               "err2 unchanged by the initial offset": n_same == len(tr)}
-    numbers = (", ".join(f"{LABEL[c]} {fmt(v.time, 2)}" for c, v in tr.items()) + " s; err2 within "
+    numbers = (", ".join(f"{LABEL[c]} {'x' if v.failed else fmt(v.time, 2)}" for c, v in tr.items())
+               + " s; err2 within "
                f"{fmt(100 * th['transient_err2'], 2)} % of the zero-state run: {n_same}/{len(tr)}")
     return combine(checks, numbers)
 
