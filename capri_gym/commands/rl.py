@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--n-envs", type=int, default=0, metavar="N", help="env lanes (default 1; PPO 8)")
     t.add_argument("--eval-every", type=int, default=0, metavar="N",
                    help="timesteps between 20 s evaluations (default timesteps / 4)")
-    t.add_argument("--eval-seeds", type=int, default=1, metavar="K", help="seeds per evaluation (default 1)")
+    t.add_argument("--eval-seeds", type=int, default=1, metavar="K",
+                   help="seeds per evaluation (default 1; 0: none)")
     t.add_argument("--net", default="64,64", metavar="H1,H2", help="hidden layers (default 64,64)")
     t.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. learning_rate=1e-3 (repeatable)")

@@ -59,7 +59,8 @@ class RLConfig:
     eval_every
         Timesteps between periodic evaluations (0: four per run, after the one at 0).
     eval_seeds
-        Noise seeds (lanes) of each periodic evaluation: seeds 0 .. eval_seeds-1.
+        Noise seeds (lanes) of each periodic evaluation: seeds 0 .. eval_seeds-1 (0: no
+        periodic evaluation).
     net_arch
         Hidden layers of the actor and critic MLPs.
     reward_weights
@@ -85,8 +86,8 @@ class RLConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo {self.algo!r}; allowed: {', '.join(ALGOS)}")
-        for name in ("timesteps", "eval_seeds"):
-            _check_int(name, getattr(self, name), 1)
+        _check_int("timesteps", self.timesteps, 1)
+        _check_int("eval_seeds", self.eval_seeds, 0)
         _check_int("seed", self.seed, 0)
         _check_int("n_envs", self.n_envs, 0)
         _check_int("eval_every", self.eval_every, 0)

@@ -30,8 +30,9 @@ SUMMARY_KEYS = ("err1", "err2", "err2_meas", "ic_rms1", "ic_rms2", "ic_peak1", "
 
 
 def episode_metrics(make_act: ActFactory, traj: Any, seeds: Sequence[int],
-                    env_kwargs: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
-    """One 20 s episode per seed (lanes stepped together): the metrics of each episode.
+                    env_kwargs: Mapping[str, Any] | None = None,
+                    episode_length: float = EVAL_EPISODE_S) -> list[dict[str, Any]]:
+    """One episode per seed (lanes stepped together): the metrics of each episode.
 
     Parameters
     ----------
@@ -42,7 +43,10 @@ def episode_metrics(make_act: ActFactory, traj: Any, seeds: Sequence[int],
     seeds
         Run seeds, one lane each.
     env_kwargs
-        Other env arguments (``artefacts``, ``reward_weights``); the episode length is 20 s.
+        Other env arguments (``artefacts``, ``reward_weights``).
+    episode_length
+        Seconds (default the paper's 20 s; the metrics window is 10-20 s, or the second half
+        of a shorter episode).
 
     Returns
     -------
@@ -50,7 +54,7 @@ def episode_metrics(make_act: ActFactory, traj: Any, seeds: Sequence[int],
         Per seed: every metric of ``METRIC_NAMES``, ``return`` (sum of rewards), ``reason``
         and ``seed``.
     """
-    kwargs = {**dict(env_kwargs or {}), "trajectory": traj, "episode_length": EVAL_EPISODE_S}
+    kwargs = {**dict(env_kwargs or {}), "trajectory": traj, "episode_length": episode_length}
     venv = CapriArmVectorEnv(len(seeds), **kwargs)
     act = make_act(venv)
     obs, _ = venv.reset(seed=[int(s) for s in seeds])

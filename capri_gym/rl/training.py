@@ -140,8 +140,11 @@ class _Recorder(BaseCallback):
         self.evaluate()
 
     def evaluate(self) -> None:
-        """One deterministic 20 s evaluation on the training trajectory."""
+        """One deterministic 20 s evaluation on the training trajectory (``eval_seeds`` lanes)."""
         cfg = self.config
+        self._next_eval = self.num_timesteps + cfg.eval_every
+        if cfg.eval_seeds == 0:
+            return
         runs = episode_metrics(agent_act(self.model, cfg.residual), cfg.traj, range(cfg.eval_seeds),
                                cfg.env_kwargs())
         s = summarise(runs)
@@ -151,7 +154,6 @@ class _Recorder(BaseCallback):
             row["err2"] = float(np.mean([r["err2"] for r in runs]))
             row["return"] = float(np.mean([r["return"] for r in runs]))
         self.evals.append(row)
-        self._next_eval = self.num_timesteps + cfg.eval_every
         self.log(f"  t={self.num_timesteps:>8d}  eval err1={_g(row['err1'])} err2={_g(row['err2'])} "
                  f"failed={s['failed']}/{s['n']}  episodes={len(self.episodes)}")
 
@@ -180,7 +182,7 @@ def train(config: RLConfig, out: str | Path, argv: Sequence[str] | None = None,
         f"{config.episode_length:g} s, artefacts {config.artefacts}")
     model.learn(total_timesteps=config.timesteps, callback=recorder)
     wall = time.perf_counter() - t0
-    if recorder.evals[-1]["timesteps"] != model.num_timesteps:
+    if config.eval_seeds and recorder.evals[-1]["timesteps"] != model.num_timesteps:
         recorder.evaluate()
     model.save(out / "model.zip")
     _write_csv(out / "episodes.csv", EPISODE_COLUMNS, recorder.episodes)
@@ -191,7 +193,7 @@ def train(config: RLConfig, out: str | Path, argv: Sequence[str] | None = None,
     summary = {"name": config.name, "timesteps": int(model.num_timesteps), "wall_s": wall,
                "steps_per_s": model.num_timesteps / wall, "episodes": len(recorder.episodes),
                "loadavg_start": load0, "loadavg_end": os.getloadavg()[0], "cpus": os.cpu_count(),
-               "torch_threads": 1, "final_eval": recorder.evals[-1]}
+               "torch_threads": 1, "final_eval": recorder.evals[-1] if recorder.evals else None}
     write_json(out / "summary.json", summary)
     log(f"wrote {out} ({wall:.0f} s, {summary['steps_per_s']:.0f} steps/s)")
     return summary
