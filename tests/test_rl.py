@@ -86,6 +86,17 @@ def test_residual_adds_the_scaled_clipped_action_to_the_controller_command():
     np.testing.assert_array_equal(info["action_env"], base + 0.2 * np.array([0.5, -1.0]))
 
 
+def test_cost_cap_bounds_each_tracking_term_of_the_training_reward():
+    env = AgentEnv(CapriArmEnv(episode_length=SHORT, x0=[3.0, -3.0, -3.0, 0, 0, 0]), None, cost_cap=2.5)
+    env.reset(seed=0)
+    _, reward, _, _, info = env.step(np.zeros(2, dtype=np.float32))
+    assert info["reward_e11"] < -50 and info["reward_e12"] < -50
+    assert reward == -5.0 + info["reward_input"]
+    venv = CapriSB3VecEnv(2, {"episode_length": SHORT, "x0": [3.0, -3.0, -3.0, 0, 0, 0]}, cost_cap=2.5)
+    venv.reset()
+    assert np.all(venv.step(np.zeros((2, 2)))[1] == np.float32(-5.0))
+
+
 # ---- the SB3 vector adapter ---------------------------------------------------------------------
 def test_native_adapter_lanes_equal_single_agent_envs_across_autoresets():
     n, steps = 3, 250  # episodes of 100 steps: two autoresets

@@ -42,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="timesteps between 20 s evaluations (default timesteps / 4)")
     t.add_argument("--eval-seeds", type=int, default=1, metavar="K",
                    help="seeds per evaluation (default 1; 0: none)")
+    t.add_argument("--cost-cap", default="2.5", metavar="C|none",
+                   help="training reward: cap of each tracking term per step (default 2.5 = a 0.5 rad "
+                        "error; none: the env's reward)")
     t.add_argument("--net", default="64,64", metavar="H1,H2", help="hidden layers (default 64,64)")
     t.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. learning_rate=1e-3 (repeatable)")
@@ -99,10 +102,14 @@ def _train(args: argparse.Namespace) -> int:
     if args.residual is not None:
         residual = Residual.resolve(args.residual, args.gains, traj if isinstance(traj, int) else 1,
                                     args.residual_scale)
+    try:
+        cost_cap = None if args.cost_cap.strip().lower() == "none" else float(args.cost_cap)
+    except ValueError:
+        raise UsageError(f"--cost-cap {args.cost_cap!r}: expected a number or 'none'") from None
     config = RLConfig(algo=args.algo, traj=traj, timesteps=args.timesteps, seed=args.seed,
                       artefacts=args.artefacts, residual=residual, episode_length=args.episode_length,
                       n_envs=args.n_envs, eval_every=args.eval_every, eval_seeds=args.eval_seeds,
-                      net_arch=net, hyperparams=parse_options(args.hyper))
+                      net_arch=net, cost_cap=cost_cap, hyperparams=parse_options(args.hyper))
     out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
     train(config, out)
     return 0

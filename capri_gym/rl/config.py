@@ -65,6 +65,10 @@ class RLConfig:
         Hidden layers of the actor and critic MLPs.
     reward_weights
         Reward weights of the env (``None``: the env's defaults).
+    cost_cap
+        Training reward: each tracking term capped at this cost per step
+        (:func:`capri_gym.rl.interface.capped_reward`; 2.5 = a 0.5 rad error), ``None``: the
+        env's reward. Evaluations report the env's metrics either way.
     hyperparams
         SB3 arguments that differ from :data:`ALGO_DEFAULTS`.
     """
@@ -81,6 +85,7 @@ class RLConfig:
     eval_seeds: int = 1
     net_arch: tuple[int, ...] = (64, 64)
     reward_weights: Mapping[str, float] | None = None
+    cost_cap: float | None = 2.5
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -95,6 +100,9 @@ class RLConfig:
                 and 0.0 < self.episode_length <= EVAL_EPISODE_S):
             raise ValueError(f"episode_length must be in (0, {EVAL_EPISODE_S}] s, "
                              f"got {self.episode_length!r}")
+        if self.cost_cap is not None and not (isinstance(self.cost_cap, (int, float))
+                                              and math.isfinite(self.cost_cap) and self.cost_cap > 0):
+            raise ValueError(f"cost_cap must be a positive number or None, got {self.cost_cap!r}")
         check_keys(self.hyperparams, tuple(ALGO_DEFAULTS[self.algo]) + _EXTRA_KEYS[self.algo],
                    f"{self.algo} hyperparameter(s)")
         if self.n_envs == 0:

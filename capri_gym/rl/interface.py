@@ -21,7 +21,21 @@ from capri_gym.controllers import get_controller
 from capri_gym.env import ControllerPolicy
 from capri_gym.rl.features import FEATURE_BOUND, agent_features, n_features
 
-__all__ = ["Residual", "AgentInterface", "AgentEnv"]
+__all__ = ["Residual", "AgentInterface", "AgentEnv", "capped_reward"]
+
+
+def capped_reward(info: Any, cap: float) -> Any:
+    """The env's reward with each tracking term capped at ``cap`` per step (training only).
+
+    ``info`` holds the reward terms (``reward_e11``, ``reward_e12``, ``reward_input``,
+    ``reward_termination``; scalars of a single env or arrays of the vector env). Uncapped, an
+    error of several rad costs up to 8000 per step, far more than the one-off divergence
+    penalty (1e4): an agent then learns to diverge as early as it can. With ``cap`` = 2.5 (a
+    0.5 rad error) and the default penalty, diverging never costs less than staying for the
+    rest of a 2 s training episode (2 x 2.5 x 2000 = 1e4).
+    """
+    return (np.maximum(info["reward_e11"], -cap) + np.maximum(info["reward_e12"], -cap)
+            + info["reward_input"] + info["reward_termination"])
 
 
 @dataclass(frozen=True)
@@ -109,13 +123,17 @@ class AgentEnv(gym.Wrapper):
         A :class:`capri_gym.env.CapriArmEnv` (e.g. from ``gymnasium.make``).
     residual
         The controller under a residual agent, or ``None``.
+    cost_cap
+        Cap of each tracking term of the reward per step (:func:`capped_reward`), or ``None``
+        for the env's reward.
 
-    The reward, termination, truncation and ``info`` (with ``info["metrics"]`` at the end)
-    are the env's own; ``info["action_env"]`` is the command the env received.
+    Termination, truncation and ``info`` (with ``info["metrics"]`` at the end) are the env's
+    own; ``info["action_env"]`` is the command the env received.
     """
 
-    def __init__(self, env: gym.Env, residual: Residual | None = None):
+    def __init__(self, env: gym.Env, residual: Residual | None = None, cost_cap: float | None = None):
         super().__init__(env)
+        self.cost_cap = cost_cap
         self.interface = AgentInterface(env, residual)
         self.observation_space = self.interface.observation_space
         self.action_space = self.interface.action_space
@@ -130,4 +148,6 @@ class AgentEnv(gym.Wrapper):
         u = self.interface.command(np.asarray(action)[None])[0]
         obs, reward, terminated, truncated, info = self.env.step(u)
         info["action_env"] = u
+        if self.cost_cap is not None:
+            reward = float(capped_reward(info, self.cost_cap))
         return self.interface.observe(obs[None])[0], reward, terminated, truncated, info

@@ -81,7 +81,7 @@ class SeededNormalNoise(ActionNoise):
 
 def make_vec_env(config: RLConfig) -> VecMonitor:
     """The training env: ``n_envs`` native lanes behind SB3's API, with episode statistics."""
-    return VecMonitor(CapriSB3VecEnv(config.n_envs, config.env_kwargs(), config.residual))
+    return VecMonitor(CapriSB3VecEnv(config.n_envs, config.env_kwargs(), config.residual, config.cost_cap))
 
 
 def make_model(config: RLConfig, env: Any) -> BaseAlgorithm:

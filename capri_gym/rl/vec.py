@@ -24,7 +24,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
 from capri_gym.env import CapriArmVectorEnv
-from capri_gym.rl.interface import AgentInterface, Residual
+from capri_gym.rl.interface import AgentInterface, Residual, capped_reward
 
 __all__ = ["CapriSB3VecEnv"]
 
@@ -40,10 +40,14 @@ class CapriSB3VecEnv(VecEnv):
         Keyword arguments of the env (``trajectory``, ``artefacts``, ``episode_length``, ...).
     residual
         The controller under a residual agent, or ``None``.
+    cost_cap
+        Cap of each tracking term of the reward (:func:`~capri_gym.rl.interface.capped_reward`),
+        or ``None`` for the env's reward.
     """
 
     def __init__(self, num_envs: int, env_kwargs: Mapping[str, Any] | None = None,
-                 residual: Residual | None = None):
+                 residual: Residual | None = None, cost_cap: float | None = None):
+        self.cost_cap = cost_cap
         self.venv = CapriArmVectorEnv(num_envs, **dict(env_kwargs or {}))
         self.interface = AgentInterface(self.venv, residual)
         self._actions: np.ndarray | None = None
@@ -66,6 +70,8 @@ class CapriSB3VecEnv(VecEnv):
         """Step every lane; reset the finished ones at once (SB3 convention)."""
         u = self.interface.command(self._actions)
         obs, rewards, terminated, truncated, infos = self.venv.step(u)
+        if self.cost_cap is not None:
+            rewards = capped_reward(infos, self.cost_cap)
         feats = self.interface.observe(obs)
         dones = terminated | truncated
         out: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
