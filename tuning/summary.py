@@ -22,8 +22,14 @@ from tuning.transfer import traj_label
 __all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows"]
 
 
+_CRITERIA = ("err1", "err2", "ic_rms1", "ic_rms2", "chattering1", "chattering2", "sat_frac1", "sat_frac2",
+             "cost_err", "cost_input", "cost_chattering", "cost_saturation", "n_diverged")
+
+
 def _g(v: Any) -> str:
-    return "x" if v is None else f"{v:.4g}"
+    if v is None:
+        return "x"
+    return str(v) if isinstance(v, int) else f"{v:.4g}"
 
 
 def print_run_summary(result: RunResult, out: Any = print) -> None:
@@ -66,6 +72,12 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         "",
         report.markdown_table([["gain", *b["gains"]], ["tuned", *(f"{v:.4g}" for v in b["gains"].values())],
                                [b["paper_label"], *(f"{v:.4g}" for v in b["paper_gains"].values())]]),
+        "Criteria on the tuning trajectory (means over the seeds; err in 1e-4 rad^2 s, currents in A, "
+        "chattering in A per sample; `cost_*` are the weighted terms of the objective):",
+        "",
+        report.markdown_table([["gains", *_CRITERIA],
+                               ["tuned", *(_g(b["criteria"].get(k)) for k in _CRITERIA)],
+                               [b["paper_label"], *(_g(b["paper_criteria"].get(k)) for k in _CRITERIA)]]),
         "Transfer: the frozen gains on every trajectory (err in 1e-4 rad^2 s, means over the seeds).",
         "",
         report.markdown_table(report.transfer_table(result.transfer)) if result.transfer else "(none)\n",
@@ -78,7 +90,8 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
 
 def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
     """One row per controller: tuned gains, objectives, and the transfer cells."""
-    trajs = list(dict.fromkeys(t for r in results.values() for t in r.transfer))
+    tuned_on = {traj_label(r.best["trajectory"]) for r in results.values()}
+    trajs = [t for t in dict.fromkeys(t for r in results.values() for t in r.transfer) if t not in tuned_on]
     head = ["controller", "stage 1: max rel. pole error", "tuned gains (table units)", "objective tuned",
             "objective paper", "gain"]
     for t in trajs:
@@ -106,6 +119,11 @@ def _stage1(info: Mapping[str, Any]) -> str:
     return f"{info['max_rel_pole_error']:.3g}"
 
 
+def _trial_counts(results: Mapping[str, RunResult]) -> str:
+    counts = sorted({int(r.best["n_complete"]) for r in results.values()})
+    return str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+
+
 def _err_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
     rows = [["controller", "trajectory", "gains", "err1", "err2", "chattering2", "diverged (of seeds)"]]
     for name, r in results.items():
@@ -122,24 +140,30 @@ def write_all_summary(results: Mapping[str, RunResult], traj: Any, cfg: TuneConf
     folder = Path(out) / "all" / traj_label(traj)
     prov = provenance(seeds=list(cfg.seed_list), command=list(command))
     rows = all_rows(results)
+    commands = dict.fromkeys(c for r in results.values() for c in _commands(r.run_dir, command))
     lines = [
         f"# Tuned gains on {traj_label(traj)} and their transfer",
         "",
-        f"Command: `{shlex.join(command)}`",
+        f"Command: `{shlex.join(command)}`; the commands that ran in the run directories:",
+        "",
+        *[f"    {line}" for line in commands],
         "",
         f"Objective (lower is better): err1 + err2 (1e-4 rad^2 s, 10-20 s) + {cfg.objective.input:g} x input "
         f"RMS + {cfg.objective.chattering:g} x chattering + {cfg.objective.saturation:g} x saturation "
         f"fraction, {cfg.objective.aggregation} over noise seeds {list(cfg.seed_list)}; a diverged "
         f"seed costs {cfg.objective.divergence:g} x (2 - t_end/T). Artefacts `{cfg.artefacts}`, "
         f"T = {cfg.T:g} s, "
-        f"sampler `{cfg.sampler}`, {cfg.trials if cfg.time_budget is None else f'{cfg.time_budget:g} s'} "
-        f"trials per controller. `paper:1` = the paper's trajectory-1 gains (the paper's brackets), "
+        f"sampler `{cfg.sampler}`, {_trial_counts(results)} completed trials per controller. "
+        "`paper:1` = the paper's trajectory-1 gains (the paper's brackets), "
         f"`paper own` = the paper's gains for that trajectory.",
         "",
         report.markdown_table(rows),
         "Stage 1 is the cvxpy pole placement of the single-link linearisation (`tuning/poles.py`); its "
         "gains and the paper's were the first trials of each study. `gain` = how much lower the tuned "
-        "objective is than the paper gains' objective on the same seeds.",
+        "objective is than the paper gains' objective on the same seeds; the trajectory columns hold the "
+        "objective of the frozen gains on the other trajectories (same seeds and weights). An objective "
+        f"of {cfg.objective.divergence:g} or more means a diverged or useless run (completed runs are capped "
+        "there).",
         "",
         "## Errors behind each cell",
         "",

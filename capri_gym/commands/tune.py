@@ -120,7 +120,7 @@ def _command(args: argparse.Namespace) -> list[str]:
     out = ["capri", "tune"]
     for key, value in vars(args).items():
         flag = "--" + key.replace("_", "-")
-        if key.startswith("_") or key == "command" or value in (None, False, []):
+        if key.startswith("_") or key == "command" or value is None or value is False or value == []:
             continue
         if value is True:
             out.append(flag)
@@ -208,13 +208,14 @@ def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``tune`` console script: ``capri tune`` with ``argv``."""
     from capri_gym.cli import main as capri_main
-
+    from capri_gym.commands import tune as registered  # the module the registry runs, even
+                                                       # when this one is __main__ (python -m)
     argv = list(sys.argv[1:] if argv is None else argv)
-    _TYPED[:] = ["tune", *argv]
+    registered._TYPED[:] = ["tune", *argv]
     try:
         return capri_main(["tune", *argv])
     finally:
-        _TYPED.clear()
+        registered._TYPED.clear()
 
 
 if __name__ == "__main__":  # pragma: no cover
