@@ -121,7 +121,8 @@ def test_heartbeat_keeps_a_batch_alive_and_a_silent_trial_is_failed_and_retried(
         warnings.simplefilter("ignore")
         alive, silent = study.ask(dist), study.ask(dist)
     storage.record_heartbeat(silent._trial_id)
-    with _Heartbeat(study, [alive], enabled=True):
+    with _Heartbeat(study, [alive], enabled=True), warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         time.sleep(3.5)
         optuna.storages.fail_stale_trials(study)
         states = {t.number: t.state for t in study.get_trials()}
