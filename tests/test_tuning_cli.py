@@ -172,3 +172,24 @@ def test_tune_all_writes_one_summary_table(tmp_path):
     summary = json.loads((tmp_path / "all" / "traj1" / "summary.json").read_text())
     assert summary["provenance"]["git"]
     assert set(summary["runs"]) == {"pd", "sli", "spb", "c1", "c2", "c3", "c4"}
+
+
+def test_stage1_retune_and_a_user_trajectory_fill_the_transfer_matrix(tmp_path):
+    from capri_gym.config import config_dir
+
+    user = config_dir() / "trajectory_example.yaml"
+    args = ["tune", "--controller", "pd", "--T", "2", "--seeds", "1", "--trials", "3", "--batch-size", "3",
+            "--retune", "--transfer", "1", "--transfer", "2", "--transfer", str(user), "--no-plots",
+            "--no-progress", "--out", str(tmp_path)]
+    assert main(args) == 0
+    run = _run_dir(tmp_path)
+    stage1 = json.loads((run / "config.json").read_text())["stage1"]
+    assert stage1["supported"] and set(stage1["achieved_poles"]) == set(stage1["target_poles"])
+    assert [t.user_attrs["origin"] for t in _study(run).trials[:2]] == ["stage1", "paper:1"]
+    transfer = json.loads((run / "transfer.json").read_text())
+    matrix = transfer["matrix"]
+    assert set(matrix["traj2"]) == {"tuned", "paper:1", "paper", "retuned"}
+    assert set(matrix["traj-trajectory_example"]) == {"tuned", "paper:1", "retuned"}
+    sub = Path(transfer["retune_runs"]["traj2"])
+    origins = [t.user_attrs.get("origin") for t in _study(sub).trials]
+    assert origins[:3] == ["stage1", "paper:2", "tuned:traj1"]
