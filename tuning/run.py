@@ -9,7 +9,8 @@
 ``provenance.json`` package version, git commit, library versions, host, seeds
 ``study.db``       the Optuna study (SQLite; ``journal.log`` with ``--workers``)
 ``trials.csv``     every trial: gains, objective, criteria
-``best.json``      named gains, ``objective``, each criterion, ``paper_objective``
+``best.json``      named gains, ``objective``, each criterion, ``paper_objective``, and
+                   both on held-out noise seeds
 ``transfer.json``  the transfer matrix (frozen gains on every trajectory)
 ``*.png``          history, transfer heatmap, time series of tuned vs paper gains
 =================  ===========================================================================
@@ -17,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import importlib.util
 import json
@@ -266,6 +268,8 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
     gains = space.vector(trial.params)
     ev = evaluate_gains(objective, {"tuned": gains, paper_label: paper})
     tuned, pap = ev["tuned"], ev[paper_label]
+    held = tuple(range(max(cfg.seed_list) + 1, max(cfg.seed_list) + 1 + len(cfg.seed_list)))
+    hv = evaluate_gains(dataclasses.replace(objective, seeds=held), {"tuned": gains, paper_label: paper})
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
         "objective": tuned["objective"], "criteria": tuned["criteria"],
@@ -277,6 +281,9 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
         "n_trials": len(study.trials),
         "n_complete": len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))),
         "seeds": list(cfg.seed_list), "objective_config": cfg.objective.to_dict(),
+        "held_out": {"seeds": list(held), "objective": hv["tuned"]["objective"],
+                     "paper_objective": hv[paper_label]["objective"],
+                     "note": "the same objective on noise seeds the study never saw"},
         "trajectory": traj, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
         "controller_options": ctrl.describe(),
         "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),

@@ -43,8 +43,19 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
                else "the paper's gains are better")
     out(f"  objective: tuned {_g(b['objective'])}, paper ({b['paper_label']}) {_g(b['paper_objective'])} "
         f"on seeds {b['seeds']}: {verdict}")
+    h = b.get("held_out")
+    if h:
+        out(f"  on held-out seeds {h['seeds']}: tuned {_g(h['objective'])}, paper {_g(h['paper_objective'])}")
     if result.transfer:
         out(report.text_table(report.transfer_table(result.transfer)))
+
+
+def _held_out_text(b: Mapping[str, Any]) -> str:
+    h = b.get("held_out")
+    if not h:
+        return ""
+    return (f" On noise seeds the study never saw ({h['seeds']}): tuned {_g(h['objective'])}, paper "
+            f"{_g(h['paper_objective'])}.")
 
 
 def _commands(run_dir: Path, command: Sequence[str]) -> list[str]:
@@ -68,7 +79,7 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         f"{b['n_complete']} completed trials; best trial {b['trial']} ({b['origin']}). Objective on noise "
         f"seeds {b['seeds']}, artefacts `{b['artefacts']}`, T = {b['T']:g} s: tuned "
         f"**{_g(b['objective'])}**, the paper's gains ({b['paper_label']}) **{_g(b['paper_objective'])}**: "
-        f"{100 * b['improvement']:.1f} % lower.",
+        f"{100 * b['improvement']:.1f} % lower." + _held_out_text(b),
         "",
         report.markdown_table([["gain", *b["gains"]], ["tuned", *(f"{v:.4g}" for v in b["gains"].values())],
                                [b["paper_label"], *(f"{v:.4g}" for v in b["paper_gains"].values())]]),
@@ -93,15 +104,17 @@ def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
     tuned_on = {traj_label(r.best["trajectory"]) for r in results.values()}
     trajs = [t for t in dict.fromkeys(t for r in results.values() for t in r.transfer) if t not in tuned_on]
     head = ["controller", "stage 1: max rel. pole error", "tuned gains (table units)", "objective tuned",
-            "objective paper", "gain"]
+            "objective paper", "gain", "held-out seeds: tuned / paper"]
     for t in trajs:
         head += [f"{t} tuned", f"{t} paper:1", f"{t} paper own"]
     rows = [head]
     for name, r in results.items():
         b = r.best
         gains = ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items())
+        h = b.get("held_out") or {}
         row = [name, _stage1(r.stage1), gains, _g(b["objective"]), _g(b["paper_objective"]),
-               f"{100 * b['improvement']:.1f} %"]
+               f"{100 * b['improvement']:.1f} %",
+               f"{_g(h.get('objective'))} / {_g(h.get('paper_objective'))}"]
         for t in trajs:
             cells = r.transfer.get(t, {})
             own = cells.get("paper", cells.get(b["paper_label"], {}))
@@ -160,7 +173,8 @@ def write_all_summary(results: Mapping[str, RunResult], traj: Any, cfg: TuneConf
         report.markdown_table(rows),
         "Stage 1 is the cvxpy pole placement of the single-link linearisation (`tuning/poles.py`); its "
         "gains and the paper's were the first trials of each study. `gain` = how much lower the tuned "
-        "objective is than the paper gains' objective on the same seeds; the trajectory columns hold the "
+        "objective is than the paper gains' objective on the same seeds (held-out: the same objective on "
+        "as many noise seeds the study never saw); the trajectory columns hold the "
         "objective of the frozen gains on the other trajectories (same seeds and weights). An objective "
         f"of {cfg.objective.divergence:g} or more means a diverged or useless run (completed runs are capped "
         "there).",
