@@ -33,6 +33,12 @@ Recommended set-up (what ``capri rl train`` does)
   :class:`CapriSB3VecEnv` (SB3 vector env) give :func:`agent_features`: every entry divided
   by a fixed scale, plus the measured tracking errors and the spring deflection (23
   features). Being fixed, a saved model needs no normaliser statistics.
+* **Bounded training cost**: with the env's reward an error of several rad costs up to 8000
+  per step, far more than the one-off divergence penalty (1e4), and a plain agent learns to
+  diverge early (measured: SAC's training episodes shrank from 1948 to about 500 steps in
+  8000 steps). ``capri rl train`` caps each tracking term at ``cost_cap`` = 2.5 per step (a
+  0.5 rad error; :func:`capri_gym.rl.interface.capped_reward`), so that diverging never
+  pays within a 2 s episode. Evaluations report the env's metrics, uncapped.
 * **Residual RL**: ``Residual("c4", gains, scale=0.1)``: the env receives the controller's
   command (computed exactly as :class:`capri_gym.ControllerPolicy`) plus ``scale`` x the
   agent's action; the agent also sees the controller's command (25 features). A zero
