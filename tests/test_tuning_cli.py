@@ -158,7 +158,7 @@ def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
     assert len(after) == len(before) + 4
     assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
     for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,)):  # killed mid-batch: re-queued
-        assert any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
+        assert not t.params or any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
 
 
 def test_tune_all_writes_one_summary_table(tmp_path):

@@ -282,7 +282,8 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
     storage = job.open()
     study = optuna.load_study(study_name=job.study_name, storage=storage,
                               sampler=optuna.samplers.RandomSampler(0))
-    recover_dead_local_trials(study, job.max_retry)
+    recover_dead_local_trials(study, job.max_retry, only_process=job.storage.kind == "sqlite",
+                              grace_period=job.grace_period)
     n_before = len(study.get_trials(deepcopy=False))
     seed = derived_seed(job.sampler_seed, n_before, worker)
     sampler = make_sampler(job.sampler, seed, job.batch_size, _x0(study, job.space))
