@@ -57,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
     e.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
     e.add_argument("--artefacts", default=None, metavar="PROFILE", help="default: the training profile")
-    e.add_argument("--out", default=None, metavar="DIR", help="write eval.json here (default: the run dir)")
+    e.add_argument("--out", default=None, metavar="DIR",
+                   help="write eval.json here (default: the run dir, where `compare` reuses it)")
     e.set_defaults(_rl=_eval)
 
     c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
@@ -116,6 +117,8 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    import time
+
     from capri_gym.provenance import provenance, write_json
     from capri_gym.rl import agent_act, load_agent, transfer
     from capri_gym.rl.compare import transfer_text
@@ -125,13 +128,16 @@ def _eval(args: argparse.Namespace) -> int:
     env_kwargs = {**config.env_kwargs(), "artefacts": artefacts}
     del env_kwargs["trajectory"], env_kwargs["episode_length"]
     trajs, seeds = [_traj(t) for t in args.traj], list(range(args.seeds))
+    t0 = time.perf_counter()
     matrix = transfer(agent_act(model, config.residual), trajs, seeds, env_kwargs)
+    wall = time.perf_counter() - t0
     print(f"{config.name}: trained {config.timesteps} steps on trajectory {config.traj}; "
           f"seeds {seeds}, artefacts {artefacts}, 20 s episodes")
     print(transfer_text(matrix))
     out = Path(args.out) if args.out else run_dir
     path = write_json(out / "eval.json", {"agent": config.name, "config": config.to_dict(),
-                                          "artefacts": artefacts, "seeds": seeds, "matrix": matrix,
+                                          "artefacts": artefacts, "seeds": seeds, "wall_s": wall,
+                                          "matrix": matrix,
                                           "provenance": provenance(seeds=seeds)})
     print(f"wrote {path}")
     return 0

@@ -78,14 +78,34 @@ def _agent_row(run: str | Path, trajs: Sequence[Any], seeds: Sequence[int], arte
     model, config, run_dir = load_agent(run)
     summary_file = run_dir / "summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
-    kind = f"residual on {config.residual.controller} (scale {config.residual.scale:g})" \
+    kind = f"residual on {config.residual.controller.upper()} (scale {config.residual.scale:g})" \
         if config.residual else "plain"
+    if config.cost_cap is None:
+        kind += ", env reward uncapped"
     budget = (f"{summary.get('timesteps', config.timesteps)} steps on traj {config.traj}, "
               f"{summary.get('wall_s', float('nan')):.0f} s")
-    matrix, wall = _evaluate(agent_act(model, config.residual), trajs, seeds, artefacts)
+    matrix, wall = _cached_eval(run_dir, trajs, seeds, artefacts)
+    if matrix is None:
+        matrix, wall = _evaluate(agent_act(model, config.residual), trajs, seeds, artefacts)
     return {"policy": f"{config.algo.upper()} {kind}", "kind": "agent", "run": str(run_dir),
             "budget": budget, "train": summary, "config": config.to_dict(), "matrix": matrix,
             "eval_wall_s": wall}
+
+
+def _cached_eval(run_dir: Path, trajs: Sequence[Any], seeds: Sequence[int],
+                 artefacts: str) -> tuple[dict[str, Any] | None, float]:
+    """The matrix of the run's ``eval.json`` (``capri rl eval``) if it covers the same
+    trajectories, seeds and profile and is newer than the model; else ``(None, 0)``."""
+    path, model = run_dir / "eval.json", run_dir / "model.zip"
+    if not path.is_file() or path.stat().st_mtime < model.stat().st_mtime:
+        return None, 0.0
+    data = json.loads(path.read_text())
+    if (data.get("artefacts"), data.get("seeds")) != (artefacts, list(seeds)):
+        return None, 0.0
+    matrix = data.get("matrix", {})
+    if not all(str(t) in matrix for t in trajs):
+        return None, 0.0
+    return {str(t): matrix[str(t)] for t in trajs}, float(data.get("wall_s", 0.0))
 
 
 def compare(runs: Sequence[str | Path], controllers: Sequence[str], trajs: Sequence[Any],
@@ -124,6 +144,10 @@ def compare(runs: Sequence[str | Path], controllers: Sequence[str], trajs: Seque
     return rows
 
 
+def _rel(path: Path, start: Path) -> str:
+    return os.path.relpath(path.resolve(), start.resolve())
+
+
 def _machine() -> str:
     return (f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} "
             f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the end of the "
@@ -149,8 +173,9 @@ def _write(out: Path, rows: list[dict[str, Any]], trajs: Sequence[Any], seeds: S
                                  s["ic_peak2"], s["chattering2"], s["sat_frac2"]])
     agents = [r for r in rows if r["kind"] == "agent"]
     budget_lines = [f"- {r['policy']}: {r['budget']} ({r['train'].get('steps_per_s', float('nan')):.0f} "
-                    f"steps/s; run `{Path(r['run']).name}`, curve `curves/{Path(r['run']).name}.png`)"
-                    for r in agents]
+                    f"steps/s including its periodic 20 s evaluations); learning curve "
+                    f"[{Path(r['run']).name}]({_rel(Path(r['run']) / 'curve.png', out)}), evaluation "
+                    f"{r['eval_wall_s']:.0f} s" for r in agents]
     versions = rl_versions()
     text = "\n".join([
         "# RL baseline: agents and controllers on the same env",
