@@ -30,9 +30,12 @@ def learning_curve(episodes: Sequence[Mapping[str, Any]], evals: Sequence[Mappin
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    ax1.plot([e["timesteps"] for e in episodes], [e["return"] for e in episodes], ".", ms=3)
+    returns = [e["return"] for e in episodes]
+    ax1.plot([e["timesteps"] for e in episodes], returns, ".", ms=3)
     ax1.set_ylabel("training episode return")
-    ax1.set_yscale("symlog", linthresh=1.0)
+    magnitudes = [abs(r) for r in returns if r]
+    if magnitudes and max(magnitudes) > 100 * min(magnitudes):  # spans decades: plain agents
+        ax1.set_yscale("symlog", linthresh=1.0)
     ax1.grid(alpha=0.3)
     steps = [e["timesteps"] for e in evals]
     for key in ("err1", "err2"):
