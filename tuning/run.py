@@ -232,9 +232,6 @@ def tune(
               "study_name": study_name, "paper_gains": {paper_label: space.params(paper)},
               "initial": [o for o, _ in stage1] + [paper_label] + [o for o, _ in extra],
               "extra_initial": [(o, [float(v) for v in g]) for o, g in extra]}
-    write_json(run_dir / "config.json", config)
-    write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
-                                                       command=list(command)))
     objective = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
     job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
@@ -242,6 +239,9 @@ def tune(
     storage = job.open()
     with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
         prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
+    write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
+    write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
+                                                       command=list(command)))
     budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
     added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
     study = optuna.load_study(study_name=study_name, storage=storage)
