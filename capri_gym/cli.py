@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "capri_gym.commands.simulate",
     "rl": "capri_gym.commands.rl",
     "reproduce": "capri_gym.commands.reproduce",
+    "bench": "capri_gym.commands.bench",
 }
 
 

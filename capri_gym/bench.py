@@ -1,0 +1,366 @@
+"""``capri bench``: how fast the simulation runs, measured side by side in one process.
+
+Every row runs the same closed loop (Capri plant, a paper controller with its trajectory-1
+gains, the default artefacts ``paper``, trajectory 1, 1 ms period):
+
+1. ``naive``: what a user writes first. ``scipy.integrate.solve_ivp`` over every 1 ms hold,
+   the law and the sensor stages as plain Python: the package's own kernels run
+   interpreted (``NUMBA_DISABLE_JIT=1``, in a subprocess), so the arithmetic is the same;
+2. ``env``: the Gymnasium env through ``gymnasium.make``, stepped from Python by
+   :class:`capri_gym.ControllerPolicy`;
+3. ``single``: one compiled episode (one lane of :func:`capri_gym.sim.run_batch`);
+4. ``batch N``: the batched evaluator at N lanes, both cores;
+5. ``CartPole-v1`` stepping through ``gymnasium.make``, the ecosystem's yardstick.
+
+Times are medians over repeats after a warm-up; ratios are taken within this run (the
+machines are shared and noisy). The naive baseline runs a shorter episode and is scaled to
+20 s (its cost per period is constant); the table says so.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["run_bench", "format_markdown", "naive_episode"]
+
+CONTROLLERS = ("sli", "c4")
+TARGETS = {
+    "single_episode_speedup_vs_naive": 1000.0,
+    "batched_episodes_per_s": {"sli": 1000.0, "c4": 300.0},
+    "env_step_vs_cartpole": 1.0,
+    "cold_compile_s": 15.0,
+    "cached_start_s": 2.0,
+    "tune_gain_vectors_per_s": 200.0,
+    "substeps_max_abs_e12_rad": 1e-6,
+}
+
+
+def _median_time(fn: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+# ---- 1. the naive baseline ------------------------------------------------------------------------
+def naive_episode(controller: str, T: float, seed: int = 0) -> dict[str, float]:
+    """One closed-loop run the way a first script does it (call with NUMBA_DISABLE_JIT=1).
+
+    Each 1 ms hold is integrated by ``solve_ivp`` (RK45, rtol 1e-8) with the plant's
+    right-hand side as a Python function; measurement, law and actuator are the package's
+    kernels, which run as plain Python when numba's JIT is disabled.
+    """
+    from scipy.integrate import solve_ivp
+
+    from capri_gym.artefacts import get_profile
+    from capri_gym.artefacts.config import noise_blocks, streams
+    from capri_gym.artefacts.stages import NS, _actuate, _command_from_torque, _reset_state
+    from capri_gym.controllers import get_controller
+    from capri_gym.controllers.laws import _law
+    from capri_gym.model import PlantParams, plant_array
+    from capri_gym.model.dynamics import _rhs
+    from capri_gym.sim.core import _measure_step
+    from capri_gym.trajectories import make_reference
+
+    plant, ctrl, art = PlantParams.default(), get_controller(controller), get_profile("paper")
+    P, A, Ts = plant_array(plant), art.to_array(plant), 1e-3
+    g, o, Pb = ctrl.to_si(ctrl.gains("paper", 1)), ctrl.options_array(), ctrl.belief_array()
+    n = int(round(T / Ts))
+    ref = make_reference(1).sample(T, Ts)
+    pot, tach, _ = streams(seed)
+    xi = noise_blocks(art.random_stages, pot, tach, n + 1)
+    S = np.zeros(NS)
+    _reset_state(S)
+    x = np.zeros(6)
+    t0 = time.perf_counter()
+    e12 = []
+    for k in range(n):
+        y = _measure_step(A, S, tuple(x), xi[k], Ts)
+        tau1, tau2, _ = _law(ctrl.cid, g, o, Pb, np.array(y), ref[k])
+        u1, u2 = _command_from_torque(A, tau1, tau2)
+        ta1, ta2 = _actuate(A, u1, u2)
+
+        def rhs(_t: float, s: np.ndarray, ta1: float = ta1, ta2: float = ta2) -> np.ndarray:
+            return np.array(_rhs(P, *s, ta1, ta2))
+
+        sol = solve_ivp(rhs, (0.0, Ts), x, rtol=1e-8, atol=1e-10)
+        x = sol.y[:, -1]
+        e12.append(x[1] - ref[k + 1, 1, 0])
+    return {"seconds": time.perf_counter() - t0, "T": T, "max_abs_e12": float(np.max(np.abs(e12)))}
+
+
+def _naive_subprocess(controller: str, T: float) -> dict[str, float]:
+    code = (
+        "import json, sys; from capri_gym.bench import naive_episode; "
+        f"print(json.dumps(naive_episode({controller!r}, {T!r})))"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parent.parent)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+# ---- 2.-4. compiled paths --------------------------------------------------------------------------
+def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper") -> dict[str, Any]:
+    from capri_gym.artefacts import get_profile
+    from capri_gym.controllers import get_controller
+    from capri_gym.model import PlantParams, plant_array
+    from capri_gym.sim import SimConfig
+    from capri_gym.trajectories import make_reference
+
+    plant, ctrl, art = PlantParams.default(), get_controller(controller), get_profile(profile)
+    sim = SimConfig(T=T).resolved(art)
+    return {
+        "cid": ctrl.cid, "gains": ctrl.to_si(ctrl.gains("paper", 1)), "options": ctrl.options_array(),
+        "plants": plant_array(plant), "beliefs": ctrl.belief_array(),
+        "artefacts": art.to_array(plant, sim.Ts, sim.substeps),
+        "ref": make_reference(1).sample(T, sim.Ts), "x0": np.zeros(6),
+        "seeds": np.arange(n), "sim": sim,
+    }
+
+
+def _run(inputs: dict[str, Any]) -> Any:
+    from capri_gym.sim import run_batch
+
+    return run_batch(**inputs)
+
+
+def _env_episode(controller: str, T: float, seed: int = 0) -> dict[str, Any]:
+    import gymnasium as gym
+
+    from capri_gym import ControllerPolicy
+
+    env = gym.make("capri_gym/CapriArm-v0", trajectory=1, artefacts="paper", episode_length=T)
+    policy = ControllerPolicy(controller, "paper:1", env=env)
+    obs, _ = env.reset(seed=seed)
+    t0 = time.perf_counter()
+    steps, done, info = 0, False, {}
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+    return {"seconds": time.perf_counter() - t0, "steps": steps, "metrics": info.get("metrics", {})}
+
+
+def _identity(controller: str, T: float) -> dict[str, Any]:
+    """err1/err2 of seed 0 from the env, a single compiled episode and lane 0 of a batch."""
+    from capri_gym import rollout, rollout_batch
+
+    env = _env_episode(controller, T)["metrics"]
+    single = rollout(controller, traj=1, gains="paper:1", T=T, seed=0, artefacts="paper")
+    batch = rollout_batch(controller, "paper:1", 1, np.arange(4), T=T, artefacts="paper").metrics
+    values = {
+        "env": (env["err1"], env["err2"]),
+        "single": (single.err1, single.err2),
+        "batch_lane0": (float(batch["err1"][0]), float(batch["err2"][0])),
+    }
+    return {"values": values, "identical": len(set(values.values())) == 1}
+
+
+def _compile_times() -> dict[str, float]:
+    """First-call time of a batched run in fresh processes: empty cache, then warm cache."""
+    code = (
+        "import time; t0 = time.perf_counter(); import capri_gym; t1 = time.perf_counter(); "
+        "capri_gym.rollout_batch('c4', 'paper', 1, [0], T=0.01); t2 = time.perf_counter(); "
+        "import gymnasium as gym; e = gym.make('capri_gym/CapriArm-v0', episode_length=0.01); "
+        "e.reset(seed=0); e.step(e.action_space.sample()); t3 = time.perf_counter(); "
+        "print(t1 - t0, t2 - t1, t3 - t2)"
+    )
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "CAPRI_GYM_NUMBA_CACHE": cache}
+        runs = []
+        for _ in range(2):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True, cwd=Path(__file__).resolve().parent.parent)
+            runs.append([float(v) for v in out.stdout.split()[-3:]])
+    (imp0, core0, env0), (imp1, core1, env1) = runs
+    return {"import_s": imp1, "cold_compile_s": core0 + env0, "cold_core_s": core0, "cold_env_s": env0,
+            "cached_start_s": imp1 + core1 + env1}
+
+
+def _tune_rate(trials: int) -> dict[str, float]:
+    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1``."""
+    from capri_gym.cli import main
+
+    with tempfile.TemporaryDirectory() as out:
+        argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cmaes", "--seeds", "1",
+                "--trials", str(trials), "--out", out]
+        t0 = time.perf_counter()
+        code = main(argv)
+        wall = time.perf_counter() - t0
+    if code != 0:
+        raise RuntimeError(f"tune exited with {code}")
+    return {"trials": trials, "wall_s": wall, "vectors_per_s": trials / wall}
+
+
+def _substeps_fidelity(controllers: Sequence[str], trajs: Sequence[int]) -> dict[str, float]:
+    """max |e12| between the default substeps and 10, ideal sensors, 20 s."""
+    from capri_gym import rollout
+    from capri_gym.sim import SimConfig
+
+    out = {}
+    for c in controllers:
+        for traj in trajs:
+            a = rollout(c, traj=traj, artefacts="ideal")
+            b = rollout(c, traj=traj, artefacts="ideal", sim=SimConfig(substeps=10))
+            n = min(len(a.e), len(b.e))
+            out[f"{c}/traj{traj}"] = float(np.nanmax(np.abs(a.e[:n, 1] - b.e[:n, 1])))
+    return out
+
+
+# ---- the whole benchmark -----------------------------------------------------------------------------
+def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Measure every row; returns a JSON-ready dict (see module docstring)."""
+    import capri_gym  # noqa: F401  (registers the env, configures the numba cache)
+    from capri_gym.env.bench import env_step_benchmark
+
+    T = 2.0 if quick else 20.0
+    naive_T = 0.1 if quick else 1.0
+    repeats = 3 if quick else 5
+    lanes = (1, 16, 64) if quick else (1, 16, 256, 4096)
+    res: dict[str, Any] = {"quick": quick, "T": T, "naive_T": naive_T, "repeats": repeats,
+                           "lanes": list(lanes), "controllers": {}}
+    for c in CONTROLLERS:
+        row: dict[str, Any] = {}
+        log(f"[{c}] naive baseline ({naive_T} s episode, interpreted kernels, solve_ivp per hold)")
+        naive = _naive_subprocess(c, naive_T)
+        row["naive_episode_s"] = naive["seconds"] * 20.0 / naive_T
+        _run(_batch_inputs(c, 2, 0.1))  # compile / load
+        log(f"[{c}] single compiled episode")
+        single = _batch_inputs(c, 1, T)
+        row["single_episode_s"] = _median_time(lambda single=single: _run(single), repeats) * 20.0 / T
+        log(f"[{c}] env through gymnasium.make with ControllerPolicy")
+        _env_episode(c, 0.1)
+        env_runs = [_env_episode(c, T) for _ in range(max(1, repeats // 2))]
+        env_s = statistics.median(r["seconds"] for r in env_runs)
+        row["env_episode_s"] = env_s * 20.0 / T
+        row["env_steps_per_s"] = env_runs[0]["steps"] / env_s
+        row["batch"] = {}
+        for n in lanes:
+            inputs = _batch_inputs(c, n, T)
+            reps = repeats if n <= 256 else 2
+            wall = _median_time(lambda inputs=inputs: _run(inputs), reps)
+            tracemalloc.start()
+            _run(inputs)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            row["batch"][str(n)] = {"wall_s": wall, "episodes_per_s": n / (wall * 20.0 / T),
+                                    "peak_mb": peak / 2**20}
+            log(f"[{c}] batch {n:5d} lanes: {n / (wall * 20.0 / T):8.1f} episodes/s (20 s each)")
+        best = max(row["batch"].values(), key=lambda b: b["episodes_per_s"])
+        row["batched_episodes_per_s"] = best["episodes_per_s"]
+        row["speedup_single_vs_naive"] = row["naive_episode_s"] / row["single_episode_s"]
+        row["identity"] = _identity(c, min(T, 5.0))
+        res["controllers"][c] = row
+    log("env.step against CartPole-v1")
+    res["env_step"] = env_step_benchmark(steps=2_000 if quick else 20_000, lanes=64)
+    log("compile times (fresh processes, empty then warm cache)" if not quick else
+        "compile times: skipped in --quick (a cold compile alone takes longer than the quick run)")
+    res["compile"] = _compile_times() if not quick else None
+    log("tune --controller sli --traj 1 --sampler cmaes --seeds 1")
+    res["tune"] = _tune_rate(16 if quick else 256)
+    log("substeps: default against 10")
+    res["substeps"] = _substeps_fidelity(("pd", "sli", "spb", "c1", "c3", "c4") if not quick else ("c4",),
+                                         (1, 2, 3) if not quick else (1,))
+    ctrls = res["controllers"]
+    res["summary"] = {
+        "single_episode_speedup_vs_naive": {c: ctrls[c]["speedup_single_vs_naive"] for c in ctrls},
+        "batched_episodes_per_s": {c: ctrls[c]["batched_episodes_per_s"] for c in ctrls},
+        "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
+        "tune_gain_vectors_per_s": res["tune"]["vectors_per_s"],
+        "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
+        "cached_start_s": res["compile"]["cached_start_s"] if res["compile"] else None,
+        "substeps_max_abs_e12_rad": max(res["substeps"].values()),
+        "physics_identical_env_single_batch": all(ctrls[c]["identity"]["identical"] for c in ctrls),
+    }
+    res.update(res.pop("summary"))
+    return res
+
+
+def _verdict(value: float, target: float, higher_is_better: bool) -> str:
+    ok = value >= target if higher_is_better else value <= target
+    if ok:
+        return "met"
+    factor = target / value if higher_is_better else value / target
+    return f"missed by {factor:.1f}x"
+
+
+def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
+    """The benchmark as a markdown report."""
+    mode = "quick (short episodes, CI smoke test: not for judging speed)" if res["quick"] else "full"
+    lines = ["# capri bench", "",
+             f"Mode: {mode}. Episode rows are per 20 s episode (measured on {res['T']} s, scaled); "
+             f"medians of {res['repeats']} repeats. Naive baseline measured on {res['naive_T']} s "
+             "and scaled to 20 s.", "",
+             "| controller | path | wall per 20 s episode | episodes/s | env-steps/s | vs naive | peak MB |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for c, row in res["controllers"].items():
+        naive = row["naive_episode_s"]
+        lines.append(f"| {c} | naive (solve_ivp per hold, interpreted law) | {naive:.1f} s | "
+                     f"{1 / naive:.3f} | {20000 / naive:.0f} | 1 | |")
+        lines.append(f"| {c} | env via gymnasium.make + ControllerPolicy | {row['env_episode_s']:.3f} s | "
+                     f"{1 / row['env_episode_s']:.2f} | {row['env_steps_per_s']:.0f} | "
+                     f"{naive / row['env_episode_s']:.0f}x | |")
+        lines.append(f"| {c} | one compiled episode | {row['single_episode_s'] * 1e3:.1f} ms | "
+                     f"{1 / row['single_episode_s']:.1f} | {20000 / row['single_episode_s']:.3g} | "
+                     f"{naive / row['single_episode_s']:.0f}x | |")
+        for n, b in row["batch"].items():
+            per = 1 / b["episodes_per_s"]
+            lines.append(f"| {c} | batched, {n} lanes | {per * 1e3:.2f} ms | {b['episodes_per_s']:.1f} | "
+                         f"{20000 * b['episodes_per_s']:.3g} | {naive / per:.0f}x | {b['peak_mb']:.0f} |")
+    e = res["env_step"]
+    lines += ["", "## env.step against CartPole-v1 (median per step, same process)", "",
+              "| env | through gymnasium.make | unwrapped |", "| --- | --- | --- |",
+              f"| CapriArm-v0 (paper artefacts) | {e['capri_make_us']:.2f} us | "
+              f"{e['capri_unwrapped_us']:.2f} us |",
+              f"| CartPole-v1 | {e['cartpole_make_us']:.2f} us | {e['cartpole_unwrapped_us']:.2f} us |",
+              f"| CapriArm vector env, {e['lanes']} lanes | {e['capri_vector_us']:.1f} us per step | "
+              f"{e['capri_vector_per_lane_us']:.2f} us per lane |"]
+    cp = res["compile"]
+    startup = ["- start-up: not measured in --quick"] if cp is None else [
+        f"- cold (empty numba cache): first batched run {cp['cold_core_s']:.1f} s + first env step "
+        f"{cp['cold_env_s']:.1f} s = {cp['cold_compile_s']:.1f} s",
+        f"- cached start (import + first run + first env step): {cp['cached_start_s']:.2f} s "
+        f"(import {cp['import_s']:.2f} s)"]
+    lines += ["", "## Start-up and the rest", "", *startup,
+              f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1: {res['tune']['trials']} "
+              f"trials in {res['tune']['wall_s']:.1f} s = {res['tune']['vectors_per_s']:.1f} gain vectors/s "
+              "(whole command: stage 1, study, transfer, plots)",
+              f"- substeps: max |e12| of the default against 10 substeps over 20 s, ideal sensors: "
+              f"{res['substeps_max_abs_e12_rad']:.1e} rad (worst of {len(res['substeps'])} runs)",
+              f"- env, single episode and batched lane 0 give identical err1/err2 for seed 0: "
+              f"{res['physics_identical_env_single_batch']}"]
+    lines += ["", "## Targets", "", "| target | value | goal | verdict |", "| --- | --- | --- | --- |"]
+    for c in res["controllers"]:
+        v = res["single_episode_speedup_vs_naive"][c]
+        lines.append(f"| single episode vs naive, {c} | {v:.0f}x | >= 1000x | {_verdict(v, 1000, True)} |")
+    for c, goal in TARGETS["batched_episodes_per_s"].items():
+        v = res["batched_episodes_per_s"][c]
+        lines.append(f"| batched episodes/s, {c} | {v:.0f} | >= {goal:.0f} | {_verdict(v, goal, True)} |")
+    rows = [("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
+            ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
+            ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
+            ("tune gain vectors/s", res["tune_gain_vectors_per_s"], ">= 200", 200.0, True, "{:.0f}"),
+            ("substeps fidelity", res["substeps_max_abs_e12_rad"], "<= 1e-6 rad", 1e-6, False, "{:.1e}")]
+    for name, v, goal, t, hib, fmt in rows:
+        if v is None:
+            lines.append(f"| {name} | not measured | {goal} | - |")
+        else:
+            lines.append(f"| {name} | {fmt.format(v)} | {goal} | {_verdict(v, t, hib)} |")
+    lines += ["", "## Provenance", "", "```json", json.dumps(provenance, indent=2), "```", ""]
+    return "\n".join(lines)
