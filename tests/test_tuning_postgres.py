@@ -52,6 +52,8 @@ def postgres_url() -> Iterator[str]:
         msg = ("PostgreSQL server binaries not found (no /usr/lib/postgresql/*/bin/initdb): "
                "apt-get install -y postgresql")
         print(msg)
+        if os.environ.get("CI"):  # .ci/run installs the server: a skip there would hide a failure
+            pytest.fail(msg)
         pytest.skip(msg)
     import psycopg
 
