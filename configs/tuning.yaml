@@ -14,7 +14,7 @@ seed_base: 0
 # The paper's gains were tuned on the rig: sensor and actuator artefacts on (case (c)).
 artefacts: paper
 T: 20.0
-substeps: 10
+substeps: null          # RK4 substeps per 1 ms: null = the simulator's choice (2; 6 with friction), 10 = the spec's reference
 
 # The objective (tuning/objective.py): per seed
 #   err1 * err1 + err2 * err2                     (1e-4 rad^2 s over 10-20 s)

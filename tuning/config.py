@@ -49,7 +49,8 @@ class TuneConfig:
     artefacts
         Artefact profile (``capri_gym.artefacts.get_profile``).
     T, substeps
-        Episode length (s) and RK4 substeps per 1 ms period.
+        Episode length (s) and RK4 substeps per 1 ms period (``None``: the simulator's
+        automatic choice, 2 or 6 with friction; 10 is the spec's reference).
     objective
         Weights and aggregation (:class:`tuning.objective.ObjectiveConfig`).
     bounds
@@ -83,7 +84,7 @@ class TuneConfig:
     seed_base: int = 0
     artefacts: str = "paper"
     T: float = 20.0
-    substeps: int = 10
+    substeps: int | None = None
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     bounds: dict[str, dict[str, list[float]]] = field(default_factory=dict)
     stage1: bool = True
@@ -107,6 +108,8 @@ class TuneConfig:
         for name in ("trials", "batch_size", "seeds", "substeps", "workers", "de_popsize",
                      "heartbeat_interval", "grace_period"):
             v, low = getattr(self, name), 0 if name == "trials" else 1
+            if name == "substeps" and v is None:
+                continue
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.time_budget is not None and not self.time_budget > 0:

@@ -71,7 +71,7 @@ class Setting:
         traj = self.traj if self.paper_traj is not None else self.reference
         return rollout_batch(self.controller, np.atleast_2d(np.asarray(gains, dtype=float)), traj,
                              np.asarray(seeds, dtype=np.int64), T=self.sim.T,
-                             saturation=self.artefacts.saturation, artefacts=self.artefacts,
+                             saturation="profile", artefacts=self.artefacts,
                              plant=self.plant, sim=self.sim, record_full=record_full,
                              check_bounds=False)
 
@@ -86,6 +86,6 @@ class Setting:
             "trajectory": self.reference.describe(),
             "artefacts": self.artefacts.name,
             "artefacts_resolved": self.artefacts.to_dict(),
-            "sim": dataclasses.asdict(self.sim),
+            "sim": dataclasses.asdict(self.sim.resolved(self.artefacts)),  # substeps as run
             "plant": self.plant.variant_name,
         }
