@@ -194,7 +194,13 @@ def _compile_times() -> dict[str, float]:
 
 
 def _tune_rate(trials: int) -> dict[str, float]:
-    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1``."""
+    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1``.
+
+    ``vectors_per_s`` counts the study phase (first trial start to last trial end, from the
+    study storage); ``command_vectors_per_s`` the whole command (stage 1, transfer, plots).
+    """
+    import optuna
+
     from capri_gym.cli import main
 
     with tempfile.TemporaryDirectory() as out:
@@ -203,9 +209,16 @@ def _tune_rate(trials: int) -> dict[str, float]:
         t0 = time.perf_counter()
         code = main(argv)
         wall = time.perf_counter() - t0
-    if code != 0:
-        raise RuntimeError(f"tune exited with {code}")
-    return {"trials": trials, "wall_s": wall, "vectors_per_s": trials / wall}
+        if code != 0:
+            raise RuntimeError(f"tune exited with {code}")
+        db = next(Path(out).rglob("study.db"))
+        storage = f"sqlite:///{db}"
+        name = optuna.get_all_study_names(storage)[0]
+        done = optuna.load_study(study_name=name, storage=storage).get_trials(deepcopy=False)
+        span = (max(t.datetime_complete for t in done) - min(t.datetime_start for t in done))
+    study_s = max(span.total_seconds(), 1e-9)
+    return {"trials": len(done), "wall_s": wall, "study_s": study_s,
+            "vectors_per_s": len(done) / study_s, "command_vectors_per_s": len(done) / wall}
 
 
 def _substeps_fidelity(controllers: Sequence[str], trajs: Sequence[int]) -> dict[str, float]:
@@ -339,8 +352,9 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
         f"(import {cp['import_s']:.2f} s)"]
     lines += ["", "## Start-up and the rest", "", *startup,
               f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1: {res['tune']['trials']} "
-              f"trials in {res['tune']['wall_s']:.1f} s = {res['tune']['vectors_per_s']:.1f} gain vectors/s "
-              "(whole command: stage 1, study, transfer, plots)",
+              f"trials, study phase {res['tune']['study_s']:.1f} s = {res['tune']['vectors_per_s']:.1f} "
+              f"gain vectors/s (whole command {res['tune']['wall_s']:.1f} s with stage 1, transfer "
+              "and plots)",
               f"- substeps: max |e12| of the default against 10 substeps over 20 s, ideal sensors: "
               f"{res['substeps_max_abs_e12_rad']:.1e} rad (worst of {len(res['substeps'])} runs)",
               f"- env, single episode and batched lane 0 give identical err1/err2 for seed 0: "
