@@ -16,11 +16,10 @@ from functools import cache
 
 import numpy as np
 import pytest
+from _nominal import rollout, rollout_batch
 from scipy.integrate import solve_ivp
 
 from capri_gym import get_controller
-from capri_gym import rollout as _rollout
-from capri_gym import rollout_batch as _rollout_batch
 from capri_gym.model import PlantParams, plant_array
 from capri_gym.model.dynamics import _accel
 from capri_gym.rollout import OFFSET_X0
@@ -29,17 +28,6 @@ from capri_gym.trajectories import make_reference
 
 T_CT = 3.0  # continuous-time horizon (s)
 
-
-def rollout(*args, **kwargs):
-    """The section 8-12 checks are on the nominal loop: exact state unless a test says otherwise."""
-    kwargs.setdefault("artefacts", "ideal")
-    return _rollout(*args, **kwargs)
-
-
-def rollout_batch(*args, **kwargs):
-    """As :func:`rollout`: ideal sensors unless the test names a profile."""
-    kwargs.setdefault("artefacts", "ideal")
-    return _rollout_batch(*args, **kwargs)
 
 
 class TaylorReference:

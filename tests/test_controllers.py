@@ -4,10 +4,9 @@ import json
 
 import numpy as np
 import pytest
+from _nominal import rollout, rollout_batch
 
 from capri_gym import get_controller
-from capri_gym import rollout as _rollout
-from capri_gym import rollout_batch as _rollout_batch
 from capri_gym.controllers import CONTROLLER_NAMES
 from capri_gym.controllers.laws import O_C4_BASE_P12, O_KC, O_RIGID_J22, O_SPB_POS
 from capri_gym.model import PlantParams
@@ -20,17 +19,6 @@ LYAPUNOV = ("c1", "c2", "c3", "c4")
 USER_TRAJ = {"type": "sines", "p11d": [{"amplitude": 0.2, "omega": 2.0}],
              "p12d": [{"amplitude": 0.1, "omega": 3.0}]}
 
-
-def rollout(*args, **kwargs):
-    """The section 8-12 checks are on the nominal loop: exact state unless a test says otherwise."""
-    kwargs.setdefault("artefacts", "ideal")
-    return _rollout(*args, **kwargs)
-
-
-def rollout_batch(*args, **kwargs):
-    """As :func:`rollout`: ideal sensors unless the test names a profile."""
-    kwargs.setdefault("artefacts", "ideal")
-    return _rollout_batch(*args, **kwargs)
 
 
 @pytest.fixture(params=ALL)
