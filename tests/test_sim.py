@@ -111,10 +111,10 @@ def test_open_loop_validates_and_starts_at_x0(plant):
         open_loop(plant, np.zeros(5), np.zeros((3, 2)))
 
 
-def _sampled_loop_dop853(plant, cid, gains, ref, x0, n_periods, Ts=1e-3):
+def _sampled_loop_dop853(plant, cid, gains, ref, x0, n_periods, Ts=1e-3, o=None):
     """Reference solution: the same sampled law, each held period integrated by DOP853."""
     P = plant_array(plant)
-    o = np.zeros(NO)
+    o = np.zeros(NO) if o is None else o
     x = x0.copy()
     states = [x.copy()]
     for k in range(n_periods):
@@ -130,14 +130,20 @@ def _sampled_loop_dop853(plant, cid, gains, ref, x0, n_periods, Ts=1e-3):
     return np.array(states)
 
 
-def test_check6_rk4_agrees_with_dop853_over_2s_of_closed_loop(plant):
+@pytest.mark.parametrize("name", ["pd", "c4"])
+def test_check6_rk4_agrees_with_dop853_over_2s_of_closed_loop(plant, name):
+    """Spec check 6: C4 (and PD), trajectory 1, 0.4 rad offset, 10 RK4 substeps vs DOP853."""
+    from capri_gym import rollout
+    from capri_gym.controllers import get_controller
+
+    ctrl = get_controller(name)
     x0 = np.array([0.0, 0.4, 0.4, 0.0, 0.0, 0.0])
     sim = SimConfig(T=2.0, substeps=10)
     ref = make_reference(1).sample(sim.T, sim.Ts)
-    res = _batch(plant, PD_GAINS, [0], profile="ideal", T=2.0, x0=x0, record_full=True)
-    ours = res.full[0, :, :6]
-    exact = _sampled_loop_dop853(plant, CID_PD, PD_GAINS, ref, x0, sim.n_steps)
-    assert np.max(np.abs(ours[:, :3] - exact[:, :3])) < 1e-9
+    res = rollout(ctrl, traj=1, T=2.0, x0="offset", artefacts="ideal", sim=sim)
+    exact = _sampled_loop_dop853(plant, ctrl.cid, ctrl.to_si(ctrl.gains("paper", 1)), ref, x0,
+                                 sim.n_steps, o=ctrl.options_array())
+    assert np.max(np.abs(res.x[:, :3] - exact[:, :3])) < 1e-9
 
 
 def test_saturation_fraction_uses_each_joints_limit(plant):
