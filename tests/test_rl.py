@@ -150,7 +150,7 @@ def _tiny(tmp_path, name, **kw):
     return cfg, train(cfg, tmp_path / name, argv=["test"], log=lambda s: None)
 
 
-def test_capri_rl_train_and_eval_write_the_run_and_the_transfer_matrix(tmp_path, capsys):
+def test_capri_rl_train_eval_and_compare_write_the_run_the_matrix_and_the_table(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["rl", "train", "--algo", "sac", "--timesteps", "200", "--episode-length", "0.05",
                  "--eval-seeds", "0", "--net", "16,16", "--hyper", "batch_size=32",
@@ -172,6 +172,21 @@ def test_capri_rl_train_and_eval_write_the_run_and_the_transfer_matrix(tmp_path,
     for run in matrix["1"]["runs"]:
         assert {"err1", "err2", "ic_peak2", "ic_rms2", "chattering2", "sat_frac2", "failed"} <= set(run)
         assert run["failed"] == 0 and run["t_end"] == 20.0  # a barely trained residual on C4 tracks
+    best = tmp_path / "tuned" / "pd" / "traj1" / "run-x" / "best.json"
+    best.parent.mkdir(parents=True)
+    best.write_text(json.dumps({"controller": "pd", "gains": {"kp1": 1500, "kp2": 250, "kd1": 30,
+                                                              "kd2": 5}}))
+    cmp_dir = tmp_path / "cmp"
+    assert main(["rl", "compare", str(out), "--controllers", "pd", "sli", "--traj", "1", "--seeds", "2",
+                 "--tuned-root", str(tmp_path / "tuned"), "--out", str(cmp_dir)]) == 0
+    readme = (cmp_dir / "README.md").read_text()
+    assert "PD tuned gains (run-x)" in readme and "SLI tuned gains | - | not tuned" in readme
+    rows = {r["policy"]: r for r in json.loads((cmp_dir / "comparison.json").read_text())["rows"]}
+    assert rows["PD tuned gains (run-x)"]["matrix"] == rows["PD paper gains"]["matrix"]  # same gains
+    base = rows["C4 frozen base gains of the residual agents"]["matrix"]["1"]["runs"]
+    agent = [r for r in rows.values() if r["kind"] == "agent"][0]
+    assert agent["matrix"] == matrix  # reused from the run's eval.json
+    assert len(base) == 2 and (cmp_dir / "comparison.csv").read_text().count("\n") == 6  # header + 5 rows
 
 
 def _policy_outputs(run_dir):

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.provenance import provenance, write_json
+from capri_gym.rl.config import RLConfig
 from capri_gym.rl.evaluate import ActFactory, agent_act, controller_act, load_agent, transfer
+from capri_gym.rl.interface import Residual
 
 __all__ = ["compare", "tuned_gains_file", "transfer_text", "markdown_table"]
 
@@ -108,6 +110,18 @@ def _cached_eval(run_dir: Path, trajs: Sequence[Any], seeds: Sequence[int],
     return {str(t): matrix[str(t)] for t in trajs}, float(data.get("wall_s", 0.0))
 
 
+def _residual_bases(runs: Sequence[str | Path]) -> list[Residual]:
+    """The distinct controllers-with-gains under the residual agents of ``runs``."""
+    bases: dict[tuple[str, tuple[tuple[str, float], ...]], Residual] = {}
+    for run in runs:
+        run_dir = Path(run) if Path(run).is_dir() else Path(run).parent
+        config = RLConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+        if config.residual is not None:
+            key = (config.residual.controller, tuple(sorted(config.residual.gains.items())))
+            bases.setdefault(key, config.residual)
+    return list(bases.values())
+
+
 def compare(runs: Sequence[str | Path], controllers: Sequence[str], trajs: Sequence[Any],
             seeds: Sequence[int], artefacts: str = "paper", tuned_root: Path = Path("results"),
             out: Path | None = None, notes: str = "", log: Any = print) -> list[dict[str, Any]]:
@@ -132,6 +146,12 @@ def compare(runs: Sequence[str | Path], controllers: Sequence[str], trajs: Seque
         matrix, wall = _evaluate(controller_act(name, str(best)), trajs, seeds, artefacts)
         rows.append({"policy": f"{name.upper()} tuned gains ({best.parent.name})", "kind": "tuned",
                      "budget": "tuned on traj 1", "gains_file": str(best), "matrix": matrix,
+                     "eval_wall_s": wall})
+        log(f"{rows[-1]['policy']}: {wall:.0f} s")
+    for base in _residual_bases(runs):
+        matrix, wall = _evaluate(controller_act(base.controller, dict(base.gains)), trajs, seeds, artefacts)
+        rows.append({"policy": f"{base.controller.upper()} frozen base gains of the residual agents",
+                     "kind": "base", "budget": "-", "gains": dict(base.gains), "matrix": matrix,
                      "eval_wall_s": wall})
         log(f"{rows[-1]['policy']}: {wall:.0f} s")
     for run in runs:
@@ -184,7 +204,9 @@ def _write(out: Path, rows: list[dict[str, Any]], trajs: Sequence[Any], seeds: S
         f"Artefact profile `{artefacts}`, 20 s episodes, noise seeds {list(seeds)}; err1, err2 in",
         "1e-4 rad^2 s over 10-20 s (means over the seeds that did not fail; x = every seed failed),",
         "failed = diverged or err2 > 1e4, counted over the seeds. Paper gains: the paper's column of",
-        "each trajectory; tuned gains and agents are frozen (trained or tuned on trajectory 1).",
+        "each trajectory; tuned gains and agents are frozen (trained or tuned on trajectory 1). A",
+        "residual agent's controller keeps the gains it was trained with on every trajectory: the",
+        "\"frozen base gains\" row is that controller alone, the reference the residual improves on.",
         "",
         table,
         "",
