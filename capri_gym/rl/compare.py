@@ -12,6 +12,7 @@ import csv
 import json
 import os
 import platform
+import shutil
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -164,10 +165,6 @@ def compare(runs: Sequence[str | Path], controllers: Sequence[str], trajs: Seque
     return rows
 
 
-def _rel(path: Path, start: Path) -> str:
-    return os.path.relpath(path.resolve(), start.resolve())
-
-
 def _machine() -> str:
     return (f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_implementation()} "
             f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the end of the "
@@ -192,9 +189,19 @@ def _write(out: Path, rows: list[dict[str, Any]], trajs: Sequence[Any], seeds: S
                 writer.writerow([row["policy"], row["kind"], t, s["err1"], s["err2"], s["failed"], s["n"],
                                  s["ic_peak2"], s["chattering2"], s["sat_frac2"]])
     agents = [r for r in rows if r["kind"] == "agent"]
+    curves = out / "curves"  # run directories are not committed: copy what the README shows
+    curves.mkdir(exist_ok=True)
+    for r in agents:
+        name = Path(r["run"]).name
+        for src, dst in (("curve.png", f"{name}.png"), ("evals.csv", f"{name}-evals.csv"),
+                         ("episodes.csv", f"{name}-episodes.csv")):
+            if (Path(r["run"]) / src).is_file():
+                shutil.copyfile(Path(r["run"]) / src, curves / dst)
     budget_lines = [f"- {r['policy']}: {r['budget']} ({r['train'].get('steps_per_s', float('nan')):.0f} "
-                    f"steps/s including its periodic 20 s evaluations); learning curve "
-                    f"[{Path(r['run']).name}]({_rel(Path(r['run']) / 'curve.png', out)}), evaluation "
+                    f"steps/s including its periodic 20 s evaluations, load average "
+                    f"{r['train'].get('loadavg_start', float('nan')):.1f}-"
+                    f"{r['train'].get('loadavg_end', float('nan')):.1f}); learning curve "
+                    f"[{Path(r['run']).name}](curves/{Path(r['run']).name}.png), evaluation "
                     f"{r['eval_wall_s']:.0f} s" for r in agents]
     versions = rl_versions()
     text = "\n".join([
