@@ -69,7 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
     c.add_argument("--artefacts", default="paper", metavar="PROFILE", help="artefact profile (default paper)")
     c.add_argument("--tuned-root", default="results", metavar="DIR",
-                   help="where tune wrote <controller>/traj1/<run>/best.json (default results)")
+                   help="tuned gains: DIR/tuning/<ctrl>_traj1/best.json or DIR/<ctrl>/traj1/<run>/best.json "
+                        "(default results)")
     c.add_argument("--notes", default=None, metavar="FILE", help="markdown appended to the README")
     c.add_argument("--out", default=None, metavar="DIR", help="write README.md, comparison.json/.csv here")
     c.set_defaults(_rl=_compare)

@@ -27,7 +27,14 @@ __all__ = ["compare", "tuned_gains_file", "transfer_text", "markdown_table"]
 
 
 def tuned_gains_file(root: Path, controller: str, traj: int = 1) -> Path | None:
-    """The newest ``<root>/<controller>/traj<traj>/<run>/best.json``, or ``None``."""
+    """Tuned gains of ``controller`` on ``traj``, or ``None``.
+
+    The committed summary ``<root>/tuning/<controller>_traj<traj>/best.json`` if present, else
+    the newest run directory of ``tune``, ``<root>/<controller>/traj<traj>/<run>/best.json``.
+    """
+    summary = root / "tuning" / f"{controller}_traj{traj}" / "best.json"
+    if summary.is_file():
+        return summary
     files = sorted((root / controller / f"traj{traj}").glob("*/best.json"), key=lambda p: p.stat().st_mtime)
     return files[-1] if files else None
 
