@@ -29,7 +29,8 @@ STREAM_POT, STREAM_TACH, STREAM_MISMATCH = 0, 1, 2
 AUTO_SUBSTEPS = 2
 """RK4 steps per 1 ms period without friction: within 6e-7 rad of 10 substeps (measured)."""
 AUTO_SUBSTEPS_FRICTION = 6
-"""With motor friction (tanh of v / 0.01 rad/s): within 2e-7 rad of 10 substeps (measured)."""
+"""With motor friction (tanh of v / 0.01 rad/s): within 2.3e-7 rad of 10 substeps on trajectory 1
+(measured for all six stabilisable controllers; 2 substeps give 4.6e-6)."""
 
 
 def auto_substeps(artefacts: ArtefactConfig, Ts: float = 1e-3) -> int:

@@ -199,30 +199,12 @@ def _c1(g, Pb, y, r):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _c2(g, o, Pb, y, r):
-    """Backstepping (8.6): g = [lam1, lam2, lb2, lb3, kd11, kd22], kc = o[O_KC].
+def _backstepping(g, kc, Pb, y, r):
+    """Controllers 2 and 3 (8.6, 8.7): g = [lam1, lam2, lb2, lb3, kd11, kd22].
 
-    V = (kc/k) V1 + p~22^2/2 + e2^2/2, e2 = p~22' + lb2 p~22 + kc s12 (controller units;
-    kc/k = 1/gain_scale with the default kc), so that
-    V' = -(kc/k)(kd11 s11^2 + kd22 s12^2) - lb2 p~22^2 - lb3 e2^2 for any kc.
-    """
-    tau1, p22d, dp22d, ddp22d, s11, s12, ds12, e12, V1 = _flex_common(
-        g[0], g[1], g[4], g[5], True, Pb, y, r)
-    lb2, lb3, kc = g[2], g[3], o[O_KC]
-    pt, dpt = y[2] - p22d, y[5] - dp22d
-    J22, k = Pb[P_J22], Pb[P_K]
-    tau2 = k * (y[2] - y[1]) + J22 * (ddp22d - (lb2 + lb3) * dpt - (1.0 + lb2 * lb3) * pt
-                                      - kc * (lb3 * s12 + ds12))
-    e2 = dpt + lb2 * pt + kc * s12
-    V = (kc / k) * V1 + 0.5 * pt * pt + 0.5 * e2 * e2
-    return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, e2
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _c3(g, Pb, y, r):
-    """Modified backstepping (8.7): g = [lam1, lam2, lb2, lb3, kd11, kd22].
-
-    V = V1 + k p~22^2/2 + k e2b^2/2, e2b = p~22' + lb2 p~22 + s12.
+    tau2 = k (p22 - p12) + J22 [p22d'' - (lb2 + lb3) p~22' - (1 + lb2 lb3) p~22
+    - kc (lb3 s12 + s12')]: C2 with its stiffness factor kc, C3 with kc = 1. Returns the
+    section-8.4 signals with e2 = p~22' + lb2 p~22 + kc s12.
     """
     tau1, p22d, dp22d, ddp22d, s11, s12, ds12, e12, V1 = _flex_common(
         g[0], g[1], g[4], g[5], True, Pb, y, r)
@@ -230,8 +212,31 @@ def _c3(g, Pb, y, r):
     pt, dpt = y[2] - p22d, y[5] - dp22d
     J22, k = Pb[P_J22], Pb[P_K]
     tau2 = k * (y[2] - y[1]) + J22 * (ddp22d - (lb2 + lb3) * dpt - (1.0 + lb2 * lb3) * pt
-                                      - lb3 * s12 - ds12)
-    e2b = dpt + lb2 * pt + s12
+                                      - kc * (lb3 * s12 + ds12))
+    return tau1, tau2, p22d, dp22d, ddp22d, s11, s12, pt, dpt + lb2 * pt + kc * s12, V1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _c2(g, o, Pb, y, r):
+    """Backstepping (8.6), kc = o[O_KC].
+
+    V = (kc/k) V1 + p~22^2/2 + e2^2/2 (controller units; kc/k = 1/gain_scale with the default
+    kc), so that V' = -(kc/k)(kd11 s11^2 + kd22 s12^2) - lb2 p~22^2 - lb3 e2^2 for any kc.
+    """
+    kc = o[O_KC]
+    tau1, tau2, p22d, dp22d, ddp22d, s11, s12, pt, e2, V1 = _backstepping(g, kc, Pb, y, r)
+    V = (kc / Pb[P_K]) * V1 + 0.5 * pt * pt + 0.5 * e2 * e2
+    return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, e2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _c3(g, Pb, y, r):
+    """Modified backstepping (8.7): C2's law with kc = 1.
+
+    V = V1 + k p~22^2/2 + k e2b^2/2, e2b = p~22' + lb2 p~22 + s12.
+    """
+    tau1, tau2, p22d, dp22d, ddp22d, s11, s12, pt, e2b, V1 = _backstepping(g, 1.0, Pb, y, r)
+    k = Pb[P_K]
     V = V1 + 0.5 * k * pt * pt + 0.5 * k * e2b * e2b
     return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, e2b
 
