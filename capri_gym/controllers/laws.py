@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, _link_accel
 
@@ -137,7 +138,7 @@ def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
 
 # ---- the seven laws: each returns the NSIG signals -------------------------------------------
 @njit(cache=True, nogil=True, inline="always")
-def _pd(g, y, r):
+def _pd(g, o, Pb, y, r):
     """PD on the motor variables (8.1): g = [kp1, kp2, kd1, kd2]."""
     tau1 = -g[0] * (y[0] - r[0, 0]) - g[2] * (y[3] - r[0, 1])
     tau2 = -g[1] * (y[2] - r[1, 0]) - g[3] * (y[5] - r[1, 1])
@@ -183,7 +184,7 @@ def _spb(g, o, Pb, y, r):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _c1(g, Pb, y, r):
+def _c1(g, o, Pb, y, r):
     """Cascade, Seibert-Suarez (8.5): g = [lam1, lam2, k1, k2, kd11, kd22].
 
     V = 1/2 s1^T D s1 + 1/2 J22 p~22'^2 + 1/2 k1 p~22^2 (cascade of V1 and the motor-error
@@ -230,7 +231,7 @@ def _c2(g, o, Pb, y, r):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _c3(g, Pb, y, r):
+def _c3(g, o, Pb, y, r):
     """Modified backstepping (8.7): C2's law with kc = 1.
 
     V = V1 + k p~22^2/2 + k e2b^2/2, e2b = p~22' + lb2 p~22 + s12.
@@ -263,23 +264,45 @@ def _c4(g, o, Pb, y, r):
 def _dispatch(cid, g, o, Pb, y, r):
     """All NSIG signals of controller ``cid`` (nan for an unknown id)."""
     if cid == CID_PD:
-        return _pd(g, y, r)
+        return _pd(g, o, Pb, y, r)
     if cid == CID_SLI:
         return _sli(g, o, Pb, y, r)
     if cid == CID_SPB:
         return _spb(g, o, Pb, y, r)
     if cid == CID_C1:
-        return _c1(g, Pb, y, r)
+        return _c1(g, o, Pb, y, r)
     if cid == CID_C2:
         return _c2(g, o, Pb, y, r)
     if cid == CID_C3:
-        return _c3(g, Pb, y, r)
+        return _c3(g, o, Pb, y, r)
     if cid == CID_C4:
         return _c4(g, o, Pb, y, r)
     return _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN
 
 
-@njit(cache=True, nogil=True)
+_LAW_OF_CID = {CID_PD: _pd, CID_SLI: _sli, CID_SPB: _spb, CID_C1: _c1, CID_C2: _c2, CID_C3: _c3,
+               CID_C4: _c4}
+
+
+def law_of(cid, g, o, Pb, y, r):  # noqa: ARG001 - the compiled version is the overload below
+    """(tau1, tau2, V) of controller ``cid``, for compiled callers; see :func:`_law`."""
+    return _law(cid, g, o, Pb, y, r)
+
+
+@overload(law_of, prefer_literal=True, inline="always", jit_options={"cache": True, "nogil": True})
+def _law_of_overload(cid, g, o, Pb, y, r):
+    """A compile-time id compiles only its own law into the caller; a runtime id dispatches.
+
+    The simulation core's lanes kernels have their id as a constant (one kernel per
+    controller): typing only that law cuts a kernel's compile time (SLI: 15 s instead of 38 s).
+    """
+    if isinstance(cid, types.IntegerLiteral) and cid.literal_value in _LAW_OF_CID:
+        law = _LAW_OF_CID[cid.literal_value]
+        return lambda cid, g, o, Pb, y, r: law(g, o, Pb, y, r)[:3]
+    return lambda cid, g, o, Pb, y, r: _law(cid, g, o, Pb, y, r)
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _law(cid, g, o, Pb, y, r):
     """Dispatch to the law of controller ``cid`` (see module docstring): (tau1, tau2, V)."""
     sig = _dispatch(cid, g, o, Pb, y, r)

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numba.typed import List
 
@@ -139,6 +141,28 @@ def _generators(seeds: np.ndarray, index: int) -> List:
     return List([streams(int(s))[index] for s in seeds])
 
 
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _run_chunks(kernel: Callable[..., None], n: int, args: tuple) -> None:
+    """Run ``kernel(lo, hi, *args)`` over lanes 0 .. n-1 on ``numba.get_num_threads()`` threads.
+
+    The kernels release the GIL, so the threads run on separate cores. Lanes go out in
+    chunks of about an eighth of a thread's share, which balances lanes that stop early.
+    """
+    global _POOL
+    threads = min(numba.get_num_threads(), n)
+    if threads <= 1:
+        kernel(0, n, *args)
+        return
+    if _POOL is None or _POOL._max_workers < threads:
+        _POOL = ThreadPoolExecutor(max_workers=max(threads, numba.config.NUMBA_NUM_THREADS))
+    size = max(1, n // (8 * threads))
+    jobs = [_POOL.submit(kernel, lo, min(lo + size, n), *args) for lo in range(0, n, size)]
+    for job in jobs:
+        job.result()
+
+
 def run_batch(
     cid: int,
     gains: np.ndarray,
@@ -199,10 +223,11 @@ def run_batch(
     full = np.empty((n, n_steps + 1, core.NFULL)) if record_full else np.empty((1, 1, core.NFULL))
     status = np.zeros(n, dtype=np.int64)
     t_end = np.zeros(n)
-    core._run_lanes(P, Pb, int(cid), G, o, A, ref, X0, _generators(seeds, STREAM_POT),
-                    _generators(seeds, STREAM_TACH), n_steps, int(sim.substeps), float(sim.Ts),
-                    float(sim.max_angle), float(sim.max_speed), err, cmd, full,
-                    bool(record_full), status, t_end)
+    args = (P, Pb, G, o, A, ref, X0, _generators(seeds, STREAM_POT),
+            _generators(seeds, STREAM_TACH), n_steps, int(sim.substeps), float(sim.Ts),
+            float(sim.max_angle), float(sim.max_speed), err, cmd, full, bool(record_full),
+            status, t_end)
+    _run_chunks(core.lanes_kernel(cid), n, args)
     return BatchResult(err, cmd, full if record_full else None, status, t_end)
 
 

@@ -2,7 +2,7 @@
 
 Everything that simulates the Capri loop runs these functions: the Gymnasium env (one lane,
 one period per call through :func:`_advance` and :func:`_measure_step`), ``rollout`` and the
-batched evaluator of the tuner (:func:`_run_lanes`, lanes in parallel). One period at
+batched evaluator of the tuner (:func:`lanes_kernel`, lanes in parallel). One period at
 t_k = k Ts (capri-artefacts.md section 3): measure (drawing the period's noise blocks),
 control, command, actuate (limit, DAC), integrate over [t_k, t_k + Ts) with RK4 substeps,
 check for divergence.
@@ -11,9 +11,10 @@ check for divergence.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from capri_gym.artefacts.stages import (
     A_DELAY,
@@ -28,7 +29,7 @@ from capri_gym.artefacts.stages import (
     _measure,
     _reset_state,
 )
-from capri_gym.controllers.laws import _law
+from capri_gym.controllers.laws import law_of
 from capri_gym.model.dynamics import _integrate_period
 
 # Divergence reasons (status codes); 0 = ran to the end.
@@ -91,10 +92,14 @@ def _draw_block(A, gp, gt, xi):
         xi[1 + j] = gt.standard_normal() if A[A_TACH_ON] != 0.0 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts,
               max_angle, max_speed, err, cmd, full, record_full):
-    """One closed-loop episode of one lane; fills the traces, returns (status, t_end)."""
+    """One closed-loop episode of one lane; fills the traces, returns (status, t_end).
+
+    Inlined into the lanes kernel of :func:`lanes_kernel`, where ``cid`` is a compile-time
+    constant, so that only the law of that controller is compiled into it.
+    """
     S = np.empty(NS)
     xi = np.zeros(7)
     _reset_state(S)
@@ -113,7 +118,7 @@ def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts,
                 full[k, 6 + i] = y[i]
         if k == n_steps:
             break
-        tau1, tau2, V = _law(cid, g, o, Pb, y, r)
+        tau1, tau2, V = law_of(cid, g, o, Pb, y, r)
         if not (math.isfinite(tau1) and math.isfinite(tau2)):
             _fill_nan(err, cmd, full, record_full, k)
             return NONFINITE_COMMAND, k * Ts
@@ -142,18 +147,44 @@ def _fill_nan(err, cmd, full, record_full, k0):
         full[k0:] = math.nan
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def _run_lanes(P, Pb, cid, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
-               max_angle, max_speed, err, cmd, full, record_full, status, t_end):
-    """All lanes of a batch, in parallel; lane i uses row i of every per-lane array."""
-    for j in prange(P.shape[0]):
-        i = np.int64(j)
-        fi = i if record_full else np.int64(0)
-        code, te = _run_lane(P[i], Pb[i], cid, G[i], o, A[i], ref, X0[i], gens_pot[i],
-                             gens_tach[i], n_steps, substeps, Ts, max_angle, max_speed,
-                             err[i], cmd[i], full[fi], record_full)
-        status[i] = code
-        t_end[i] = te
+def _make_lanes_kernel(cid: int):
+    """The lanes kernel of controller ``cid`` (its only closure variable)."""
+
+    @njit(cache=True, nogil=True)
+    def run_lanes(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
+                  max_angle, max_speed, err, cmd, full, record_full, status, t_end):
+        for i in range(lo, hi):
+            fi = i if record_full else 0
+            code, te = _run_lane(P[i], Pb[i], cid, G[i], o, A[i], ref, X0[i], gens_pot[i],
+                                 gens_tach[i], n_steps, substeps, Ts, max_angle, max_speed,
+                                 err[i], cmd[i], full[fi], record_full)
+            status[i] = code
+            t_end[i] = te
+
+    return run_lanes
+
+
+_LANES_KERNELS: dict[int, Callable[..., None]] = {}
+
+
+def lanes_kernel(cid: int) -> Callable[..., None]:
+    """The compiled kernel that runs lanes lo .. hi-1 of a batch of controller ``cid``.
+
+    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
+    max_angle, max_speed, err, cmd, full, record_full, status, t_end)``; lane i uses row i of
+    every per-lane array. It releases the GIL: :func:`capri_gym.sim.batch.run_batch` runs
+    chunks of lanes on a thread per core.
+
+    There is one kernel per controller, with the id a compile-time constant, so that only that
+    controller's law is typed and compiled into it (:func:`capri_gym.controllers.laws.law_of`).
+    With a runtime id the compiler evaluated every law's arithmetic and selected the result
+    (measured: PD's law cost 71 ns per period instead of 4). Each kernel compiles on first
+    use and is cached on disk (its closure holds only the integer id).
+    """
+    cid = int(cid)
+    if cid not in _LANES_KERNELS:
+        _LANES_KERNELS[cid] = _make_lanes_kernel(cid)
+    return _LANES_KERNELS[cid]
 
 
 @njit(cache=True, nogil=True)
