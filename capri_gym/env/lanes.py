@@ -57,9 +57,13 @@ def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _observe(L, i, xi, r, K, obs):
-    """Measure the lane's state (steps 2-5 of a period): fill y, the errors and obs."""
+    """Measure the lane's state (steps 2-5 of a period): fill y, the errors and obs.
+
+    Not inlined: reset and step share one compiled copy of the measurement stages (half the
+    env's compile time; an env step is dominated by Python, not by this call).
+    """
     A, S = L[i, L_A:L_S], L[i, L_S:L_X]
     x = (L[i, L_X], L[i, L_X + 1], L[i, L_X + 2], L[i, L_X + 3], L[i, L_X + 4], L[i, L_X + 5])
     y = _measure_step(A, S, x, xi, K[K_TS])
