@@ -168,3 +168,22 @@ def test_sampler_contract_batches_counts_and_enqueued_trials_first(sampler, tmp_
     assert max(len(seeds) for _, seeds in rec.calls) == 2 * 8  # a batch of 8 trials in one call
     assert all("criteria" in t.user_attrs for t in done)
     assert study.best_value <= done[0].value
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "cmaes", "random"])
+def test_sqlite_study_stores_every_evaluated_trial_once_in_order_across_a_resume(sampler, tmp_path):
+    # on SQLite the loop samples from an in-memory mirror and adds each batch to the storage
+    space = SearchSpace.from_spec(gain_spec("sli"))
+    rec = _Recorder(gain_spec("sli").paper_values(1) * 1.2)
+    obj = Objective(rec, (0, 1), 20.0, ObjectiveConfig(input=0, chattering=0, saturation=0))
+    job = Job(obj, space, parse_storage(f"sqlite:///{tmp_path / 's.db'}"), "mirror", sampler, 0,
+              batch_size=8)
+    prepare_study(job.open(), "mirror", space, [("paper:1", gain_spec("sli").paper_values(1))])
+    assert run_job(job, Budget(trials=20)) == 20
+    assert run_job(job, Budget(trials=12)) == 12
+    trials = optuna.load_study(study_name="mirror", storage=job.open()).get_trials()
+    assert [t.number for t in trials] == list(range(32))
+    assert all(t.state == optuna.trial.TrialState.COMPLETE and t.datetime_complete for t in trials)
+    evaluated = np.concatenate([gains[::2] for gains, _ in rec.calls])  # two seeds per trial
+    np.testing.assert_allclose([space.vector(t.params) for t in trials], evaluated)
+    assert len({tuple(space.vector(t.params)) for t in trials[1:]}) == 31  # no trial stored twice

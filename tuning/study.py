@@ -136,26 +136,69 @@ def _ask(study: optuna.Study, distributions: dict) -> optuna.Trial:
     return trial
 
 
+class _Mirror:
+    """An in-memory copy of a study that the loop samples from; each batch is then copied in.
+
+    Optuna's samplers read every trial of the study at each ``ask``; on SQLite that read goes
+    through the ORM and cost three times the batch's simulation (py-spy profile of ``tune
+    --sampler cmaes``, issue 5). Sampling from an in-memory copy removes it. The copy starts
+    with the study's finished trials and the batch's told trials are added to the study right
+    after its ``tell`` (one ``add_trials``), so a killed run loses only its running batch, as
+    before. Only for a study that one process owns (SQLite); shared storages keep the direct
+    loop, where the other workers' trials must be seen.
+    """
+
+    def __init__(self, study: optuna.Study, sampler: optuna.samplers.BaseSampler) -> None:
+        self.study = study
+        self.memory = optuna.create_study(storage=optuna.storages.InMemoryStorage(),
+                                          sampler=sampler, directions=study.directions)
+        self.memory.add_trials(study.get_trials(deepcopy=False, states=_FINISHED))
+        self._copied = len(self.memory.get_trials(deepcopy=False))
+
+    def flush(self) -> None:
+        """Add the trials told since the last flush to the study."""
+        trials = self.memory.get_trials(deepcopy=False)[self._copied:]
+        self.study.add_trials(trials)
+        self._copied += len(trials)
+
+
+_FINISHED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
+_WAITING = (TrialState.WAITING,)
+
+
 def optimize(study: optuna.Study, objective: Objective, space: SearchSpace, budget: Budget,
-             batch_size: int, on_batch: OnBatch | None = None, heartbeat: bool = False) -> int:
-    """Batch ask/tell until the budget ends; returns the number of trials told."""
+             batch_size: int, on_batch: OnBatch | None = None, heartbeat: bool = False,
+             in_memory: Callable[[], optuna.samplers.BaseSampler] | None = None) -> int:
+    """Batch ask/tell until the budget ends; returns the number of trials told.
+
+    ``in_memory``: a sampler factory; once no enqueued trial waits in the study (those are
+    asked from the study itself), sample with a new sampler from an in-memory mirror of the
+    study (:class:`_Mirror`). A sampler serves one study only, hence the factory.
+    """
     distributions = space.distributions()
     done = 0
+    mirror: _Mirror | None = None
     while (k := budget.next_batch(done, batch_size)) > 0:
         if heartbeat:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 optuna.storages.fail_stale_trials(study)
-        trials = [_ask(study, distributions) for _ in range(k)]
+        if in_memory is not None and mirror is None and not study.get_trials(deepcopy=False,
+                                                                             states=_WAITING):
+            mirror = _Mirror(study, in_memory())
+        target = study if mirror is None else mirror.memory
+        trials = [_ask(target, distributions) for _ in range(k)]
         gains = np.array([space.vector(t.params) for t in trials])
         with _Heartbeat(study, trials, heartbeat):
             result = objective(gains)
         for trial, cost, crit in zip(trials, result.costs, result.criteria):
             trial.set_user_attr("criteria", crit)
-            study.tell(trial, float(cost))
+            target.tell(trial, float(cost))
+        if mirror is not None:
+            mirror.flush()
         done += k
         if on_batch is not None:
-            on_batch(k, study)
+            on_batch(k, target)
     return done
 
 
@@ -286,13 +329,16 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
                               grace_period=job.grace_period)
     n_before = len(study.get_trials(deepcopy=False))
     seed = derived_seed(job.sampler_seed, n_before, worker)
-    sampler = make_sampler(job.sampler, seed, job.batch_size, _x0(study, job.space))
+    x0 = _x0(study, job.space)
+    sampler = make_sampler(job.sampler, seed, job.batch_size, x0)
     study = optuna.load_study(study_name=job.study_name, storage=storage, sampler=sampler)
     if job.sampler == "de":
         popsize, polish, fraction = job.de
         return optimize_de(study, job.objective, job.space, budget, popsize, polish, fraction, seed, on_batch)
     return optimize(study, job.objective, job.space, budget, job.batch_size, on_batch,
-                    heartbeat=job.storage.kind == "postgresql")
+                    heartbeat=job.storage.kind == "postgresql",
+                    in_memory=None if job.storage.shared else
+                    lambda: make_sampler(job.sampler, derived_seed(seed, 1), job.batch_size, x0))
 
 
 def _worker_main(job: Job, budget: Budget, worker: int) -> None:
