@@ -1,11 +1,13 @@
 """Checks 1-5 of capri-model.md section 12: the plant model and its parameters."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from capri_gym.model import (
     PlantParams,
@@ -17,6 +19,7 @@ from capri_gym.model import (
     inverse_dynamics,
     reflected_inertias,
 )
+from capri_gym.model.dynamics import HAS_SINCOS, cos_sin
 from capri_gym.sim import open_loop
 
 angles = st.floats(-10, 10, allow_nan=False)
@@ -212,3 +215,24 @@ def test_inverse_dynamics_reproduces_the_forward_model(plant):
     assert np.max(np.abs(acc[:, 2] - out["p22"][2])) < 1e-8
     # p22 derivatives are consistent with p22 itself.
     assert np.max(np.abs(np.gradient(out["p22"][0], t)[5:-5] - out["p22"][1][5:-5])) < 1e-4
+
+
+@njit
+def _cos_sin_many(x, out):
+    for i in range(x.shape[0]):
+        out[i, 0], out[i, 1] = cos_sin(x[i])
+
+
+def test_compiled_cos_sin_has_the_bits_of_math_cos_and_math_sin():
+    # the core calls libm's sincos where there is one (glibc: HAS_SINCOS); it must not change
+    # a single result
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-20.0, 20.0, 500_000),
+                        rng.uniform(-1.0, 1.0, 500_000) * 10.0 ** rng.uniform(-12, 3, 500_000),
+                        [0.0, -0.0, math.pi / 2, math.pi, 1e-300, 1e5]])
+    out = np.empty((x.size, 2))
+    _cos_sin_many(x, out)
+    expected = np.array([(math.cos(v), math.sin(v)) for v in x])
+    assert np.array_equal(out, expected)
+    if sys.platform.startswith("linux"):
+        assert HAS_SINCOS  # the compiled path above was libm's sincos, not the fallback

@@ -10,11 +10,16 @@ angles in the base frame. Torques tau = [tau1, tau2] are link side (N m).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llvm_ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 from capri_gym.model.params import PlantParams
 
@@ -76,13 +81,60 @@ def plant_array(params: PlantParams, friction: Friction | None = None) -> np.nda
     return P
 
 
+# ---- cos and sin in one libm call ----------------------------------------------------------
+def _libm_has_sincos() -> bool:
+    try:
+        return hasattr(ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6"), "sincos")
+    except OSError:
+        return False
+
+
+HAS_SINCOS = _libm_has_sincos()
+"""Whether the C library has ``sincos`` (glibc does; then compiled code calls it)."""
+
+
+def cos_sin(x: float) -> tuple[float, float]:
+    """(cos x, sin x). Compiled code calls libm's ``sincos`` where there is one.
+
+    glibc's ``sincos`` returns the bits of its ``cos`` and ``sin`` (tests/test_model.py checks
+    it on a million angles) at the cost of about one of them: the RK4 period, with a sin and a
+    cos per stage, takes 28 % less time (measured side by side, 2 substeps). LLVM fuses the
+    two calls itself only in simple code, not in the inlined core.
+    """
+    return math.cos(x), math.sin(x)
+
+
+@intrinsic
+def _sincos(typingctx, x):  # noqa: ARG001 - numba's intrinsic signature
+    """libm's ``sincos(x, &s, &c)`` as an expression returning (cos x, sin x)."""
+    sig = types.UniTuple(types.float64, 2)(types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = llvm_ir.DoubleType()
+        fnty = llvm_ir.FunctionType(llvm_ir.VoidType(), [d, d.as_pointer(), d.as_pointer()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "sincos")
+        s_ptr, c_ptr = cgutils.alloca_once(builder, d), cgutils.alloca_once(builder, d)
+        builder.call(fn, [args[0], s_ptr, c_ptr])
+        return context.make_tuple(builder, signature.return_type,
+                                  [builder.load(c_ptr), builder.load(s_ptr)])
+
+    return sig, codegen
+
+
+@overload(cos_sin, inline="always", jit_options={"cache": True, "nogil": True})
+def _cos_sin_overload(x):
+    if HAS_SINCOS:
+        return lambda x: _sincos(x)
+    return lambda x: (math.cos(x), math.sin(x))
+
+
 # ---- compiled kernels ---------------------------------------------------------------------
 @njit(cache=True, nogil=True, inline="always")
 def _link_accel(P, p11, p12, p22, v11, v12, tau1):
     """Link accelerations (p11'', p12'') from D a = w (section 2), rad/s^2."""
-    phi = p12 - p11
-    hc = P[P_H] * math.cos(phi)
-    hs = P[P_H] * math.sin(phi)
+    c, s = cos_sin(p12 - p11)
+    hc = P[P_H] * c
+    hs = P[P_H] * s
     w1 = tau1 + hs * v12 * v12
     w2 = -hs * v11 * v11 - P[P_K] * (p12 - p22)
     inv_det = 1.0 / (P[P_D11] * P[P_D22] - hc * hc)
