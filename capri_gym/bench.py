@@ -376,5 +376,7 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             lines.append(f"| {name} | not measured | {goal} | - |")
         else:
             lines.append(f"| {name} | {fmt.format(v)} | {goal} | {_verdict(v, t, hib)} |")
+    lines += ["", "Where a control period's time goes, stage by stage: `python benchmarks/period_profile.py` "
+              "(last run: `results/period_profile.md`)."]
     lines += ["", "## Provenance", "", "```json", json.dumps(provenance, indent=2), "```", ""]
     return "\n".join(lines)

@@ -1,0 +1,145 @@
+"""Where a control period's time goes: the core's period built up stage by stage.
+
+Usage: ``python benchmarks/period_profile.py [controller ...] [--profile NAME] [--out FILE]``.
+
+A profiler that samples Python frames (py-spy, line_profiler) sees one compiled call per
+batch, so this script measures the compiled period itself. It compiles seven loops over a
+20 s episode, each calling the core's own kernels (``_integrate_period``, ``law_of``,
+``_measure_step``, ``_advance``, ``_check``, ``_draw_block``) and each adding one stage to
+the previous loop, in the order of the period (capri-artefacts.md section 3):
+
+1. the plant alone, integrated under a torque that does not depend on the state;
+2. the controller's law on the exact state (closed loop);
+3. the measurement stages;
+4. torque -> current command -> limit, DAC, delay (the actuator);
+5. the error and command traces;
+6. the divergence check;
+7. the noise draws: the full period of the batched evaluator.
+
+The loops run interleaved, repeat after repeat, in one process, so that the machine's
+drift hits every row alike; the table gives medians. Each stage's cost is the difference
+to the row above. The stages form one chain of dependent floating-point operations (the
+next state needs the measurement, the law and the actuator of this one), so a difference
+is what the stage adds to that chain's latency, not its instruction count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from capri_gym.artefacts.config import streams
+from capri_gym.artefacts.stages import A_IUNIT, NS, _command_from_torque, _reset_state
+from capri_gym.bench import _batch_inputs
+from capri_gym.controllers.laws import law_of
+from capri_gym.model.dynamics import _integrate_period
+from capri_gym.provenance import provenance
+from capri_gym.sim.core import _advance, _check, _draw_block, _measure_step
+
+STAGES = ("plant alone (open loop)", "+ law on the exact state", "+ measurement", "+ actuator",
+          "+ traces", "+ divergence check", "+ noise draws (= the core's period)")
+
+
+def _loop(cid: int, level: int):
+    """The period loop with the first ``level`` stages of STAGES switched on."""
+
+    @njit(nogil=True)
+    def run(P, Pb, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts, err, cmd):
+        S = np.empty(NS)
+        xi = np.zeros(7)
+        _reset_state(S)
+        x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5])
+        iunit = A[A_IUNIT]
+        for k in range(n_steps):
+            r = ref[k]
+            if level >= 7:
+                _draw_block(A, gp, gt, xi)
+            y = _measure_step(A, S, x, xi, Ts) if level >= 3 else x
+            if level >= 5:
+                err[k, 0], err[k, 1], err[k, 2] = x[0] - r[0, 0], x[1] - r[1, 0], y[1] - r[1, 0]
+            if level >= 2:
+                tau1, tau2, _ = law_of(cid, g, o, Pb, y, r)
+            else:
+                tau1, tau2 = 0.01 * math.sin(k * Ts), 0.01
+            if level >= 4:
+                u1, u2 = _command_from_torque(A, tau1, tau2)
+                if level >= 5:
+                    cmd[k, 0], cmd[k, 1] = u1 * iunit, u2 * iunit
+                x, _, _ = _advance(P, A, S, x, u1, u2, substeps, Ts)
+            else:
+                x = _integrate_period(P, x, tau1, tau2, tau1, tau2, 0, substeps, Ts)
+            if level >= 6 and _check(x, 20.0, 500.0) != 0:
+                return k
+        return n_steps
+
+    return run
+
+
+def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0) -> dict:
+    """Median ns per period of each cumulative stage (see the module docstring)."""
+    inp = _batch_inputs(controller, 1, T, artefacts)
+    sim = inp["sim"]
+    n = sim.n_steps
+    gp, gt, _ = streams(0)
+    err, cmd = np.empty((n + 1, 3)), np.empty((n, 2))
+    args = (inp["plants"], inp["beliefs"], inp["gains"], inp["options"], inp["artefacts"], inp["ref"],
+            inp["x0"], gp, gt, n, sim.substeps, sim.Ts, err, cmd)
+    loops = [_loop(inp["cid"], level) for level in range(1, len(STAGES) + 1)]
+    for run in loops:
+        run(*args)  # compile
+    times: list[list[float]] = [[] for _ in loops]
+    for _ in range(repeats):
+        for run, ts in zip(loops, times):
+            t0 = time.perf_counter()
+            run(*args)
+            ts.append(time.perf_counter() - t0)
+    medians = [statistics.median(ts) / n * 1e9 for ts in times]
+    return {"controller": controller, "artefacts": artefacts, "substeps": sim.substeps,
+            "repeats": repeats, "T": T, "ns_per_period": dict(zip(STAGES, medians))}
+
+
+def format_markdown(rows: list[dict]) -> str:
+    """One table per controller: cumulative ns per period and the stage's share."""
+    out = []
+    for row in rows:
+        out.append(f"### {row['controller']}, artefacts {row['artefacts']}, {row['substeps']} substeps "
+                   f"(medians of {row['repeats']})\n")
+        out.append("| stage | ns per period (cumulative) | added by the stage |")
+        out.append("| --- | --- | --- |")
+        prev = 0.0
+        for name, value in row["ns_per_period"].items():
+            out.append(f"| {name} | {value:.0f} | {value - prev:+.0f} |")
+            prev = value
+        out.append("")
+    return "\n".join(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("controllers", nargs="*", default=["pd", "sli", "c4"])
+    parser.add_argument("--profile", default="paper", help="artefact profile (default: paper)")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--out", type=Path, help="also write the table (Markdown) and FILE.json")
+    a = parser.parse_args()
+    rows = [profile(c, a.profile, a.repeats) for c in a.controllers]
+    text = format_markdown(rows)
+    print(text)
+    if a.out is not None:
+        prov = provenance(command="python benchmarks/period_profile.py " + " ".join(a.controllers),
+                          trajectory=1, gains="paper:1 (each controller's trajectory-1 table gains)",
+                          seed=0, artefacts=a.profile)
+        a.out.write_text(f"# Where a control period's time goes\n\n{text}\n```json\n"
+                         f"{json.dumps(prov, indent=2, default=str)}\n```\n")
+        a.out.with_suffix(".json").write_text(json.dumps({"rows": rows, "provenance": prov}, indent=2,
+                                                         default=str))
+
+
+if __name__ == "__main__":
+    main()
