@@ -141,7 +141,7 @@ def _generators(seeds: np.ndarray, index: int) -> List:
     return List([streams(int(s))[index] for s in seeds])
 
 
-_POOL: ThreadPoolExecutor | None = None
+_POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
 def _run_chunks(kernel: Callable[..., None], n: int, args: tuple) -> None:
@@ -150,15 +150,14 @@ def _run_chunks(kernel: Callable[..., None], n: int, args: tuple) -> None:
     The kernels release the GIL, so the threads run on separate cores. Lanes go out in
     chunks of about an eighth of a thread's share, which balances lanes that stop early.
     """
-    global _POOL
     threads = min(numba.get_num_threads(), n)
     if threads <= 1:
         kernel(0, n, *args)
         return
-    if _POOL is None or _POOL._max_workers < threads:
-        _POOL = ThreadPoolExecutor(max_workers=max(threads, numba.config.NUMBA_NUM_THREADS))
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="capri-lanes")
     size = max(1, n // (8 * threads))
-    jobs = [_POOL.submit(kernel, lo, min(lo + size, n), *args) for lo in range(0, n, size)]
+    jobs = [_POOLS[threads].submit(kernel, lo, min(lo + size, n), *args) for lo in range(0, n, size)]
     for job in jobs:
         job.result()
 
