@@ -1,12 +1,13 @@
 """Compiled control laws of the seven paper controllers (capri-model.md section 8).
 
-``_law(cid, g, o, Pb, y, r)`` is the one entry point the simulation core calls: ``cid`` picks
-the controller, ``g`` its gain vector in link-side SI (table gains already converted by
-``gain_scale``), ``o`` the option array (layout ``O_*``), ``Pb`` the controller's *belief*
-plant array (:func:`capri_gym.model.plant_array`), ``y`` the measured 6-vector
-[p11, p12, p22, p11', p12', p22'] (tuple or array) and ``r`` the (2, 5) reference block
-[p11d, p12d] x orders 0..4 at the current sample. It returns (tau1, tau2, V): link-side
-torques (N m) and the controller's Lyapunov function (nan where none is defined).
+``_law(cid, g, o, Pb, y, r)`` is the entry point (``law_of`` in compiled callers, which
+compiles only the law of a constant ``cid``): ``cid`` picks the controller, ``g`` its gain
+vector in link-side SI (table gains already converted by ``gain_scale``), ``o`` the option
+array (layout ``O_*``), ``Pb`` the controller's *belief* plant array
+(:func:`capri_gym.model.plant_array`), ``y`` the measured 6-vector [p11, p12, p22, p11', p12',
+p22'] (tuple or array) and ``r`` the (2, 5) reference block [p11d, p12d] x orders 0..4 at the
+current sample. It returns (tau1, tau2, V): link-side torques (N m) and the controller's
+Lyapunov function (nan where none is defined).
 
 ``_signals`` runs the same dispatch and also returns the internal signals the checks of
 section 12 need (``SIG_*`` layout). Gain vectors, in table order (``configs/controllers.yaml``):
