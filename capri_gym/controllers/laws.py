@@ -288,7 +288,7 @@ _LAW_OF_CID = {CID_PD: _pd, CID_SLI: _sli, CID_SPB: _spb, CID_C1: _c1, CID_C2: _
                CID_C4: _c4}
 
 
-def law_of(cid, g, o, Pb, y, r):  # noqa: ARG001 - the compiled version is the overload below
+def law_of(cid, g, o, Pb, y, r):
     """(tau1, tau2, V) of controller ``cid``, for compiled callers; see :func:`_law`."""
     return _law(cid, g, o, Pb, y, r)
 

@@ -11,7 +11,6 @@ angles in the base frame. Torques tau = [tau1, tau2] are link side (N m).
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import math
 from dataclasses import dataclass
 
@@ -82,15 +81,17 @@ def plant_array(params: PlantParams, friction: Friction | None = None) -> np.nda
 
 
 # ---- cos and sin in one libm call ----------------------------------------------------------
-def _libm_has_sincos() -> bool:
+def _process_has_sincos() -> bool:
+    # the JIT links against the symbols of this process (where Python has loaded libm), so
+    # look there, not for a libm file; ctypes.util.find_library also ran ldconfig (4 ms)
     try:
-        return hasattr(ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6"), "sincos")
-    except OSError:
+        return hasattr(ctypes.CDLL(None), "sincos")
+    except (OSError, TypeError):  # TypeError: no global symbol table (Windows)
         return False
 
 
-HAS_SINCOS = _libm_has_sincos()
-"""Whether the C library has ``sincos`` (glibc does; then compiled code calls it)."""
+HAS_SINCOS = _process_has_sincos()
+"""Whether the process has the C library's ``sincos`` (glibc: yes; then compiled code calls it)."""
 
 
 def cos_sin(x: float) -> tuple[float, float]:
@@ -105,7 +106,7 @@ def cos_sin(x: float) -> tuple[float, float]:
 
 
 @intrinsic
-def _sincos(typingctx, x):  # noqa: ARG001 - numba's intrinsic signature
+def _sincos(typingctx, x):
     """libm's ``sincos(x, &s, &c)`` as an expression returning (cos x, sin x)."""
     sig = types.UniTuple(types.float64, 2)(types.float64)
 
