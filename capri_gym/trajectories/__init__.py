@@ -5,6 +5,9 @@
 ``ref.sample(T, Ts)`` the ``(round(T/Ts) + 1, 2, 5)`` float64 array of orders 0..4 at
 t_k = k Ts that the simulation core consumes. ``spec`` is 1, 2, 3, a user definition
 (file or dict, see :mod:`capri_gym.trajectories.user`) or a Reference-like object.
+Seeded families of random feasible references (``sines``, ``steps``) live in
+:mod:`capri_gym.trajectories.families` (``make_family("sines").sample(seed, n)``); that module
+is not imported here because its feasibility check builds on this package.
 """
 
 from capri_gym.trajectories.base import BUILTIN_ORDERS, SAMPLE_ORDERS, Reference
