@@ -9,7 +9,8 @@ _numba_cache.configure()  # before any module with compiled kernels is imported
 from capri_gym.controllers import get_controller  # noqa: E402
 from capri_gym.env import ControllerPolicy, register_envs  # noqa: E402
 from capri_gym.rollout import rollout, rollout_batch  # noqa: E402
+from capri_gym.scenario import Scenario  # noqa: E402
 
 register_envs()
 
-__all__ = ["__version__", "get_controller", "rollout", "rollout_batch", "ControllerPolicy"]
+__all__ = ["__version__", "get_controller", "rollout", "rollout_batch", "ControllerPolicy", "Scenario"]

@@ -16,6 +16,7 @@ from capri_gym.trajectories.reference import (
     BUILTINS,
     builtin_defaults,
     make_reference,
+    paper_trajectory,
     validate_reference,
 )
 from capri_gym.trajectories.user import (
@@ -29,6 +30,7 @@ from capri_gym.trajectories.user import (
 __all__ = [
     "Reference",
     "make_reference",
+    "paper_trajectory",
     "builtin_defaults",
     "validate_reference",
     "BUILTINS",

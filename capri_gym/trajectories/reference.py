@@ -22,7 +22,7 @@ from capri_gym.trajectories.base import SAMPLE_ORDERS, Reference
 from capri_gym.trajectories.builtin import Trajectory1, Trajectory2, Trajectory3
 from capri_gym.trajectories.user import from_definition, wrap_callable
 
-__all__ = ["make_reference", "builtin_defaults", "validate_reference", "BUILTINS"]
+__all__ = ["make_reference", "builtin_defaults", "validate_reference", "paper_trajectory", "BUILTINS"]
 
 BUILTINS: dict[str, type] = {"1": Trajectory1, "2": Trajectory2, "3": Trajectory3}
 """Registry of the paper's trajectories: spec -> frozen dataclass (options as fields)."""
@@ -62,6 +62,20 @@ def _builtin_key(spec: Any) -> str | None:
     if isinstance(spec, str) and spec.strip() in BUILTINS:
         return spec.strip()
     return None
+
+
+def paper_trajectory(spec: Any) -> int | None:
+    """1, 2 or 3 when ``spec`` is one of the paper's trajectories, else ``None``.
+
+    The one rule for "is this paper trajectory N?" (whose gain column ``"paper"`` means, how
+    runs are labelled): the integers 1-3, the strings ``"1"``-``"3"`` (spaces ignored) and
+    the built-in references :class:`Trajectory1`-:class:`Trajectory3` themselves (whatever
+    their options). Everything else (user files and mappings, other references) is ``None``.
+    """
+    key = _builtin_key(spec)
+    if key is None:
+        key = next((k for k, cls in BUILTINS.items() if type(spec) is cls), None)
+    return None if key is None else int(key)
 
 
 def _make_builtin(key: str, options: Mapping[str, Any]) -> Reference:
