@@ -17,15 +17,20 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.config import check_keys, load_config
+from tuning.aggregation import check_aggregation
 from tuning.objective import ObjectiveConfig
+from tuning.trainset import RobustConfig, parse_constraint, parse_objectives
 
 __all__ = ["TuneConfig", "SAMPLERS", "load_tune_config", "RUNTIME_KEYS"]
 
-SAMPLERS = ("tpe", "cmaes", "random", "de")
-"""Optuna TPE (default), Optuna CMA-ES (``cmaes`` package), random, scipy DE + local polish."""
+SAMPLERS = ("tpe", "nsga2", "cmaes", "random", "de")
+"""Optuna TPE (default; multi-objective TPE with --objectives), NSGA-II, Optuna CMA-ES (``cmaes``
+package), random, scipy DE + local polish."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
                 "heartbeat_interval", "grace_period", "max_retry")
 """Settings that do not change the study (not part of the run id)."""
+_TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
+                  "robust_config", "objectives", "constraints")
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,24 @@ class TuneConfig:
         PostgreSQL heartbeats (s) and retries of trials whose worker died.
     progress, plots
         Show a progress bar; write the PNGs.
+    train
+        Training trajectories (1, 2, 3, user files, ``family:sines``, ``family:steps``); empty:
+        the trajectory given to :func:`tuning.run.tune` alone, as before.
+    test
+        Held-out trajectories of the transfer matrix (empty: ``transfer_trajectories``).
+    members, family_seed
+        Members drawn per ``family:`` item and their seed (the same for every trial).
+    train_aggregation, train_alpha
+        Over the training trajectories, each divided by the paper gains' value on it:
+        ``mean``, ``max`` (``worst``) or ``cvar`` at level ``train_alpha``.
+    robust, robust_config
+        Train on plant draws around the belief (:class:`tuning.trainset.RobustConfig` keys:
+        ``errors``, ``draws``, ``seed``, ``aggregation``, ``alpha``).
+    objectives
+        Two or more of :data:`tuning.trainset.OBJECTIVES` for a multi-objective study (empty:
+        the single weighted objective).
+    constraints
+        ``METRIC<=VALUE`` strings, through Optuna's ``constraints_func``.
     """
 
     sampler: str = "tpe"
@@ -101,6 +124,16 @@ class TuneConfig:
     max_retry: int = 2
     progress: bool = True
     plots: bool = True
+    train: tuple[Any, ...] = ()
+    test: tuple[Any, ...] = ()
+    members: int = 4
+    family_seed: int = 0
+    train_aggregation: str = "mean"
+    train_alpha: float = 0.25
+    robust: bool = False
+    robust_config: dict[str, Any] = field(default_factory=dict)
+    objectives: tuple[str, ...] = ()
+    constraints: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
@@ -120,6 +153,31 @@ class TuneConfig:
             raise ValueError(f"de_polish_fraction must be in [0, 1), got {self.de_polish_fraction!r}")
         if self.seed_base < 0 or self.sampler_seed < 0:
             raise ValueError("seed_base and sampler_seed must be >= 0")
+        self._check_transfer_settings()
+
+    def _check_transfer_settings(self) -> None:
+        if isinstance(self.members, bool) or not isinstance(self.members, int) or self.members < 1:
+            raise ValueError(f"members must be an integer >= 1, got {self.members!r}")
+        seed = self.family_seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"family_seed must be an integer >= 0, got {self.family_seed!r}")
+        check_aggregation(self.train_aggregation, self.train_alpha, "train_aggregation")
+        RobustConfig.from_mapping(self.robust_config)
+        if self.objectives:
+            parse_objectives(self.objectives)
+        for c in self.constraints:
+            parse_constraint(c)
+        if (self.objectives or self.constraints) and self.sampler not in ("tpe", "nsga2", "random"):
+            raise ValueError(f"sampler {self.sampler!r} takes neither several objectives nor constraints; "
+                             "allowed with --objectives/--constraint: tpe, nsga2, random")
+        if self.sampler == "nsga2" and not self.objectives:
+            raise ValueError("sampler 'nsga2' is for multi-objective studies; allowed: --objectives A,B")
+
+    @property
+    def extended(self) -> bool:
+        """A transfer study (several training trajectories, a family, robust, several objectives
+        or constraints) rather than the plain one-trajectory study."""
+        return bool(self.train or self.robust or self.objectives or self.constraints)
 
     @property
     def seed_list(self) -> tuple[int, ...]:
@@ -132,20 +190,24 @@ class TuneConfig:
         if isinstance(changes.get("objective"), Mapping):
             changes["objective"] = ObjectiveConfig.from_mapping({**self.objective.to_dict(),
                                                                  **changes["objective"]})
-        if "transfer_trajectories" in changes:
-            changes["transfer_trajectories"] = tuple(changes["transfer_trajectories"])
+        for key in ("transfer_trajectories", "train", "test", "objectives", "constraints"):
+            if key in changes:
+                changes[key] = tuple(changes[key])
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (the run's ``config.json``)."""
         d = dataclasses.asdict(self)
-        d["transfer_trajectories"] = [str(t) if isinstance(t, Path) else t
-                                      for t in self.transfer_trajectories]
+        for key in ("transfer_trajectories", "train", "test"):
+            d[key] = [str(t) if isinstance(t, Path) else t for t in getattr(self, key)]
+        d["objectives"], d["constraints"] = list(self.objectives), list(self.constraints)
         return d
 
     def run_id(self, controller: str, traj: Any, extra: Mapping[str, Any] | None = None) -> str:
         """``<sampler>-<8 hex>``: the same for the same study settings."""
-        key = {k: v for k, v in self.to_dict().items() if k not in RUNTIME_KEYS}
+        default = TuneConfig().to_dict()
+        key = {k: v for k, v in self.to_dict().items() if k not in RUNTIME_KEYS
+               and not (k in _TRANSFER_KEYS and v == default[k])}  # old run ids stay
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

@@ -47,7 +47,8 @@ def write_trials_csv(study: optuna.Study, names: Sequence[str], path: Path) -> P
         w.writerow(header)
         for t in study.get_trials(deepcopy=False):
             crit = t.user_attrs.get("criteria") or {}
-            w.writerow([t.number, t.state.name, "" if t.value is None else repr(t.value),
+            value = "" if t.values is None else " ".join(repr(v) for v in t.values)  # several: objectives
+            w.writerow([t.number, t.state.name, value,
                         t.user_attrs.get("origin", ""), t.user_attrs.get("worker", ""),
                         *[repr(t.params[n]) if n in t.params else "" for n in names],
                         *["" if crit.get(k) is None else crit[k] for k in _CSV_CRITERIA]])

@@ -46,7 +46,7 @@ from tuning.study import Budget, Job, prepare_study, run_study
 from tuning.transfer import traj_label, transfer_matrix
 
 __all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains",
-           "storage_for", "evaluate_gains"]
+           "storage_for", "evaluate_gains", "write_command"]
 
 
 @dataclass
@@ -164,7 +164,8 @@ def evaluate_gains(objective: Objective, sets: Mapping[str, np.ndarray]) -> dict
     return {k: {"objective": float(c), "criteria": cr} for k, c, cr in zip(labels, res.costs, res.criteria)}
 
 
-def _write_command(run_dir: Path, command: Sequence[str]) -> None:
+def write_command(run_dir: Path, command: Sequence[str]) -> None:
+    """Append the command line and its UTC time to ``command.txt``."""
     stamp = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     with (run_dir / "command.txt").open("a") as fh:
         fh.write(f"# {stamp}\n{shlex.join(command)}\n")
@@ -221,7 +222,7 @@ def tune(
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    _write_command(run_dir, command)
+    write_command(run_dir, command)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
     if stage1_info.get("report"):
         log(stage1_info["report"])

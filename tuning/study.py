@@ -71,24 +71,40 @@ def derived_seed(base: int, *keys: int) -> int:
     return int(np.random.SeedSequence([int(base), *map(int, keys)]).generate_state(1)[0])
 
 
-def make_sampler(name: str, seed: int, batch_size: int,
-                 x0: dict[str, float] | None = None) -> optuna.samplers.BaseSampler:
-    """The Optuna sampler of ``name`` (``de`` records through a random sampler)."""
+_SET_CONSTRAINT = hasattr(optuna.trial.Trial, "set_constraint")
+"""Optuna >= 5 stores constraints with the trial (``constraints_func`` is deprecated there)."""
+
+
+def trial_constraints(trial: optuna.trial.FrozenTrial) -> list[float]:
+    """Optuna's ``constraints_func``: the trial's ``criteria["constraints"]`` (<= 0 feasible)."""
+    return list((trial.user_attrs.get("criteria") or {}).get("constraints", []))
+
+
+def make_sampler(name: str, seed: int, batch_size: int, x0: dict[str, float] | None = None,
+                 constrained: bool = False) -> optuna.samplers.BaseSampler:
+    """The Optuna sampler of ``name`` (``de`` records through a random sampler); ``constrained``
+    passes :func:`trial_constraints` to the samplers that take constraints (TPE, NSGA-II)."""
+    cons = trial_constraints if constrained and not _SET_CONSTRAINT else None
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
-                                          n_startup_trials=max(10, batch_size))
+                                          n_startup_trials=max(10, batch_size), constraints_func=cons)
+    if name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch_size, 16),
+                                             constraints_func=cons)
     if name == "cmaes":
         return optuna.samplers.CmaEsSampler(x0=x0, seed=seed, popsize=max(batch_size, 4),
                                             n_startup_trials=0, warn_independent_sampling=False)
     if name in ("random", "de"):
         return optuna.samplers.RandomSampler(seed=seed)
-    raise ValueError(f"unknown sampler {name!r}; allowed: tpe, cmaes, random, de")
+    raise ValueError(f"unknown sampler {name!r}; allowed: tpe, nsga2, cmaes, random, de")
 
 
 def prepare_study(storage: optuna.storages.BaseStorage, study_name: str, space: SearchSpace,
-                  initial: Sequence[tuple[str, np.ndarray]]) -> optuna.Study:
-    """Create or load the study; a new study gets the ``initial`` gains enqueued (in order)."""
-    study = optuna.create_study(storage=storage, study_name=study_name, direction="minimize",
+                  initial: Sequence[tuple[str, np.ndarray]], n_objectives: int = 1) -> optuna.Study:
+    """Create or load the study (``n_objectives`` minimised values); a new study gets the
+    ``initial`` gains enqueued (in order)."""
+    study = optuna.create_study(storage=storage, study_name=study_name,
+                                directions=["minimize"] * n_objectives,
                                 load_if_exists=True, sampler=optuna.samplers.RandomSampler(0))
     if not study.user_attrs.get("initialized") and not study.get_trials(deepcopy=False):
         for origin, gains in initial:
@@ -193,7 +209,10 @@ def optimize(study: optuna.Study, objective: Objective, space: SearchSpace, budg
             result = objective(gains)
         for trial, cost, crit in zip(trials, result.costs, result.criteria):
             trial.set_user_attr("criteria", crit)
-            target.tell(trial, float(cost))
+            if _SET_CONSTRAINT:
+                for i, c in enumerate(crit.get("constraints", ())):
+                    trial.set_constraint(f"c{i}", c)
+            target.tell(trial, cost.tolist() if np.ndim(cost) else float(cost))
         if mirror is not None:
             mirror.flush()
         done += k
@@ -207,7 +226,10 @@ class _Stop(Exception):
 
 
 def _best_unit_points(study: optuna.Study, space: SearchSpace, n: int) -> np.ndarray:
-    """Unit-cube coordinates of the best ``n`` distinct completed trials (best first)."""
+    """Unit-cube coordinates of the best ``n`` distinct completed trials (best first; none for
+    a multi-objective study)."""
+    if len(study.directions) > 1:
+        return np.empty((0, space.size))
     trials = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.value)
     points: list[np.ndarray] = []
     for t in trials:
@@ -295,6 +317,8 @@ class Job:
         (popsize, polish method, polish fraction) for ``sampler == "de"``.
     heartbeat_interval, grace_period, max_retry
         Storage settings (heartbeats on PostgreSQL).
+    constrained
+        The objective reports ``criteria["constraints"]`` for the sampler.
     """
 
     objective: Objective
@@ -308,6 +332,7 @@ class Job:
     heartbeat_interval: int = 10
     grace_period: int = 60
     max_retry: int = 2
+    constrained: bool = False
 
     def open(self) -> optuna.storages.BaseStorage:
         """Open the storage."""
@@ -330,7 +355,7 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
     n_before = len(study.get_trials(deepcopy=False))
     seed = derived_seed(job.sampler_seed, n_before, worker)
     x0 = _x0(study, job.space)
-    sampler = make_sampler(job.sampler, seed, job.batch_size, x0)
+    sampler = make_sampler(job.sampler, seed, job.batch_size, x0, job.constrained)
     study = optuna.load_study(study_name=job.study_name, storage=storage, sampler=sampler)
     if job.sampler == "de":
         popsize, polish, fraction = job.de
@@ -338,7 +363,8 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
     return optimize(study, job.objective, job.space, budget, job.batch_size, on_batch,
                     heartbeat=job.storage.kind == "postgresql",
                     in_memory=None if job.storage.shared else
-                    lambda: make_sampler(job.sampler, derived_seed(seed, 1), job.batch_size, x0))
+                    lambda: make_sampler(job.sampler, derived_seed(seed, 1), job.batch_size, x0,
+                                         job.constrained))
 
 
 def _worker_main(job: Job, budget: Budget, worker: int) -> None:
@@ -353,6 +379,8 @@ def _progress(total: int | None, desc: str, enabled: bool) -> tqdm:
 
 
 def _best(study: optuna.Study) -> float | None:
+    if len(study.directions) > 1:
+        return None
     values = [t.value for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
     return min(values) if values else None
 

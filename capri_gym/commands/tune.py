@@ -28,9 +28,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``tune``."""
     parser.add_argument("--controller", default=None, metavar="NAME",
                         help=f"{', '.join(CONTROLLERS)} or all")
-    parser.add_argument("--traj", default="1", metavar="N",
-                        help="trajectory 1, 2, 3 or a user file (default 1)")
-    parser.add_argument("--sampler", default=None, help="tpe (default), cmaes, random or de (scipy)")
+    parser.add_argument("--traj", default=None, metavar="N",
+                        help="trajectory 1, 2, 3 or a user file (default 1); the same as --train N")
+    parser.add_argument("--train", nargs="+", default=None, metavar="TRAJ",
+                        help="training trajectories: 1, 2, 3, user files, family:sines, family:steps; "
+                             "several are aggregated, each divided by the paper gains' value on it")
+    parser.add_argument("--test", nargs="+", default=None, metavar="TRAJ",
+                        help="held-out trajectories of the transfer matrix (default: 1 2 3 not trained on)")
+    parser.add_argument("--members", type=int, default=None, metavar="K",
+                        help="members drawn per family:NAME (default 4, the same for every trial)")
+    parser.add_argument("--family-seed", type=int, default=None,
+                        help="seed of the family members (default 0)")
+    parser.add_argument("--train-aggregation", default=None, metavar="HOW",
+                        help="over the training trajectories: mean (default), max, cvar")
+    parser.add_argument("--robust", action="store_true", default=None,
+                        help="train on plant draws around the belief (robust_config of the tuning config)")
+    parser.add_argument("--robust-draws", type=int, default=None, metavar="D",
+                        help="plant draws per trial with --robust (default 8)")
+    parser.add_argument("--objectives", default=None, metavar="A,B[,C]",
+                        help="multi-objective study of tracking, effort, chattering, saturation, cost")
+    parser.add_argument("--constraint", action="append", default=None, metavar="METRIC<=VALUE",
+                        help="e.g. saturation<=0.01 (Optuna constraints); repeatable")
+    parser.add_argument("--sampler", default=None,
+                        help="tpe (default; multi-objective TPE with --objectives), nsga2, cmaes, random, "
+                             "de")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--trials", type=int, default=None,
                         help="new trials in this invocation (default 192; 0: only report)")
@@ -65,7 +86,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 _CLI_KEYS = {"sampler": "sampler", "trials": "trials", "time_budget": "time_budget", "seeds": "seeds",
              "artefacts": "artefacts", "retune": "retune", "workers": "workers", "storage": "storage",
-             "T": "T", "batch_size": "batch_size", "sampler_seed": "sampler_seed"}
+             "T": "T", "batch_size": "batch_size", "sampler_seed": "sampler_seed", "members": "members",
+             "family_seed": "family_seed", "train_aggregation": "train_aggregation", "robust": "robust"}
 
 
 def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None) -> TuneConfig:
@@ -105,9 +127,42 @@ def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None) -> Tu
             changes["transfer_trajectories"] = tuple(args.transfer)
         if args.no_stage1:
             changes["stage1"] = False
+        changes.update(_transfer_changes(args, cfg))
     changes["progress"] = not args.no_progress
     changes["plots"] = not args.no_plots
     return cfg.replace(**changes)
+
+
+def _train_specs(args: argparse.Namespace) -> tuple[Any, list[Any]]:
+    """(trajectory of a plain run, training items of a transfer study or [])."""
+    from capri_gym.trajectories.families import parse_family_spec
+    from tuning.run import resolve_traj
+
+    if args.traj is not None and args.train is not None:
+        raise ValueError("--traj N is --train N: give one of them")
+    items = args.train or [args.traj or "1"]
+    resolved = [f"family:{parse_family_spec(i)}" if parse_family_spec(i) else resolve_traj(i) for i in items]
+    if len(resolved) == 1 and not str(resolved[0]).startswith("family:"):
+        return resolved[0], []
+    return resolved[0], resolved
+
+
+def _transfer_changes(args: argparse.Namespace, cfg: TuneConfig) -> dict[str, Any]:
+    from tuning.trainset import parse_objectives
+
+    changes: dict[str, Any] = {}
+    _, train = _train_specs(args)
+    if train:
+        changes["train"] = tuple(train)
+    if args.test is not None:
+        changes["test"] = tuple(args.test)
+    if args.robust_draws is not None:
+        changes["robust_config"] = {**cfg.robust_config, "draws": args.robust_draws}
+    if args.objectives is not None:
+        changes["objectives"] = parse_objectives(args.objectives)
+    if args.constraint is not None:
+        changes["constraints"] = tuple(args.constraint)
+    return changes
 
 
 def _command(args: argparse.Namespace) -> list[str]:
@@ -145,7 +200,8 @@ def run(args: argparse.Namespace) -> int:
     """Tune, write the run directories, print the summary table."""
     import optuna
 
-    from tuning.run import resolve_traj, tune
+    from tuning.run import tune
+    from tuning.setrun import tune_set
     from tuning.summary import print_run_summary, write_all_summary, write_run_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -155,13 +211,14 @@ def run(args: argparse.Namespace) -> int:
     if args.controller is None:
         raise ValueError(f"--controller is required; allowed: {', '.join(CONTROLLERS)}, all")
     controllers = _controllers(args.controller)
-    traj = resolve_traj(args.traj)
+    traj, _ = _train_specs(args)
     cfg = _config(args)
     for name in controllers:  # validate every controller's bounds before the first run starts
-        _check_bounds(name, traj, cfg)
+        _check_bounds(name, traj if not cfg.extended or not cfg.train else 1, cfg)
     results = {}
+    runner = tune_set if cfg.extended else tune
     for name in controllers:
-        results[name] = tune(name, traj, cfg, Path(args.out), command, resume=args.resume == "")
+        results[name] = runner(name, traj, cfg, Path(args.out), command, resume=args.resume == "")
         print_run_summary(results[name])
         write_run_summary(results[name], command)
     if len(controllers) > 1:
@@ -183,6 +240,7 @@ def _check_bounds(name: str, traj: Any, cfg: Any) -> None:
 
 def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
     from tuning.run import tune
+    from tuning.setrun import tune_set
     from tuning.summary import print_run_summary, write_run_summary
 
     run_dir = Path(args.resume)
@@ -197,7 +255,11 @@ def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
                          f"not {args.controller!r}")
     cfg = _config(args, saved["tune"])
     extra = [(o, g) for o, g in saved.get("extra_initial", [])]
-    result = tune(name, saved["trajectory"], cfg, run_dir.parent.parent.parent, command, extra, resume=True)
+    if cfg.extended:
+        result = tune_set(name, saved["train"][0], cfg, run_dir.parent.parent.parent, command, resume=True)
+    else:
+        result = tune(name, saved["trajectory"], cfg, run_dir.parent.parent.parent, command, extra,
+                      resume=True)
     if result.run_dir.resolve() != run_dir.resolve():
         raise ValueError(f"--resume {str(run_dir)!r}: its settings give run {result.run_dir}")
     print_run_summary(result)
