@@ -31,8 +31,8 @@ def _study(run: Path) -> optuna.Study:
 
 
 def test_train_one_is_the_plain_traj_run(tmp_path, capsys):
-    assert main([*TINY, "--train", "1", "--trials", "2", "--transfer", "1", "--out", str(tmp_path / "a")]) == 0
-    assert main([*TINY, "--traj", "1", "--trials", "2", "--transfer", "1", "--out", str(tmp_path / "b")]) == 0
+    for flag, out in (("--train", "a"), ("--traj", "b")):
+        assert main([*TINY, flag, "1", "--trials", "2", "--transfer", "1", "--out", str(tmp_path / out)]) == 0
     a, b = _run(tmp_path / "a"), _run(tmp_path / "b")
     assert a.relative_to(tmp_path / "a") == b.relative_to(tmp_path / "b")
     va = [t.value for t in _study(a).get_trials(states=COMPLETE)]
