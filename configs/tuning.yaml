@@ -41,3 +41,19 @@ stage1: true
 
 # Stage 3: the frozen best gains on these trajectories (1, 2, 3 or user trajectory files).
 transfer_trajectories: [1, 2, 3]
+
+# Transfer studies (tuning/trainset.py, `tune --train ... --robust --objectives ...`).
+# Several training trajectories: each trajectory's objective is divided by the paper's
+# trajectory-1 gains' value on it, then aggregated: mean | max | cvar (level train_alpha).
+train_aggregation: mean
+train_alpha: 0.25
+members: 4              # members of each family:NAME training item (configs/families.yaml)
+family_seed: 0          # the same members for every trial
+# --robust: true plants drawn around the belief, factors 1 + e u, u ~ U[-1, 1) per parameter;
+# the same draws for every trial; aggregated over the draws by mean | max (worst) | cvar.
+robust_config:
+  errors: {m2: 0.1, a2: 0.1, I1: 0.1, I2: 0.1, k: 0.1, J11: 0.1, J22: 0.1, Kt: 0.1}
+  draws: 8
+  seed: 0
+  aggregation: mean
+  alpha: 0.25

@@ -23,7 +23,7 @@ from tuning.trainset import RobustConfig, parse_constraint, parse_objectives
 
 __all__ = ["TuneConfig", "SAMPLERS", "load_tune_config", "RUNTIME_KEYS"]
 
-SAMPLERS = ("tpe", "nsga2", "cmaes", "random", "de")
+SAMPLERS = ("tpe", "cmaes", "random", "de", "nsga2")
 """Optuna TPE (default; multi-objective TPE with --objectives), NSGA-II, Optuna CMA-ES (``cmaes``
 package), random, scipy DE + local polish."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
@@ -205,9 +205,9 @@ class TuneConfig:
 
     def run_id(self, controller: str, traj: Any, extra: Mapping[str, Any] | None = None) -> str:
         """``<sampler>-<8 hex>``: the same for the same study settings."""
-        default = TuneConfig().to_dict()
-        key = {k: v for k, v in self.to_dict().items() if k not in RUNTIME_KEYS
-               and not (k in _TRANSFER_KEYS and v == default[k])}  # old run ids stay
+        plain = not self.extended  # a plain study's id ignores the transfer settings: old ids stay
+        key = {k: v for k, v in self.to_dict().items()
+               if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)}
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

@@ -96,7 +96,7 @@ def make_sampler(name: str, seed: int, batch_size: int, x0: dict[str, float] | N
                                             n_startup_trials=0, warn_independent_sampling=False)
     if name in ("random", "de"):
         return optuna.samplers.RandomSampler(seed=seed)
-    raise ValueError(f"unknown sampler {name!r}; allowed: tpe, nsga2, cmaes, random, de")
+    raise ValueError(f"unknown sampler {name!r}; allowed: tpe, cmaes, random, de, nsga2")
 
 
 def prepare_study(storage: optuna.storages.BaseStorage, study_name: str, space: SearchSpace,

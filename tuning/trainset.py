@@ -33,9 +33,11 @@ import numpy as np
 
 from capri_gym.config import check_keys
 from capri_gym.model.params import PlantParams
+from capri_gym.trajectories.families import make_family, parse_family_spec
 from tuning.aggregation import aggregate, check_aggregation, normalise
 from tuning.evaluator import Setting
 from tuning.objective import CRITERIA, LaneEvaluator, ObjectiveConfig, ObjectiveResult, lane_costs
+from tuning.transfer import traj_label
 
 __all__ = ["OBJECTIVES", "RobustConfig", "TrainItem", "Cell", "SetObjective", "Constraint",
            "parse_constraint", "parse_objectives", "resolve_train", "train_label", "build_cells"]
@@ -154,9 +156,6 @@ class TrainItem:
 def resolve_train(items: Sequence[Any], members: int, family_seed: int, T: float) -> list[TrainItem]:
     """Training items -> trajectories: 1-3, user files, ``family:<name>`` (``members`` members
     of seed ``family_seed``, feasibility over ``T`` s)."""
-    from capri_gym.trajectories.families import make_family, parse_family_spec
-    from tuning.transfer import traj_label
-
     out: list[TrainItem] = []
     for item in items:
         name = parse_family_spec(item)
@@ -173,8 +172,6 @@ def resolve_train(items: Sequence[Any], members: int, family_seed: int, T: float
 
 def train_label(items: Sequence[Any]) -> str:
     """Run-directory label: ``traj1`` for one trajectory, ``train-1+2``, ``train-family-sines``."""
-    from tuning.transfer import traj_label
-
     if len(items) == 1 and not str(items[0]).startswith("family:"):
         return traj_label(items[0])
     parts = [str(i).replace("family:", "family-") if str(i).startswith("family:")
