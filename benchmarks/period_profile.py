@@ -85,13 +85,14 @@ def _loop(cid: int, level: int):
 def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0) -> dict:
     """Median ns per period of each cumulative stage (see the module docstring)."""
     inp = _batch_inputs(controller, 1, T, artefacts)
-    sim = inp["sim"]
+    sim = inp.sim
     n = sim.n_steps
     gp, gt, _ = streams(0)
     err, cmd = np.empty((n + 1, 3)), np.empty((n, 2))
-    args = (inp["plants"], inp["beliefs"], inp["gains"], inp["options"], inp["artefacts"], inp["ref"],
-            inp["x0"], gp, gt, n, sim.substeps, sim.Ts, err, cmd)
-    loops = [_loop(inp["cid"], level) for level in range(1, len(STAGES) + 1)]
+    ref = np.array(inp.ref)
+    args = (inp.plants[0], inp.beliefs, inp.gains_si[0], inp.options, inp.artefacts, ref, inp.x0,
+            gp, gt, n, sim.substeps, sim.Ts, err, cmd)
+    loops = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES) + 1)]
     for run in loops:
         run(*args)  # compile
     times: list[list[float]] = [[] for _ in loops]

@@ -66,23 +66,25 @@ def naive_episode(controller: str, T: float, seed: int = 0) -> dict[str, float]:
     """
     from scipy.integrate import solve_ivp
 
-    from capri_gym.artefacts import get_profile
     from capri_gym.artefacts.config import noise_blocks, streams
-    from capri_gym.artefacts.stages import NS, _actuate, _command_from_torque, _reset_state
-    from capri_gym.controllers import get_controller
+    from capri_gym.artefacts.stages import (
+        A_POT_ON,
+        A_TACH_ON,
+        NS,
+        _actuate,
+        _command_from_torque,
+        _reset_state,
+    )
     from capri_gym.controllers.laws import _law
-    from capri_gym.model import PlantParams, plant_array
     from capri_gym.model.dynamics import _rhs
     from capri_gym.sim.core import _measure_step
-    from capri_gym.trajectories import make_reference
 
-    plant, ctrl, art = PlantParams.default(), get_controller(controller), get_profile("paper")
-    P, A, Ts = plant_array(plant), art.to_array(plant), 1e-3
-    g, o, Pb = ctrl.to_si(ctrl.gains("paper", 1)), ctrl.options_array(), ctrl.belief_array()
-    n = int(round(T / Ts))
-    ref = make_reference(1).sample(T, Ts)
+    lanes = _batch_inputs(controller, 1, T)
+    ctrl, P, A, Ts, ref = lanes.controller, lanes.plants[0], lanes.artefacts, lanes.sim.Ts, lanes.ref
+    g, o, Pb = lanes.gains_si[0], lanes.options, lanes.beliefs
+    n = lanes.sim.n_steps
     pot, tach, _ = streams(seed)
-    xi = noise_blocks(art.random_stages, pot, tach, n + 1)
+    xi = noise_blocks((A[A_POT_ON] != 0.0, A[A_TACH_ON] != 0.0), pot, tach, n + 1)
     S = np.zeros(NS)
     _reset_state(S)
     x = np.zeros(6)
@@ -115,28 +117,16 @@ def _naive_subprocess(controller: str, T: float) -> dict[str, float]:
 
 
 # ---- 2.-4. compiled paths --------------------------------------------------------------------------
-def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper") -> dict[str, Any]:
-    from capri_gym.artefacts import get_profile
-    from capri_gym.controllers import get_controller
-    from capri_gym.model import PlantParams, plant_array
+def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper") -> Any:
+    """The lane arrays of ``n`` seeds of the bench's scenario (trajectory 1, paper gains)."""
+    from capri_gym import Scenario
     from capri_gym.sim import SimConfig
-    from capri_gym.trajectories import make_reference
 
-    plant, ctrl, art = PlantParams.default(), get_controller(controller), get_profile(profile)
-    sim = SimConfig(T=T).resolved(art)
-    return {
-        "cid": ctrl.cid, "gains": ctrl.to_si(ctrl.gains("paper", 1)), "options": ctrl.options_array(),
-        "plants": plant_array(plant), "beliefs": ctrl.belief_array(),
-        "artefacts": art.to_array(plant, sim.Ts, sim.substeps),
-        "ref": make_reference(1).sample(T, sim.Ts), "x0": np.zeros(6),
-        "seeds": np.arange(n), "sim": sim,
-    }
+    return Scenario(artefacts=profile, sim=SimConfig(T=T)).lane_inputs(controller, "paper", np.arange(n))
 
 
-def _run(inputs: dict[str, Any]) -> Any:
-    from capri_gym.sim import run_batch
-
-    return run_batch(**inputs)
+def _run(inputs: Any) -> Any:
+    return inputs.run()
 
 
 def _env_episode(controller: str, T: float, seed: int = 0) -> dict[str, Any]:

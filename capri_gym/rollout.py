@@ -1,14 +1,16 @@
 """Closed-loop rollouts of a paper controller on the simulated Capri arm.
 
-:func:`rollout_batch` evaluates N gain vectors (and/or N seeds) in one call of the compiled
-core (:func:`capri_gym.sim.run_batch`) and returns per-lane metrics: this is what the tuner
-uses. :func:`rollout` is its one-lane case with the full traces. Both share one setup:
+:func:`run_scenario` evaluates N gain vectors (and/or N seeds) of one
+:class:`capri_gym.Scenario` in one call of the compiled core and returns per-lane metrics:
+this is what the tuner uses. :func:`run_scenario_one` is its one-lane case with the full
+traces. :func:`rollout_batch` and :func:`rollout` are the same with the scenario given as
+keyword arguments (trajectory, duration, initial state, artefacts, plant, sampling):
 
 - the reference is sampled at the control period (orders 0..4);
 - the true plant of lane i is ``artefacts.true_plant(plant, seed_i)`` (parameter mismatch
   when the profile has it) with the profile's motor friction in its array; the controller's
   belief stays its own (nominal by default);
-- the torque limit of the artefact profile is replaced by ``saturation``;
+- the torque limit is the artefact profile's ``saturation`` (``saturation=`` replaces it);
 - metrics come from :func:`capri_gym.metrics.compute_metrics` over 10-20 s (capri-model.md
   section 10), or over the second half of a run shorter than 20 s.
 """
@@ -24,19 +26,17 @@ import numpy as np
 from capri_gym.artefacts import ArtefactConfig, get_profile
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.controllers.base import GainsLike
-from capri_gym.metrics import compute_metrics
-from capri_gym.model.dynamics import plant_array
 from capri_gym.model.params import PlantParams
-from capri_gym.sim import BatchResult, SimConfig, run_batch
+from capri_gym.scenario import OFFSET_X0 as _OFFSET
+from capri_gym.scenario import Scenario, metric_window
+from capri_gym.sim import BatchResult, SimConfig
 from capri_gym.sim.core import REASONS
-from capri_gym.trajectories import make_reference
 
-__all__ = ["rollout", "rollout_batch", "RolloutResult", "BatchRollout", "OFFSET_X0", "metric_window"]
+__all__ = ["rollout", "rollout_batch", "run_scenario", "run_scenario_one", "RolloutResult",
+           "BatchRollout", "OFFSET_X0", "metric_window"]
 
-OFFSET_X0 = np.array([0.0, 0.4, 0.4, 0.0, 0.0, 0.0])
+OFFSET_X0 = np.array(_OFFSET)
 """The paper's nonzero initial condition p12(0) = p22(0) = 0.4 rad (section 6 [CHOICE])."""
-
-_PAPER_TRAJ = {"1": 1, "2": 2, "3": 3, "traj1": 1, "traj2": 2, "traj3": 3}
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,9 +156,64 @@ class RolloutResult:
         return out
 
 
-def metric_window(T: float) -> tuple[float, float]:
-    """The error window: 10-20 s (section 10), or (T/2, T) for runs shorter than 20 s."""
-    return (10.0, 20.0) if T >= 20.0 else (0.5 * T, T)
+def run_scenario(
+    scenario: Scenario,
+    controller: str | Controller,
+    gains: GainsLike | np.ndarray = "paper",
+    seeds: int | np.ndarray | list[int] = 0,
+    record_full: bool = False,
+    check_bounds: bool = True,
+    x0: np.ndarray | None = None,
+) -> BatchRollout:
+    """Run N lanes of one controller on ``scenario`` in one call of the compiled core.
+
+    Parameters
+    ----------
+    scenario
+        The experiment (plant, belief, artefacts, sampling, trajectory, x0, metric window).
+    controller
+        Registry name (``pd`` ... ``c4``) or a :class:`Controller` (given the scenario's
+        belief).
+    gains
+        (N, G) matrix of gain vectors in table units (one per lane), or any single gains
+        spec of :meth:`Controller.gains` (``"paper"``, ``"paper:1"``, file, dict, vector),
+        broadcast over the seeds.
+    seeds
+        Run seed(s): an int, or (N,) one per lane (noise streams, mismatch draw).
+    record_full
+        Keep the full traces (states, measurements, torques, V).
+    check_bounds
+        Reject gains outside the tuning bounds.
+    x0
+        Optional (N, 6) per-lane initial states replacing ``scenario.x0``.
+
+    Returns
+    -------
+    BatchRollout
+    """
+    inputs = scenario.lane_inputs(controller, gains, seeds, x0, check_bounds)
+    res = inputs.run(record_full)
+    ctrl, sim, art = inputs.controller, inputs.sim, scenario.artefacts
+    provenance = {
+        **ctrl.describe(), "trajectory": scenario.reference.describe(), "T": sim.T, "Ts": sim.Ts,
+        "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,
+        "plant": scenario.plant.variant_name, "x0": _x0_label(scenario.x0 if x0 is None else x0),
+    }
+    return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, scenario.metrics(res), res,
+                        scenario.metric_window, provenance)
+
+
+def run_scenario_one(
+    scenario: Scenario,
+    controller: str | Controller,
+    gains: GainsLike = "paper",
+    seed: int = 0,
+) -> RolloutResult:
+    """One closed-loop run of ``scenario`` with its traces (see :func:`run_scenario`)."""
+    if isinstance(gains, np.ndarray) and gains.ndim != 1:
+        raise ValueError(f"rollout takes one gain vector, got shape {gains.shape}; use rollout_batch")
+    b = run_scenario(scenario, controller, gains, [seed], record_full=True)
+    return _one(b, int(seed))
 
 
 def rollout_batch(
@@ -168,7 +223,7 @@ def rollout_batch(
     seeds: int | np.ndarray | list[int] = 0,
     T: float = 20.0,
     x0: Any = None,
-    saturation: tuple[float, float] | None | str = (7.5, 7.5),
+    saturation: tuple[float, float] | None | str = "profile",
     artefacts: str | ArtefactConfig = "paper",
     plant: PlantParams | None = None,
     sim: SimConfig | None = None,
@@ -177,6 +232,9 @@ def rollout_batch(
     **options: Any,
 ) -> BatchRollout:
     """Run N lanes of one controller in one call of the compiled core.
+
+    The keyword form of :func:`run_scenario`: the arguments below build the
+    :class:`capri_gym.Scenario` (the controller's belief stays its own).
 
     Parameters
     ----------
@@ -196,8 +254,9 @@ def rollout_batch(
     x0
         ``None`` (rest at zero), ``"offset"`` (p12 = p22 = 0.4 rad) or a (6,) / (N, 6) state.
     saturation
-        Link-side torque limits (N m) per joint, ``None`` for none, or ``"profile"`` to keep
-        the artefact profile's own limit; otherwise it replaces the profile's.
+        ``"profile"`` (default): the artefact profile's own torque limit (7.5 N m per joint
+        in every built-in profile); otherwise link-side limits (N m) per joint, or ``None``
+        for none, replacing the profile's.
     artefacts
         Artefact profile name or :class:`capri_gym.artefacts.ArtefactConfig`; default
         ``"paper"`` (case (c) of capri-artefacts.md), ``"ideal"`` for the exact state.
@@ -217,34 +276,11 @@ def rollout_batch(
     BatchRollout
     """
     ctrl = get_controller(controller, **options)
-    ref = make_reference(traj)
-    paper_traj = _paper_traj(traj, ref)
-    G = _gain_matrix(ctrl, gains, paper_traj, check_bounds)
-    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
-    n = max(G.shape[0], seeds.shape[0])
-    if G.shape[0] not in (1, n) or seeds.shape[0] not in (1, n):
-        raise ValueError(f"{G.shape[0]} gain vectors and {seeds.shape[0]} seeds do not broadcast")
-    G, seeds = np.broadcast_to(G, (n, G.shape[1])), np.broadcast_to(seeds, (n,))
-    art = get_profile(artefacts)
-    if saturation != "profile":
-        art = dataclasses.replace(art, saturation=None if saturation is None else tuple(saturation))
-    sim = dataclasses.replace(sim or SimConfig(), T=float(T)).resolved(art)
-    plant = PlantParams.default() if plant is None else plant
-    P = np.array([plant_array(art.true_plant(plant, int(s)), art.friction) for s in seeds])
-    A = art.to_array(plant, sim.Ts, sim.substeps)
-    samples = ref.sample(sim.T, sim.Ts)
-    G_si = ctrl.to_si(G)
-    res = run_batch(ctrl.cid, G_si, ctrl.options_array(), P, ctrl.belief_array(), A, samples,
-                    _initial_state(x0, n), seeds, sim, record_full)
-    window = metric_window(sim.T)
-    metrics = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window,
-                              i_max=art.current_limits(plant))
-    provenance = {
-        **ctrl.describe(), "trajectory": ref.describe(), "T": sim.T, "Ts": sim.Ts,
-        "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,
-        "plant": plant.variant_name, "x0": _x0_label(x0),
-    }
-    return BatchRollout(ctrl, np.array(G), G_si, np.array(seeds), metrics, res, window, provenance)
+    lanes_x0 = x0 if isinstance(x0, (np.ndarray, list, tuple)) and np.ndim(x0) == 2 else None
+    scenario = keyword_scenario(ctrl, traj, T, None if lanes_x0 is not None else x0, saturation,
+                                artefacts, plant, sim)
+    return run_scenario(scenario, ctrl, gains, seeds, record_full, check_bounds,
+                        None if lanes_x0 is None else _lane_states(lanes_x0))
 
 
 def rollout(
@@ -253,7 +289,7 @@ def rollout(
     gains: GainsLike = "paper",
     T: float = 20.0,
     x0: Any = None,
-    saturation: tuple[float, float] | None | str = (7.5, 7.5),
+    saturation: tuple[float, float] | None | str = "profile",
     seed: int = 0,
     artefacts: str | ArtefactConfig = "paper",
     plant: PlantParams | None = None,
@@ -267,10 +303,36 @@ def rollout(
     >>> r = rollout("c4", traj=1, gains="paper", x0="offset")  # doctest: +SKIP
     >>> r.err2, r.diverged                                      # doctest: +SKIP
     """
-    if isinstance(gains, np.ndarray) and gains.ndim != 1:
-        raise ValueError(f"rollout takes one gain vector, got shape {gains.shape}; use rollout_batch")
-    b = rollout_batch(controller, gains, traj, [seed], T, x0, saturation, artefacts, plant, sim,
-                      record_full=True, **options)
+    ctrl = get_controller(controller, **options)
+    scenario = keyword_scenario(ctrl, traj, T, x0, saturation, artefacts, plant, sim)
+    return run_scenario_one(scenario, ctrl, gains, seed)
+
+
+def keyword_scenario(
+    controller: Controller,
+    traj: Any = 1,
+    T: float = 20.0,
+    x0: Any = None,
+    saturation: tuple[float, float] | None | str = "profile",
+    artefacts: str | ArtefactConfig = "paper",
+    plant: PlantParams | None = None,
+    sim: SimConfig | None = None,
+) -> Scenario:
+    """The :class:`Scenario` of :func:`rollout_batch`'s keyword arguments.
+
+    The belief is the controller's own; ``T`` replaces ``sim.T``; ``saturation`` (unless
+    ``"profile"``) replaces the profile's torque limit.
+    """
+    art = get_profile(artefacts)
+    if saturation != "profile":
+        art = dataclasses.replace(art, saturation=None if saturation is None else tuple(saturation))
+    return Scenario(plant=PlantParams.default() if plant is None else plant, belief=controller.belief,
+                    artefacts=art, sim=dataclasses.replace(sim or SimConfig(), T=float(T)),
+                    trajectory=traj, x0=x0)
+
+
+# ---- helpers ------------------------------------------------------------------------------------
+def _one(b: BatchRollout, seed: int) -> RolloutResult:
     full, n = b.result.full[0], b.result.cmd.shape[1]
     Ts = b.provenance["Ts"]
     m = {k: np.asarray(v)[0].item() for k, v in b.metrics.items()}
@@ -284,42 +346,24 @@ def rollout(
         diverged=diverged, t_diverged=float(b.result.t_end[0]) if diverged else None,
         reason=REASONS[int(b.result.status[0])], metrics=m, controller=b.controller.name,
         gains=b.controller.spec.as_dict(b.gains[0]), gains_si=b.controller.spec.as_dict(b.gains_si[0]),
-        seed=int(seed), window=b.window, provenance=b.provenance,
+        seed=seed, window=b.window, provenance=b.provenance,
     )
 
 
-# ---- helpers ------------------------------------------------------------------------------------
-def _paper_traj(traj: Any, ref: Any) -> int | None:
-    """The paper trajectory (1-3) whose gain column "paper" means, or None."""
-    if isinstance(traj, (int, np.integer)) and not isinstance(traj, bool):
-        return int(traj) if traj in (1, 2, 3) else None
-    key = traj.strip() if isinstance(traj, str) else getattr(ref, "name", None)
-    return _PAPER_TRAJ.get(key) if isinstance(key, str) else None
-
-
-def _gain_matrix(ctrl: Controller, gains: Any, traj: int | None, check_bounds: bool) -> np.ndarray:
-    if isinstance(gains, np.ndarray) and gains.ndim == 2:
-        return ctrl.spec.check(gains, check_bounds)
-    return ctrl.gains(gains, traj, check_bounds)[None, :]
-
-
-def _initial_state(x0: Any, n: int) -> np.ndarray:
-    if x0 is None:
-        return np.zeros(6)
-    if isinstance(x0, str):
-        if x0 != "offset":
-            raise ValueError(f"x0={x0!r}: use None (rest), 'offset' (p12 = p22 = 0.4 rad) or a state")
-        return OFFSET_X0.copy()
+def _lane_states(x0: Any) -> np.ndarray:
     a = np.asarray(x0, dtype=float)
-    if a.shape not in ((6,), (n, 6)) or not np.all(np.isfinite(a)):
-        raise ValueError(f"x0 must be a finite (6,) or ({n}, 6) state, got shape {a.shape}")
+    if a.ndim != 2 or a.shape[1] != 6 or not np.all(np.isfinite(a)):
+        raise ValueError(f"x0 must be a finite (6,) or (N, 6) state, got shape {a.shape}")
     return a
 
 
 def _x0_label(x0: Any) -> Any:
-    if x0 is None or isinstance(x0, str):
-        return x0 or "zero"
-    return np.asarray(x0, dtype=float).tolist()
+    a = np.asarray(x0, dtype=float)
+    if a.shape == (6,) and not a.any():
+        return "zero"
+    if a.shape == (6,) and np.array_equal(a, OFFSET_X0):
+        return "offset"
+    return a.tolist()
 
 
 def _peak(tau: np.ndarray) -> np.ndarray:

@@ -372,13 +372,13 @@ def _x0(value: Any) -> tuple[float, ...]:
         return (0.0,) * 6
     if isinstance(value, str):
         if value.strip() != "offset":
-            raise ValueError(f"scenario field x0: {value!r}; allowed: None (rest), 'offset' "
+            raise ValueError(f"scenario field x0: x0={value!r}; allowed: None (rest), 'offset' "
                              "(p12 = p22 = 0.4 rad) or 6 finite values")
         return OFFSET_X0
     a = np.asarray(value, dtype=float)
     if a.shape != (6,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"scenario field x0: need 6 finite values [p11, p12, p22, p11', p12', p22'] "
-                         f"(rad, rad/s), got {value!r}")
+        raise ValueError(f"scenario field x0: x0 must be 6 finite values [p11, p12, p22, p11', p12', "
+                         f"p22'] (rad, rad/s), got {value!r}")
     return tuple(float(v) for v in a)
 
 

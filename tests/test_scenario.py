@@ -56,7 +56,7 @@ def test_dotted_overrides_set_each_part(tmp_path):
     ({"artefacts.pot.sigmaa": 1}, "scenario field artefacts.pot.sigmaa: unknown parameter"),
     ({"sim.Ts": 0.0}, "scenario field sim.Ts: SimConfig.Ts must be finite and > 0"),
     ({"trajectory": "missing.yaml"}, "scenario field trajectory: unknown trajectory spec"),
-    ({"x0": [1, 2]}, "scenario field x0: need 6 finite values"),
+    ({"x0": [1, 2]}, "scenario field x0: x0 must be 6 finite values"),
     ({"window": (5.0, 30.0)}, "scenario field window"),
     ({"plant": "chain99"}, "scenario field plant: unknown plant variant"),
     ({"artefacts": "nosuch"}, "scenario field artefacts: unknown artefact profile"),
@@ -118,3 +118,40 @@ def test_describe_is_plain_data():
     json.dumps(d)
     assert d["artefacts"] == "paper[tach.clip=False]" and d["sim"]["substeps"] == 2
     assert d["paper_trajectory"] == 1 and d["saturation"] == (7.5, 7.5) and d["window"] == [10.0, 20.0]
+
+
+def test_one_scenario_from_dotted_overrides_gives_the_same_errors_in_env_rollout_and_tuner(tmp_path):
+    """Issue 12's must-show: plant.k = 20, an artefact override and a user trajectory file."""
+    import gymnasium as gym
+
+    from capri_gym import ControllerPolicy
+    from capri_gym.controllers import get_controller
+    from capri_gym.rollout import run_scenario_one
+    from tuning.evaluator import Setting
+
+    path = tmp_path / "slow_sines.yaml"
+    path.write_text(USER_TRAJ)
+    s = Scenario.from_overrides({"plant.k": 20.0, "artefacts.potentiometer.sigma": 2e-3,
+                                 "trajectory": str(path), "sim.T": 2.0})
+    gains, seed = "paper:1", 5
+
+    env = gym.make("capri_gym/CapriArm-v0", scenario=s)
+    policy = ControllerPolicy("c3", gains, env=env)
+    assert policy.controller.belief.k == 20.0
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, term, trunc, info = env.step(policy.predict(obs)[0])
+        done = term or trunc
+    assert not term
+    by_env = (info["metrics"]["err1"], info["metrics"]["err2"])
+
+    one = run_scenario_one(s, "c3", gains, seed)
+    ctrl = s.controller("c3")
+    tuner = Setting.create(ctrl, s).evaluate(ctrl.gains(gains, None)[None, :], np.array([seed]))
+    assert by_env == (one.err1, one.err2) == (float(tuner["err1"][0]), float(tuner["err2"][0]))
+    np.testing.assert_array_equal(env.unwrapped.lanes.cmd[0], one.ic)
+    # the scenario mattered: the nominal plant and the default sigma give other errors
+    nominal = run_scenario_one(s.replace(**{"plant.k": 50.0}), "c3", gains, seed)
+    assert nominal.err2 != one.err2
+    assert get_controller("c3").belief.k == 50.0

@@ -123,7 +123,7 @@ def plot_time_series(setting: Setting, sets: Mapping[Any, Mapping[str, np.ndarra
     for row, (traj, gains) in enumerate(sets.items()):
         labels = list(gains)
         b = setting.with_traj(traj).rollout(np.array([gains[k] for k in labels]), np.full(len(labels), seed))
-        t = np.arange(b.result.err.shape[1]) * setting.sim.Ts
+        t = np.arange(b.result.err.shape[1]) * setting.scenario.sim.Ts
         for i, label in enumerate(labels):
             axes[row, 0].plot(t, b.result.err[i, :, 1], lw=0.7, label=label, zorder=3 - i)
             axes[row, 1].plot(t[:-1], b.result.cmd[i, :, 1], lw=0.5, label=label, zorder=3 - i)

@@ -34,8 +34,9 @@ import optuna
 from capri_gym.artefacts import get_profile
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.provenance import provenance, write_json
+from capri_gym.scenario import Scenario
 from capri_gym.sim import SimConfig
-from capri_gym.trajectories import make_reference
+from capri_gym.trajectories import make_reference, paper_trajectory
 from tuning import report
 from tuning.config import TuneConfig
 from tuning.evaluator import Setting
@@ -82,11 +83,10 @@ def resolve_traj(text: Any) -> int | str:
     ValueError
         Anything else, naming the value and what is allowed.
     """
-    if isinstance(text, (int, np.integer)) and not isinstance(text, bool) and int(text) in (1, 2, 3):
-        return int(text)
+    n = paper_trajectory(text) if isinstance(text, (int, np.integer, str)) else None
+    if n is not None:
+        return n
     s = str(text).strip()
-    if s in ("1", "2", "3"):
-        return int(s)
     if Path(s).suffix.lower() in (".yaml", ".yml", ".json") and Path(s).is_file():
         make_reference(s)
         return s
@@ -97,12 +97,13 @@ def resolve_traj(text: Any) -> int | str:
 def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig) -> Setting:
     """The controller on ``traj`` with the configured artefacts and sampling."""
     ctrl = get_controller(controller)
-    return Setting(ctrl, traj, get_profile(cfg.artefacts), SimConfig(T=cfg.T, substeps=cfg.substeps))
+    return Setting.create(ctrl, Scenario(artefacts=get_profile(cfg.artefacts),
+                                         sim=SimConfig(T=cfg.T, substeps=cfg.substeps), trajectory=traj))
 
 
 def paper_gains(controller: Controller, traj: Any) -> tuple[str, np.ndarray]:
     """The paper's gains to compare with on ``traj``: its own column, ``paper:1`` otherwise."""
-    column = int(traj) if isinstance(traj, int) else 1
+    column = paper_trajectory(traj) or 1
     return f"paper:{column}", controller.spec.paper_values(column)
 
 
@@ -209,7 +210,6 @@ def tune(
         Bad input (bounds excluding the paper's gains, malformed storage, ...): exit code 2.
     """
     setting = make_setting(controller, traj, cfg)
-    setting.reference  # noqa: B018 - validates the trajectory before anything is written
     ctrl = setting.controller
     space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(ctrl.name))
     paper_label, paper = paper_gains(ctrl, traj)
@@ -304,15 +304,16 @@ def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: Se
               best: Mapping[str, Any], paper_label: str, paper: np.ndarray, out: Path,
               command: Sequence[str], run_dir: Path, log: Any) -> dict[str, Any]:
     """Stage 3: frozen gains on every trajectory, optionally re-tuned on the others."""
-    ctrl, traj = setting.controller, setting.traj
+    ctrl, traj = setting.controller, setting.scenario.trajectory
     tuned = space.vector(best["gains"])
     trajs = [resolve_traj(t) for t in cfg.transfer_trajectories]
     per_traj: dict[Any, dict[str, np.ndarray]] = {}
     retuned: dict[str, str] = {}
     for t in trajs:
         own = {}
-        if isinstance(t, int) and not np.array_equal(ctrl.spec.paper_values(t), paper):
-            own["paper"] = ctrl.spec.paper_values(t)  # the paper's re-tuned gains differ
+        column = paper_trajectory(t)
+        if column is not None and not np.array_equal(ctrl.spec.paper_values(column), paper):
+            own["paper"] = ctrl.spec.paper_values(column)  # the paper's re-tuned gains differ
         if cfg.retune and t != traj:
             sub_cfg = cfg.replace(transfer_trajectories=(), retune=False)
             log(f"re-tuning {ctrl.name} on {traj_label(t)} from the {traj_label(traj)} gains")
@@ -331,8 +332,9 @@ def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: Se
     if cfg.plots:
         title = f"{ctrl.name}: objective of frozen gains (tuned on {traj_label(traj)})"
         report.plot_transfer(matrix, run_dir / "transfer.png", title)
-        sets = {t: {"tuned": tuned, **({"paper": ctrl.spec.paper_values(t)} if isinstance(t, int)
-                                       else {paper_label: paper})} for t in trajs}
+        sets = {t: {"tuned": tuned, **({"paper": ctrl.spec.paper_values(paper_trajectory(t))}
+                                       if paper_trajectory(t) is not None else {paper_label: paper})}
+                for t in trajs}
         report.plot_time_series(setting, sets, cfg.seed_list[0], run_dir / "time_series.png",
                                 f"{ctrl.name}: tuned ({traj_label(traj)}) vs paper gains, seed "
                                 f"{cfg.seed_list[0]}")

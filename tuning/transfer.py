@@ -12,10 +12,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from capri_gym.trajectories import paper_trajectory
 from tuning.evaluator import Setting
 from tuning.objective import Objective
 
@@ -27,19 +29,15 @@ CELL_KEYS = ("objective", "err1", "err2", "chattering2", "sat_frac2", "n_diverge
 
 def traj_label(traj: Any) -> str:
     """``traj1`` for the paper's trajectories, ``traj-<name>`` for a user trajectory."""
-    if isinstance(traj, (int, np.integer)) or (isinstance(traj, str) and traj in ("1", "2", "3")):
-        return f"traj{int(traj)}"
-    from pathlib import Path
-
-    return f"traj-{Path(str(traj)).stem}"
+    n = paper_trajectory(traj)
+    return f"traj{n}" if n is not None else f"traj-{Path(str(traj)).stem}"
 
 
 def paper_gain_sets(setting: Setting, traj: Any) -> dict[str, np.ndarray]:
     """The paper's gains usable on ``traj``: its own column (``paper``) when it is 1-3."""
     spec = setting.controller.spec
-    if isinstance(traj, (int, np.integer)) and traj in (1, 2, 3):
-        return {"paper": spec.paper_values(int(traj))}
-    return {}
+    n = paper_trajectory(traj)
+    return {"paper": spec.paper_values(n)} if n is not None else {}
 
 
 def transfer_matrix(

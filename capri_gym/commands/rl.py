@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.cli import UsageError
+from capri_gym.trajectories import paper_trajectory
 
 HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
 
@@ -88,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _traj(value: str) -> Any:
-    return int(value) if value.strip() in ("1", "2", "3") else value
+    n = paper_trajectory(value)
+    return n if n is not None else value
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -102,7 +104,7 @@ def _train(args: argparse.Namespace) -> int:
     traj = _traj(args.traj)
     residual = None
     if args.residual is not None:
-        residual = Residual.resolve(args.residual, args.gains, traj if isinstance(traj, int) else 1,
+        residual = Residual.resolve(args.residual, args.gains, paper_trajectory(traj) or 1,
                                     args.residual_scale)
     try:
         cost_cap = None if args.cost_cap.strip().lower() == "none" else float(args.cost_cap)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from capri_gym.trajectories import paper_trajectory
+
 HELP = "evaluate frozen gains (a gains file or the paper's) on trajectories 1, 2, 3 and user ones"
 
 
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     trajs = [resolve_traj(t) for t in (args.traj or cfg.transfer_trajectories)]
     per_traj = {}
     if args.gains == "paper":
-        if not all(isinstance(t, int) for t in trajs):
+        if not all(paper_trajectory(t) is not None for t in trajs):
             raise ValueError("--gains paper needs trajectories 1-3 (the paper's columns); for a user "
                              "trajectory use --gains paper:1")
         gain_sets = {}

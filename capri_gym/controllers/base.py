@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from capri_gym.controllers import laws
-from capri_gym.controllers.spec import PAPER_TRAJECTORIES, GainSpec, gain_spec
+from capri_gym.controllers.spec import GainSpec, gain_spec
 from capri_gym.model.dynamics import plant_array
 from capri_gym.model.params import PlantParams
+from capri_gym.trajectories import paper_trajectory
 
 __all__ = ["Controller", "CONTROLLER_NAMES", "CIDS", "OPTIONS", "GainsLike"]
 
@@ -280,10 +281,11 @@ def _positive(name: str, value: Any) -> None:
 
 def _paper_column(spec: str, traj: int | None) -> int:
     if spec == "paper":
-        if traj not in PAPER_TRAJECTORIES:
+        column = paper_trajectory(traj)
+        if column is None:
             raise ValueError("'paper' gains are the column of trajectory 1, 2 or 3; for another "
                              "trajectory name one, e.g. 'paper:1'")
-        return int(traj)
+        return column
     head, _, col = spec.partition(":")
     if head != "paper" or col not in ("1", "2", "3"):
         raise ValueError(f"gains {spec!r}: expected 'paper', 'paper:1', 'paper:2' or 'paper:3'")

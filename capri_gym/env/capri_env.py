@@ -9,25 +9,18 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from capri_gym.artefacts import ArtefactConfig
 from capri_gym.config import check_keys
 from capri_gym.env.lanes import OUT_NAMES, LaneBatch
-from capri_gym.env.layout import NOBS, REF_BOUNDS, RewardWeights, observation_bounds
+from capri_gym.env.layout import NOBS, REF_BOUNDS, observation_bounds
 from capri_gym.env.render import ArmRenderer, HumanViewer
-from capri_gym.env.setup import EnvSetup, resolve_x0
+from capri_gym.env.setup import EnvSetup, env_signature
 from capri_gym.metrics import compute_metrics
-from capri_gym.model import PlantParams
 from capri_gym.sim.core import OK, REASONS
 
-__all__ = ["CapriArmEnv", "RESET_OPTIONS", "metrics_window", "run_seed_from"]
+__all__ = ["CapriArmEnv", "RESET_OPTIONS", "run_seed_from"]
 
 RESET_OPTIONS = ("trajectory", "x0")
 _INFO_KEYS = OUT_NAMES[1:]
-
-
-def metrics_window(T: float) -> tuple[float, float]:
-    """The section-5 window 10-20 s, or the second half of a shorter episode (s)."""
-    return (10.0, 20.0) if T >= 20.0 else (0.5 * T, T)
 
 
 def run_seed_from(np_random: np.random.Generator) -> int:
@@ -138,6 +131,8 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     gymnasium.make("capri_gym/CapriArm-v0", trajectory=1, artefacts="paper")
     ```
 
+    * ``scenario``: a :class:`capri_gym.Scenario` to start from (default ``Scenario()``);
+      each argument below that is given replaces its field.
     * ``trajectory``: 1, 2, 3, a user definition file or mapping, or a Reference (default 1).
     * ``artefacts``: artefact profile name (``ideal``, ``paper`` (default), ``realistic``, one
       stage alone, ...), file, mapping or ``ArtefactConfig``; ``artefact_overrides``:
@@ -163,38 +158,18 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
-    def __init__(
-        self,
-        trajectory: Any = 1,
-        artefacts: str | ArtefactConfig | Mapping[str, Any] = "paper",
-        artefact_overrides: Mapping[str, Any] | None = None,
-        plant: PlantParams | str | None = None,
-        belief: PlantParams | str | None = None,
-        episode_length: float = 20.0,
-        control_period: float = 1e-3,
-        substeps: int | None = None,
-        max_angle: float = 20.0,
-        max_speed: float = 500.0,
-        reward_weights: RewardWeights | Mapping[str, float] | None = None,
-        x0: Any = None,
-        render_mode: str | None = None,
-        render_fps: int = 50,
-        record_traces: bool = True,
-    ):
-        self.setup = EnvSetup.create(trajectory, artefacts, artefact_overrides, plant, belief,
-                                     episode_length, control_period, substeps, max_angle,
-                                     max_speed, reward_weights, x0)
+    def __init__(self, **kwargs: Any):
+        self.setup = EnvSetup.create(**kwargs)
+        render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, {self.metadata['render_modes']}")
-        if isinstance(render_fps, bool) or not isinstance(render_fps, int) or render_fps < 1:
-            raise ValueError(f"render_fps must be a positive integer, got {render_fps!r}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": render_fps}
         self.steps_per_frame = max(1, round(1.0 / (render_fps * self.setup.sim.Ts)))
-        high = observation_bounds(max_angle, max_speed)
+        high = observation_bounds(self.setup.sim.max_angle, self.setup.sim.max_speed)
         self.observation_space = gym.spaces.Box(-high, high, (NOBS,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.lanes = LaneBatch(1, self.setup, record_traces)
+        self.lanes = LaneBatch(1, self.setup, self.setup.record_traces)
         self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
         _warn_if_clipped(self.lanes.ref)
         self._Ts = self.setup.sim.Ts
@@ -292,21 +267,24 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
             return
         check_keys(options, RESET_OPTIONS, "reset option(s)")
         if "trajectory" in options:
-            ref = self.setup.reference_samples(options["trajectory"])
+            ref = self.setup.replace(trajectory=options["trajectory"]).samples
             _warn_if_clipped(ref)
             self.lanes.set_reference(ref)
             self.trajectory = options["trajectory"]
         if "x0" in options:
-            self._x0 = resolve_x0(options["x0"])
+            self._x0 = np.array(self.setup.replace(x0=options["x0"]).x0)
 
     def _episode_end(self, status: int, k: int) -> dict[str, Any]:
         end: dict[str, Any] = {"status": status, "reason": REASONS[status], "t_end": k * self.setup.sim.Ts}
         if self.lanes.record_traces:
             m = compute_metrics(self.lanes.err[0], self.lanes.cmd[0], status, end["t_end"],
-                                Ts=self.setup.sim.Ts, window=metrics_window(self.setup.sim.T),
-                                i_max=self.setup.artefacts.current_limits(self.setup.plant))
+                                Ts=self.setup.sim.Ts, window=self.setup.metric_window,
+                                i_max=self.setup.current_limits)
             end["metrics"] = {name: v.item() for name, v in m.items()}
         return end
+
+
+CapriArmEnv.__init__.__signature__ = env_signature(CapriArmEnv.__init__)  # type: ignore[attr-defined]
 
 
 def _warn_if_clipped(ref: np.ndarray) -> None:

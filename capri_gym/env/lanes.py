@@ -188,7 +188,7 @@ class LaneBatch:
         self.P, self.A, self.S = self.L[:, L_P:L_A], self.L[:, L_A:L_S], self.L[:, L_S:L_X]
         self.X, self.Y = self.L[:, L_X:L_Y], self.L[:, L_Y:L_U]
         self.U, self.OUT = self.L[:, L_U:L_OUT], self.L[:, L_OUT:NL]
-        self.A[:] = setup.artefacts.to_array(setup.plant, sim.Ts, sim.substeps)
+        self.A[:] = setup.artefact_array()
         self.XI = np.zeros((n_lanes, chunk, NXI))
         self.IDX = np.zeros((n_lanes, 4), dtype=np.int64)
         self.OBS = np.zeros((n_lanes, NOBS), dtype=np.float32)
@@ -200,7 +200,7 @@ class LaneBatch:
              w.termination, float(record_traces)],
             observation_bounds(sim.max_angle, sim.max_speed).astype(float),
         ])
-        self.ref = np.require(setup.reference_samples(setup.trajectory), requirements=["C", "W"])
+        self.ref = np.require(setup.samples, requirements=["C", "W"])
         self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
         self._gens: list[list[np.random.Generator]] = [[] for _ in range(n_lanes)]
         self._random = setup.artefacts.random_stages
@@ -223,7 +223,7 @@ class LaneBatch:
             gp, gt, _ = streams(seed)
             self._gens[i] = [gp, gt]
             self.run_seeds[i] = seed
-            self.P[i] = self.setup.plant_array(seed)
+            self.P[i] = self.setup.plant_arrays([seed])[0]
             noise_blocks(self._random, gp, gt, self.chunk, self.XI[i])
         self.X[lanes] = x0
         _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask)

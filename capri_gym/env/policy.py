@@ -21,14 +21,9 @@ from capri_gym.controllers import Controller, get_controller
 from capri_gym.controllers.base import GainsLike
 from capri_gym.env.layout import OBS_REF, OBS_Y
 from capri_gym.model import PlantParams
+from capri_gym.trajectories import paper_trajectory
 
 __all__ = ["ControllerPolicy"]
-
-
-def _paper_trajectory(trajectory: Any) -> int | None:
-    """1, 2 or 3 for the paper's trajectories (the column of ``"paper"`` gains), else None."""
-    key = str(trajectory).strip() if isinstance(trajectory, (int, str)) else None
-    return int(key) if key in ("1", "2", "3") else None
 
 
 class ControllerPolicy:
@@ -60,9 +55,9 @@ class ControllerPolicy:
         if base is not None and not hasattr(base, "lanes"):
             raise TypeError(f"env must be a Capri env (single or vector), got {type(base).__name__}")
         if isinstance(controller, str) and base is not None:
-            controller = get_controller(controller, belief=base.setup.belief)
+            controller = base.setup.controller(controller)
         self.controller = get_controller(controller)
-        traj = _paper_trajectory(base.trajectory) if base is not None else 1
+        traj = paper_trajectory(base.trajectory) if base is not None else 1
         self.controller = self.controller.bind(gains, traj if traj is not None else 1)
         self.env = base
         plant = base.setup.plant if base is not None else PlantParams.default()

@@ -1,115 +1,101 @@
-"""The resolved, validated settings of a Capri env (shared by the single and vector env)."""
+"""The resolved, validated settings of a Capri env: a Scenario plus the env's own options.
+
+:meth:`EnvSetup.create` is the one declaration of the env's keyword arguments: the single
+and the vector env pass theirs to it (and take their signature from it), so both accept the
+same arguments with the same defaults and errors.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Hashable, Mapping
-from dataclasses import dataclass
+import inspect
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from capri_gym.artefacts import ArtefactConfig, get_profile
+from capri_gym.artefacts import ArtefactConfig
 from capri_gym.env.layout import RewardWeights
 from capri_gym.model import PlantParams
-from capri_gym.sim import SimConfig
-from capri_gym.trajectories import make_reference
+from capri_gym.scenario import Scenario
 
-__all__ = ["EnvSetup", "resolve_plant", "resolve_x0"]
+__all__ = ["EnvSetup", "env_signature"]
 
-
-def resolve_plant(plant: PlantParams | str | None) -> PlantParams:
-    """``None`` -> the default plant, a variant name -> that variant, else the params."""
-    if plant is None:
-        return PlantParams.default()
-    if isinstance(plant, str):
-        return PlantParams.variant(plant)
-    if isinstance(plant, PlantParams):
-        return plant
-    raise TypeError(f"plant/belief must be PlantParams, a variant name or None, got {plant!r}")
-
-
-def resolve_x0(x0: Any) -> np.ndarray:
-    """Initial state [p11, p12, p22, p11', p12', p22'] (rad, rad/s), finite, shape (6,)."""
-    a = np.zeros(6) if x0 is None else np.asarray(x0, dtype=float)
-    if a.shape != (6,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"x0 must be 6 finite values [p11, p12, p22, p11', p12', p22'], got {x0!r}")
-    return np.array(a)
+_SCENARIO_KEYS = {
+    "trajectory": "trajectory", "artefacts": "artefacts", "plant": "plant", "belief": "belief",
+    "episode_length": "sim.T", "control_period": "sim.Ts", "substeps": "sim.substeps",
+    "max_angle": "sim.max_angle", "max_speed": "sim.max_speed", "x0": "x0",
+}
+"""Env argument -> the Scenario field it sets."""
 
 
 @dataclass(frozen=True)
-class EnvSetup:
-    """Everything an episode of the env depends on, validated.
+class EnvSetup(Scenario):
+    """Everything an env depends on: the (resolved) :class:`Scenario` plus the env's options.
 
     Attributes
     ----------
-    trajectory
-        The reference spec (passed to :func:`capri_gym.trajectories.make_reference`).
-    artefacts
-        The artefact profile (its mismatch and friction act on the true plant).
-    plant
-        Nominal plant parameters: the true plant before mismatch.
-    belief
-        The parameters a model-based controller believes (``ControllerPolicy`` uses them).
-    sim
-        Control period, substeps, episode length and divergence bounds.
     weights
         Reward weights.
-    x0
-        Initial state (rad, rad/s).
+    render_mode, render_fps
+        Rendering (``None``, ``"rgb_array"``, ``"human"``; frames per second of human mode).
+    record_traces
+        Keep the error and command traces for the end-of-episode metrics.
+    (inherited)
+        ``plant``, ``belief``, ``artefacts``, ``sim``, ``trajectory``, ``x0``, ``window``.
     """
 
-    trajectory: Any
-    artefacts: ArtefactConfig
-    plant: PlantParams
-    belief: PlantParams
-    sim: SimConfig
-    weights: RewardWeights
-    x0: tuple[float, ...]
+    weights: RewardWeights = field(default_factory=RewardWeights)
+    render_mode: str | None = None
+    render_fps: int = 50
+    record_traces: bool = True
 
     @classmethod
     def create(
         cls,
-        trajectory: Any = 1,
-        artefacts: str | ArtefactConfig | Mapping[str, Any] = "paper",
+        scenario: Scenario | None = None,
+        trajectory: Any = None,
+        artefacts: str | ArtefactConfig | Mapping[str, Any] | None = None,
         artefact_overrides: Mapping[str, Any] | None = None,
         plant: PlantParams | str | None = None,
         belief: PlantParams | str | None = None,
-        episode_length: float = 20.0,
-        control_period: float = 1e-3,
+        episode_length: float | None = None,
+        control_period: float | None = None,
         substeps: int | None = None,
-        max_angle: float = 20.0,
-        max_speed: float = 500.0,
+        max_angle: float | None = None,
+        max_speed: float | None = None,
         reward_weights: RewardWeights | Mapping[str, float] | None = None,
         x0: Any = None,
+        render_mode: str | None = None,
+        render_fps: int = 50,
+        record_traces: bool = True,
     ) -> EnvSetup:
-        """Validate the env's keyword arguments (see :class:`capri_gym.env.CapriArmEnv`)."""
-        plant_p = resolve_plant(plant)
-        cfg = get_profile(artefacts, artefact_overrides)
-        sim = SimConfig(Ts=control_period, substeps=substeps, T=episode_length,
-                        max_angle=max_angle, max_speed=max_speed).resolved(cfg)
-        cfg.to_array(plant_p, sim.Ts, sim.substeps)  # validates the delay against the substep
-        setup = cls(trajectory, cfg, plant_p, resolve_plant(belief) if belief is not None else plant_p,
-                    sim, RewardWeights.from_any(reward_weights), tuple(resolve_x0(x0)))
-        setup.reference_samples(trajectory)  # fail at construction on a bad trajectory
-        return setup
+        """Validate the env's keyword arguments (see :class:`capri_gym.env.CapriArmEnv`).
 
-    def reference_samples(self, trajectory: Any) -> np.ndarray:
-        """(n+1, 2, 5) samples of a reference over the episode (cached for 1, 2, 3 and files).
+        ``scenario`` (default ``Scenario()``: trajectory 1, the paper profile, 20 s of 1 ms
+        periods) is the base; every other scenario argument that is given replaces its
+        field (``artefact_overrides``: ``{"stage.param": value}``).
+        """
+        given = {"trajectory": trajectory, "artefacts": artefacts, "plant": plant, "belief": belief,
+                 "episode_length": episode_length, "control_period": control_period,
+                 "substeps": substeps, "max_angle": max_angle, "max_speed": max_speed, "x0": x0}
+        changes = {_SCENARIO_KEYS[k]: v for k, v in given.items() if v is not None}
+        changes.update({f"artefacts.{k}": v for k, v in (artefact_overrides or {}).items()})
+        base = (scenario if scenario is not None else Scenario()).replace(**changes).resolved()
+        if isinstance(render_fps, bool) or not isinstance(render_fps, int) or render_fps < 1:
+            raise ValueError(f"render_fps must be a positive integer, got {render_fps!r}")
+        values = {name: getattr(base, name) for name in Scenario.__dataclass_fields__}
+        return cls(**values, weights=RewardWeights.from_any(reward_weights), render_mode=render_mode,
+                   render_fps=render_fps, record_traces=bool(record_traces))
 
-        The array is shared: do not modify it."""
-        key = (trajectory, self.sim.T, self.sim.Ts) if isinstance(trajectory, (int, str)) else None
-        if key is not None and key in _REF_CACHE:
-            return _REF_CACHE[key]
-        samples = make_reference(trajectory).sample(self.sim.T, self.sim.Ts)
-        if key is not None:
-            if len(_REF_CACHE) > 32:
-                _REF_CACHE.clear()
-            _REF_CACHE[key] = samples
-        return samples
-
-    def plant_array(self, run_seed: int) -> np.ndarray:
-        """True plant of a run (mismatch drawn from the run seed, friction)."""
-        return self.artefacts.true_plant_array(self.plant, run_seed)
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario part, as a plain :class:`Scenario`."""
+        return Scenario(**{name: getattr(self, name) for name in Scenario.__dataclass_fields__})
 
 
-_REF_CACHE: dict[Hashable, np.ndarray] = {}
+def env_signature(init: Callable[..., None], *leading: str) -> inspect.Signature:
+    """``init``'s signature: ``self``, the ``leading`` parameters, then :meth:`EnvSetup.create`'s."""
+    own = inspect.signature(init).parameters
+    params = [own["self"], *(own[name] for name in leading)]
+    params += [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
+               for p in inspect.signature(EnvSetup.create).parameters.values()]
+    return inspect.Signature(params)

@@ -9,7 +9,7 @@ the lane's own generator as the single env's ``reset()`` does.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -18,21 +18,18 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from capri_gym.artefacts import ArtefactConfig
 from capri_gym.config import check_keys
 from capri_gym.env.capri_env import (
     RESET_OPTIONS,
     _warn_if_clipped,
     check_action,
-    metrics_window,
     run_seed_from,
 )
 from capri_gym.env.lanes import OUT_NAMES, LaneBatch
-from capri_gym.env.layout import NOBS, RewardWeights, observation_bounds
+from capri_gym.env.layout import NOBS, observation_bounds
 from capri_gym.env.render import ArmRenderer
-from capri_gym.env.setup import EnvSetup, resolve_x0
+from capri_gym.env.setup import EnvSetup, env_signature
 from capri_gym.metrics import compute_metrics
-from capri_gym.model import PlantParams
 from capri_gym.sim.core import OK, REASONS
 
 __all__ = ["CapriArmVectorEnv"]
@@ -61,40 +58,21 @@ class CapriArmVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
                 "render_fps": 50}
 
-    def __init__(
-        self,
-        num_envs: int,
-        trajectory: Any = 1,
-        artefacts: str | ArtefactConfig | Mapping[str, Any] = "paper",
-        artefact_overrides: Mapping[str, Any] | None = None,
-        plant: PlantParams | str | None = None,
-        belief: PlantParams | str | None = None,
-        episode_length: float = 20.0,
-        control_period: float = 1e-3,
-        substeps: int | None = None,
-        max_angle: float = 20.0,
-        max_speed: float = 500.0,
-        reward_weights: RewardWeights | Mapping[str, float] | None = None,
-        x0: Any = None,
-        render_mode: str | None = None,
-        render_fps: int = 50,
-        record_traces: bool = True,
-    ):
+    def __init__(self, num_envs: int, **kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.setup = EnvSetup.create(**kwargs)
+        render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array'")
-        self.setup = EnvSetup.create(trajectory, artefacts, artefact_overrides, plant, belief,
-                                     episode_length, control_period, substeps, max_angle,
-                                     max_speed, reward_weights, x0)
         self.num_envs, self.render_mode = int(num_envs), render_mode
         self.metadata = {**self.metadata, "render_fps": int(render_fps)}
-        high = observation_bounds(max_angle, max_speed)
+        high = observation_bounds(self.setup.sim.max_angle, self.setup.sim.max_speed)
         self.single_observation_space = gym.spaces.Box(-high, high, (NOBS,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.lanes = LaneBatch(self.num_envs, self.setup, record_traces)
+        self.lanes = LaneBatch(self.num_envs, self.setup, self.setup.record_traces)
         self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
         self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
         self._needs_reset = np.zeros(self.num_envs, dtype=np.bool_)
@@ -111,12 +89,12 @@ class CapriArmVectorEnv(VectorEnv):
         seeds = self._seeds(seed)
         check_keys(options, RESET_OPTIONS, "reset option(s)")
         if "trajectory" in options:
-            ref = self.setup.reference_samples(options["trajectory"])
+            ref = self.setup.replace(trajectory=options["trajectory"]).samples
             _warn_if_clipped(ref)
             self.lanes.set_reference(ref)
             self.trajectory = options["trajectory"]
         if "x0" in options:
-            self._x0 = resolve_x0(options["x0"])
+            self._x0 = np.array(self.setup.replace(x0=options["x0"]).x0)
         for i in lanes:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
@@ -205,8 +183,8 @@ class CapriArmVectorEnv(VectorEnv):
             infos[key], infos[f"_{key}"] = value, mask.copy()
         if lanes.record_traces:
             m = compute_metrics(lanes.err[ended], lanes.cmd[ended], status[ended], t_end[ended],
-                                Ts=Ts, window=metrics_window(self.setup.sim.T),
-                                i_max=self.setup.artefacts.current_limits(self.setup.plant))
+                                Ts=Ts, window=self.setup.metric_window,
+                                i_max=self.setup.current_limits)
             metrics: dict[str, Any] = {}
             for name, v in m.items():
                 full = np.zeros(n, dtype=v.dtype)
@@ -223,3 +201,7 @@ class CapriArmVectorEnv(VectorEnv):
                     infos[key] = value
             else:
                 infos[key] = np.where(extra[f"_{key}"], value, infos[key])
+
+
+CapriArmVectorEnv.__init__.__signature__ = env_signature(  # type: ignore[attr-defined]
+    CapriArmVectorEnv.__init__, "num_envs")
