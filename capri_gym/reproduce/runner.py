@@ -19,7 +19,7 @@ import numpy as np
 from capri_gym.artefacts import ArtefactConfig, get_profile
 from capri_gym.controllers import get_controller
 from capri_gym.reproduce.config import Plan, ReproConfig, Run, plan
-from capri_gym.rollout import OFFSET_X0, rollout_batch
+from capri_gym.rollout import OFFSET_X0, keyword_scenario, run_scenario
 
 __all__ = ["Outcome", "Results", "run_matrix", "is_random"]
 
@@ -163,8 +163,9 @@ def _run_group(results: Results, case: str, profile: ArtefactConfig, runs: list[
     k = seeds.shape[0]
     gains = np.repeat(np.stack([ctrl.gains(f"paper:{r.gains}") for r in runs]), k, axis=0)
     x0 = np.repeat(np.stack([OFFSET_X0 if r.x0 == "offset" else np.zeros(6) for r in runs]), k, axis=0)
-    b = rollout_batch(ctrl, gains, first.traj, np.tile(seeds, len(runs)), T=results.cfg.T, x0=x0,
-                      saturation=first.saturation, artefacts=profile)
+    scenario = keyword_scenario(ctrl, first.traj, results.cfg.T, saturation=first.saturation,
+                                artefacts=profile)
+    b = run_scenario(scenario, ctrl, gains, np.tile(seeds, len(runs)), x0=x0)
     results.run_provenance.setdefault(first.controller, {**b.provenance, "x0": None})
     for i, run in enumerate(runs):
         lanes = slice(i * k, (i + 1) * k)
