@@ -199,7 +199,8 @@ def run_scenario(
         "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,
         "plant": scenario.plant.variant_name, "x0": _x0_label(scenario.x0 if x0 is None else x0),
     }
-    return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, scenario.metrics(res), res,
+    metrics = scenario.metrics(res.err, res.cmd, res.status, res.t_end)
+    return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, metrics, res,
                         scenario.metric_window, provenance)
 
 
@@ -308,17 +309,10 @@ def rollout(
     return run_scenario_one(scenario, ctrl, gains, seed)
 
 
-def keyword_scenario(
-    controller: Controller,
-    traj: Any = 1,
-    T: float = 20.0,
-    x0: Any = None,
-    saturation: tuple[float, float] | None | str = "profile",
-    artefacts: str | ArtefactConfig = "paper",
-    plant: PlantParams | None = None,
-    sim: SimConfig | None = None,
-) -> Scenario:
-    """The :class:`Scenario` of :func:`rollout_batch`'s keyword arguments.
+def keyword_scenario(controller: Controller, traj: Any, T: float, x0: Any, saturation: Any,
+                     artefacts: str | ArtefactConfig, plant: PlantParams | None,
+                     sim: SimConfig | None) -> Scenario:
+    """The :class:`Scenario` of :func:`rollout_batch`'s keyword arguments (same meanings).
 
     The belief is the controller's own; ``T`` replaces ``sim.T``; ``saturation`` (unless
     ``"profile"``) replaces the profile's torque limit.

@@ -320,10 +320,12 @@ class Scenario:
         return LaneInputs(ctrl, G, ctrl.to_si(G), ctrl.options_array(), self.plant_arrays(seeds),
                           ctrl.belief_array(), self.artefact_array(), self.samples, X0, seeds, sim)
 
-    def metrics(self, result: BatchResult) -> dict[str, np.ndarray]:
-        """``compute_metrics`` of a batch of this scenario over its metric window."""
-        return compute_metrics(result.err, result.cmd, result.status, result.t_end, self.sim.Ts,
-                               self.metric_window, i_max=self.current_limits)
+    def metrics(self, err: np.ndarray, cmd: np.ndarray, status: Any, t_end: Any) -> dict[str, np.ndarray]:
+        """:func:`capri_gym.metrics.compute_metrics` of traces of this scenario (its period,
+        metric window and current limits): err (N, n+1, 3) rad, cmd (N, n, 2) A, status and
+        t_end (s) per lane (or one lane without the leading axis)."""
+        return compute_metrics(err, cmd, status, t_end, self.sim.Ts, self.metric_window,
+                               i_max=self.current_limits)
 
     # ---- provenance ---------------------------------------------------------------------------
     def describe(self) -> dict[str, Any]:
@@ -402,16 +404,7 @@ def _dotted(s: Scenario, head: str, params: dict[str, Any]) -> Any:
     if head == "sim":
         return _field_error(name, dataclasses.replace, s.sim, **params)
     base = s.plant if head == "plant" else s.belief_params
-    return _field_error(name, base.replace, **{k: _number(v) for k, v in params.items()})
-
-
-def _number(value: Any) -> Any:
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError:
-            return value
-    return value
+    return _field_error(name, base.replace, **params)
 
 
 def _sample_key(trajectory: Any, sim: SimConfig) -> Hashable | None:

@@ -98,7 +98,7 @@ def test_lane_inputs_run_the_same_lanes_as_rollout_batch():
     b = rollout_batch("c3", "paper", 2, [3, 4], T=0.5, artefacts="realistic")
     np.testing.assert_array_equal(res.err, b.result.err)
     np.testing.assert_array_equal(res.cmd, b.result.cmd)
-    m = s.metrics(res)
+    m = s.metrics(res.err, res.cmd, res.status, res.t_end)
     np.testing.assert_array_equal(m["err2"], b.metrics["err2"])
 
 

@@ -14,7 +14,6 @@ from capri_gym.env.lanes import OUT_NAMES, LaneBatch
 from capri_gym.env.layout import NOBS, REF_BOUNDS, observation_bounds
 from capri_gym.env.render import ArmRenderer, HumanViewer
 from capri_gym.env.setup import EnvSetup, env_signature
-from capri_gym.metrics import compute_metrics
 from capri_gym.sim.core import OK, REASONS
 
 __all__ = ["CapriArmEnv", "RESET_OPTIONS", "run_seed_from"]
@@ -181,7 +180,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode; ``options``: ``trajectory``, ``x0`` (see the class docstring)."""
         super().reset(seed=seed)
-        self._apply_options(options)
+        apply_reset_options(self, options)
         run_seed = int(seed) if seed is not None else run_seed_from(self.np_random)
         self.lanes.reset(np.array([0]), np.array([run_seed]), self._x0[None])
         self._done = False
@@ -262,29 +261,29 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.lanes.A[0]
 
     # ---- helpers ------------------------------------------------------------------------
-    def _apply_options(self, options: Mapping[str, Any] | None) -> None:
-        if not options:
-            return
-        check_keys(options, RESET_OPTIONS, "reset option(s)")
-        if "trajectory" in options:
-            ref = self.setup.replace(trajectory=options["trajectory"]).samples
-            _warn_if_clipped(ref)
-            self.lanes.set_reference(ref)
-            self.trajectory = options["trajectory"]
-        if "x0" in options:
-            self._x0 = np.array(self.setup.replace(x0=options["x0"]).x0)
-
     def _episode_end(self, status: int, k: int) -> dict[str, Any]:
         end: dict[str, Any] = {"status": status, "reason": REASONS[status], "t_end": k * self.setup.sim.Ts}
         if self.lanes.record_traces:
-            m = compute_metrics(self.lanes.err[0], self.lanes.cmd[0], status, end["t_end"],
-                                Ts=self.setup.sim.Ts, window=self.setup.metric_window,
-                                i_max=self.setup.current_limits)
+            m = self.setup.metrics(self.lanes.err[0], self.lanes.cmd[0], status, end["t_end"])
             end["metrics"] = {name: v.item() for name, v in m.items()}
         return end
 
 
 CapriArmEnv.__init__.__signature__ = env_signature(CapriArmEnv.__init__)  # type: ignore[attr-defined]
+
+
+def apply_reset_options(env: Any, options: Mapping[str, Any] | None) -> None:
+    """Apply the reset options ``trajectory`` and ``x0`` to a Capri env (single or vector)."""
+    if not options:
+        return
+    check_keys(options, RESET_OPTIONS, "reset option(s)")
+    if "trajectory" in options:
+        ref = env.setup.replace(trajectory=options["trajectory"]).samples
+        _warn_if_clipped(ref)
+        env.lanes.set_reference(ref)
+        env.trajectory = options["trajectory"]
+    if "x0" in options:
+        env._x0 = np.array(env.setup.replace(x0=options["x0"]).x0)
 
 
 def _warn_if_clipped(ref: np.ndarray) -> None:

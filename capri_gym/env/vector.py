@@ -18,10 +18,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from capri_gym.config import check_keys
 from capri_gym.env.capri_env import (
-    RESET_OPTIONS,
-    _warn_if_clipped,
+    apply_reset_options,
     check_action,
     run_seed_from,
 )
@@ -29,7 +27,6 @@ from capri_gym.env.lanes import OUT_NAMES, LaneBatch
 from capri_gym.env.layout import NOBS, observation_bounds
 from capri_gym.env.render import ArmRenderer
 from capri_gym.env.setup import EnvSetup, env_signature
-from capri_gym.metrics import compute_metrics
 from capri_gym.sim.core import OK, REASONS
 
 __all__ = ["CapriArmVectorEnv"]
@@ -87,14 +84,7 @@ class CapriArmVectorEnv(VectorEnv):
         mask = options.pop("reset_mask", None)
         lanes = np.arange(self.num_envs) if mask is None else np.flatnonzero(self._mask(mask))
         seeds = self._seeds(seed)
-        check_keys(options, RESET_OPTIONS, "reset option(s)")
-        if "trajectory" in options:
-            ref = self.setup.replace(trajectory=options["trajectory"]).samples
-            _warn_if_clipped(ref)
-            self.lanes.set_reference(ref)
-            self.trajectory = options["trajectory"]
-        if "x0" in options:
-            self._x0 = np.array(self.setup.replace(x0=options["x0"]).x0)
+        apply_reset_options(self, options)
         for i in lanes:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
@@ -182,9 +172,7 @@ class CapriArmVectorEnv(VectorEnv):
                            ("t_end", np.where(mask, t_end, 0.0))):
             infos[key], infos[f"_{key}"] = value, mask.copy()
         if lanes.record_traces:
-            m = compute_metrics(lanes.err[ended], lanes.cmd[ended], status[ended], t_end[ended],
-                                Ts=Ts, window=self.setup.metric_window,
-                                i_max=self.setup.current_limits)
+            m = self.setup.metrics(lanes.err[ended], lanes.cmd[ended], status[ended], t_end[ended])
             metrics: dict[str, Any] = {}
             for name, v in m.items():
                 full = np.zeros(n, dtype=v.dtype)

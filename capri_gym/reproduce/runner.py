@@ -163,8 +163,8 @@ def _run_group(results: Results, case: str, profile: ArtefactConfig, runs: list[
     k = seeds.shape[0]
     gains = np.repeat(np.stack([ctrl.gains(f"paper:{r.gains}") for r in runs]), k, axis=0)
     x0 = np.repeat(np.stack([OFFSET_X0 if r.x0 == "offset" else np.zeros(6) for r in runs]), k, axis=0)
-    scenario = keyword_scenario(ctrl, first.traj, results.cfg.T, saturation=first.saturation,
-                                artefacts=profile)
+    scenario = keyword_scenario(ctrl, first.traj, results.cfg.T, None, first.saturation, profile,
+                                None, None)
     b = run_scenario(scenario, ctrl, gains, np.tile(seeds, len(runs)), x0=x0)
     results.run_provenance.setdefault(first.controller, {**b.provenance, "x0": None})
     for i, run in enumerate(runs):
