@@ -12,7 +12,6 @@ tables, figures and provenance are written to ``--out``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import shlex
 import sys
@@ -77,8 +76,8 @@ def robust_failures(name: str, cfg: TuneConfig, sets: Mapping[str, np.ndarray], 
     gains = np.array([sets[k] for k in labels])
     failed = np.zeros(len(labels), dtype=int)
     err2: list[list[float]] = [[] for _ in labels]
-    for plant in robust.plants(base.plant, draws, held_out=True):
-        m = dataclasses.replace(base, plant=plant).evaluate(gains, np.full(len(labels), seed, dtype=np.int64))
+    for plant in robust.plants(base.scenario.plant, draws, held_out=True):
+        m = base.replace(plant=plant).evaluate(gains, np.full(len(labels), seed, dtype=np.int64))
         failed += np.asarray(m["failed"], dtype=bool)
         for i, e in enumerate(np.asarray(m["err2"], dtype=float)):
             err2[i].append(float(e))

@@ -47,9 +47,14 @@ class Setting:
         """1, 2 or 3 for the paper's trajectories, else ``None``."""
         return self.scenario.paper_trajectory
 
+    def replace(self, **changes: Any) -> Setting:
+        """The same controller on the scenario with fields changed (``Scenario.replace`` names:
+        ``plant=...`` for another true plant, the belief staying the controller's)."""
+        return dataclasses.replace(self, scenario=self.scenario.replace(**changes))
+
     def with_traj(self, traj: Any) -> Setting:
         """The same setting on another trajectory."""
-        return dataclasses.replace(self, scenario=self.scenario.replace(trajectory=traj))
+        return self.replace(trajectory=traj)
 
     def rollout(self, gains: np.ndarray, seeds: np.ndarray, record_full: bool = False) -> BatchRollout:
         """One batched run: (M, G) table-unit gains, (M,) seeds."""

@@ -35,6 +35,7 @@ from optuna.trial import TrialState
 
 from capri_gym.controllers import Controller
 from capri_gym.provenance import provenance, to_jsonable, write_json
+from capri_gym.trajectories import paper_trajectory
 from tuning import report
 from tuning.config import TuneConfig
 from tuning.evaluator import Setting
@@ -76,7 +77,7 @@ def build_objective(base: Setting, items: Sequence[TrainItem], cfg: TuneConfig,
                     paper: np.ndarray) -> SetObjective:
     """The :class:`SetObjective` of ``cfg`` on ``items``, normalised by the ``paper`` gains."""
     robust = RobustConfig.from_mapping(cfg.robust_config)
-    plants = robust.plants(base.plant) if cfg.robust else None
+    plants = robust.plants(base.scenario.plant) if cfg.robust else None
     metrics = parse_objectives(cfg.objectives) if cfg.objectives else ("cost",)
     constraints = tuple(parse_constraint(c) for c in cfg.constraints)
     objective = SetObjective(tuple(build_cells(base, items, plants)), cfg.seed_list, cfg.T, cfg.objective,
@@ -137,8 +138,9 @@ def _evaluate(objective: SetObjective, sets: Mapping[str, np.ndarray]) -> dict[s
 def _paper_sets(ctrl: Controller, item: TrainItem, paper_label: str,
                 paper: np.ndarray) -> dict[str, np.ndarray]:
     sets = {paper_label: paper}
-    if isinstance(item.traj, int) and not np.array_equal(ctrl.spec.paper_values(item.traj), paper):
-        sets["paper"] = ctrl.spec.paper_values(item.traj)
+    column = paper_trajectory(item.traj)
+    if column is not None and not np.array_equal(ctrl.spec.paper_values(column), paper):
+        sets["paper"] = ctrl.spec.paper_values(column)
     return sets
 
 

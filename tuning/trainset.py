@@ -199,7 +199,7 @@ def build_cells(base: Setting, items: Sequence[TrainItem],
             cells.append(Cell(item.label, -1, setting.evaluate))
             continue
         for d, plant in enumerate(plants):
-            cells.append(Cell(item.label, d, dataclasses.replace(setting, plant=plant).evaluate))
+            cells.append(Cell(item.label, d, setting.replace(plant=plant).evaluate))
     return cells
 
 
