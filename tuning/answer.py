@@ -141,6 +141,24 @@ def run_pareto(cfg: TuneConfig, work: Path, trials: int, command: Sequence[str])
             "dominating": dominating, "wall_s": time.monotonic() - t0}
 
 
+def steps_check(name: str, cfg: TuneConfig, work: Path, args: argparse.Namespace, data: Mapping[str, Any],
+                command: Sequence[str]) -> dict[str, Any]:
+    """Why a sines-tuned set fails on trajectory 3: every set on ``steps`` family members, and a
+    study trained on ``family:sines`` + ``family:steps`` evaluated like the others."""
+    from capri_gym.controllers import get_controller
+
+    spec = get_controller(name).spec
+    sets = {k: np.array([v[n] for n in spec.names]) for k, v in data["controllers"][name]["gains"].items()}
+    sub = cfg.replace(train=("family:sines", "family:steps"), members=args.members)
+    best, wall = _run(name, 1, sub, work, command)
+    sets["tuned:sines+steps"] = _gains(best, spec)
+    seeds = tuple(range(args.eval_seed, args.eval_seed + args.eval_seeds))
+    steps = {i.label: i.traj for i in resolve_train(("family:steps",), args.members, cfg.family_seed, cfg.T)}
+    columns = {"1": 1, "2": 2, "3": 3, "user": str(config_dir() / "trajectory_example.yaml"), **steps}
+    return {"matrix": evaluate_sets(name, cfg, sets, columns, seeds), "wall_s": wall,
+            "gains": spec.as_dict(sets["tuned:sines+steps"]), "steps_members": list(steps)}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the studies and write ``--out``."""
     p = argparse.ArgumentParser(prog="python -m tuning.answer", description=__doc__.splitlines()[0])
@@ -156,6 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--T", type=float, default=20.0, help="episode length (s); shorter only for a smoke run")
     p.add_argument("--work", default="results/tuning/transfer/runs")
     p.add_argument("--out", default="results/tuning/transfer")
+    p.add_argument("--steps-check", default=None, metavar="C1,C2",
+                   help="only add the steps check of these controllers to an existing answer.json")
     args = p.parse_args(argv)
     command = ["python", "-m", "tuning.answer", *(sys.argv[1:] if argv is None else argv)]
     cfg = load_tune_config().replace(trials=args.trials, seeds=args.seeds, T=args.T, transfer_trajectories=(),
@@ -163,6 +183,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     out, work = Path(args.out), Path(args.work)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
+    if args.steps_check:
+        data = json.loads((out / "answer.json").read_text())
+        data.setdefault("steps_check", {})
+        for name in args.steps_check.split(","):
+            data["steps_check"][name] = steps_check(name, cfg, work, args, data, command)
+            data["steps_check"][name]["command"] = shlex.join(command)
+            write_json(out / "answer.json", data)
+        return 0
     data: dict[str, Any] = {"command": shlex.join(command), "settings": vars(args), "tune": cfg.to_dict(),
                             "controllers": {}}
     for name in args.controllers.split(","):

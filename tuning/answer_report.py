@@ -139,6 +139,7 @@ def write_report(out: Path) -> Path:
                      "yes" if v["better_on_mean"] else "**no**"])
     lines += [markdown_table(rows), "Ratios are objective(sines-tuned) / objective(paper:1) on noise seeds "
               "no study saw; below 1 is better.", ""]
+    lines += _steps_section(data.get("steps_check", {}))
     lines += ["## 2. Every gain set on every trajectory", "",
               "Cells: objective / err2 (1e-4 rad^2 s) on the held-out noise seeds, failed lanes "
               "counted; **bold** = a trajectory the gain set was trained on (the sines-tuned set "
@@ -157,6 +158,33 @@ def write_report(out: Path) -> Path:
         text += path.read_text().split(MARKER, 1)[1].lstrip("\n")
     path.write_text(text)
     return path
+
+
+def _short(v: Mapping[str, Any]) -> str:
+    return _g(v["objective"]) + (f" ({v['n_failed']}/{v['n_lanes']})" if v["n_failed"] else "")
+
+
+def _steps_section(checks: Mapping[str, Any]) -> list[str]:
+    if not checks:
+        return []
+    out = ["### 1b. Steps: why a sines-tuned set can fail on trajectory 3", "",
+           "Each set also on members of `family:steps` (filtered random steps, like trajectory 3, never "
+           "trained on except by `tuned:sines+steps`, a study on sines and steps members together). "
+           "Cells: objective (failed lanes) on the held-out seeds.", ""]
+    for name, c in checks.items():
+        m = c["matrix"]
+        members = c["steps_members"]
+        rows = [["gains", "traj1", "traj2", "traj3", "user", "steps members (mean)", "steps failed"]]
+        for k in ("paper:1", "tuned:sines", "tuned:sines+steps", "tuned:1+2"):
+            mean = np.mean([m[s][k]["objective"] for s in members])
+            failed = sum(m[s][k]["n_failed"] for s in members)
+            lanes = sum(m[s][k]["n_lanes"] for s in members)
+            rows.append([k, *(_short(m[col][k]) for col in ("1", "2", "3", "user")), _g(mean),
+                         f"{failed}/{lanes}"])
+        gains = ", ".join(f"{g}={v:.3g}" for g, v in c["gains"].items())
+        out += [f"{name} (sines+steps study {c['wall_s']:.0f} s; its gains: {gains}):", "",
+                markdown_table(rows)]
+    return out
 
 
 def _head(data: Mapping[str, Any]) -> list[str]:
