@@ -134,7 +134,7 @@ def write_report(out: Path) -> Path:
              "no worse on each", "better on mean"]]
     for name, c in ctrls.items():
         v = sines_verdict(c)
-        rows.append([name, *(f"{v['ratio'][k]:.2f}" for k in ("1", "2", "3")), _g(v["mean_sines"]),
+        rows.append([name, *(_g(v["ratio"][k]) for k in ("1", "2", "3")), _g(v["mean_sines"]),
                      _g(v["mean_paper"]), "yes" if v["no_worse_everywhere"] else "**no**",
                      "yes" if v["better_on_mean"] else "**no**"])
     lines += [markdown_table(rows), "Ratios are objective(sines-tuned) / objective(paper:1) on noise seeds "
@@ -189,10 +189,12 @@ def _steps_section(checks: Mapping[str, Any]) -> list[str]:
 
 def _head(data: Mapping[str, Any]) -> list[str]:
     s, prov = data["settings"], data["provenance"]
+    extra = sorted({c["command"] for c in data.get("steps_check", {}).values()})
     return [
         "# Tuning for transfer: do tuned gains carry over? (issue 15)", "",
         "Regenerate (about the wall time below on this shared 2-core machine):", "",
-        f"    {data['command']}", "    python -m tuning.answer_report results/tuning/transfer", "",
+        f"    {data['command']}", *(f"    {c}" for c in extra),
+        "    python -m tuning.answer_report results/tuning/transfer", "",
         f"Every study: TPE, {s['trials']} trials in batches of 16, noise seeds 0-{s['seeds'] - 1} "
         f"(the same for every trial), artefacts `paper`, T = 20 s, the objective of "
         f"`configs/tuning.yaml`. Sets: `paper:1` the paper's trajectory-1 gains; `tuned:1` tuned on "
