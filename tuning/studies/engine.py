@@ -296,13 +296,18 @@ def run_cell(task: CellTask) -> dict[str, Any]:
     G = np.repeat(np.array(list(sets.values())), S, axis=0)
     seeds = np.tile(np.asarray(task.seeds, dtype=np.int64), len(sets))
     lanes = scenario.lane_inputs(ctrl, G, seeds, check_bounds=False)
-    m = scenario.metrics(lanes.run())
+    m = _metrics(scenario, lanes.run())
     out: dict[str, Any] = {"seeds": list(task.seeds)}
     for i, (label, g) in enumerate(sets.items()):
         out[label] = {"gains": ctrl.spec.as_dict(g), "metrics": _metrics_lists(m, slice(i * S, (i + 1) * S))}
     out["tuning"] = tuning
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def _metrics(scenario: Scenario, res: Any) -> dict[str, np.ndarray]:
+    """Metrics of a batch of the scenario (its period, window and current limits)."""
+    return scenario.metrics(res.err, res.cmd, res.status, res.t_end)
 
 
 def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, Any]]:
@@ -319,7 +324,7 @@ def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, A
     space = SearchSpace.from_spec(ctrl.spec)
 
     def evaluate(gains: np.ndarray, seeds: np.ndarray) -> Mapping[str, np.ndarray]:
-        return scenario.metrics(scenario.lane_inputs(ctrl, gains, seeds, check_bounds=False).run())
+        return _metrics(scenario, scenario.lane_inputs(ctrl, gains, seeds, check_bounds=False).run())
 
     objective = Objective(evaluate, task.tune_seeds, scenario.sim.T, r.objective)
     frozen = ctrl.gains(task.frozen, scenario.paper_trajectory, False)
