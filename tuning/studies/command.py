@@ -72,3 +72,19 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"rerun: {shlex.join(command)}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m tuning.studies.command NAME ...``: the same as ``capri study NAME ...``."""
+    parser = argparse.ArgumentParser(prog="capri study", description=HELP)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"capri study: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
