@@ -61,7 +61,7 @@ def _rows_csv(data: Mapping[str, Any], path: Path) -> None:
 def _plot_ratios(data: Mapping[str, Any], path: Path) -> None:
     plt = _pyplot()
     names = list(data["controllers"])
-    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(2.6 * len(names) + 1, 3.6), squeeze=False)
     for ax, name in zip(axes[0], names):
         m = data["controllers"][name]["matrix"]
         z = np.array([[np.log10(m[c][k]["objective"] / m[c]["paper:1"]["objective"]) for c in COLUMNS]
@@ -69,7 +69,7 @@ def _plot_ratios(data: Mapping[str, Any], path: Path) -> None:
         im = ax.imshow(z, cmap="RdBu_r", vmin=-1.5, vmax=1.5)
         ax.set_xticks(range(len(COLUMNS)), [f"traj{c}" if c != "user" else "user" for c in COLUMNS],
                       fontsize=7)
-        ax.set_yticks(range(len(SETS)), SETS, fontsize=7)
+        ax.set_yticks(range(len(SETS)), SETS if ax is axes[0][0] else [], fontsize=7)
         for i in range(len(SETS)):
             for j in range(len(COLUMNS)):
                 ax.text(j, i, f"{10 ** z[i, j]:.2g}", ha="center", va="center", fontsize=6)
