@@ -16,8 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from capri_gym.metrics import FAIL_ERR2
+from capri_gym.model.dynamics import flexible_mode
+from capri_gym.model.params import PlantParams
+from capri_gym.scenario import Scenario
 from tuning.studies.engine import RunStats
-from tuning.studies.report import Row, fmt, plot_err2, plot_metric, select
+from tuning.studies.report import Row, _pyplot, fmt, plot_err2, plot_metric, select
 from tuning.studies.spec import StudySpec, salib_problem
 
 __all__ = ["Section", "REPORTS", "fixed_gains", "failure_summary", "what_ran"]
@@ -65,9 +69,6 @@ def _nominal_value(spec: StudySpec, axis: str) -> Any:
 
 # ---- stiffness ----------------------------------------------------------------------------------
 def _flex_hz() -> Callable[[np.ndarray], np.ndarray]:
-    from capri_gym.model.dynamics import flexible_mode
-    from capri_gym.model.params import PlantParams
-
     p = PlantParams.default()
     c = flexible_mode(p) / (2 * math.pi * math.sqrt(p.k))  # omega is proportional to sqrt(k)
     return lambda k: c * np.sqrt(np.maximum(np.asarray(k, dtype=float), 1e-12))
@@ -439,8 +440,6 @@ def sensors(spec: StudySpec, rows: Sequence[Row], figures: Path) -> Section:
 
 def _sensor_bars(rows: Sequence[Row], axes: Sequence[tuple[str, Any]], path: Path, title: str) -> Path:
     """Ic2 chattering (log) per controller at every sensor setting (frozen: solid, re-tuned: hatched)."""
-    from tuning.studies.report import _pyplot
-
     plt = _pyplot()
     points = list(dict.fromkeys(r["point"] for r in rows))
     ctrls = _ctrls(rows)
@@ -519,8 +518,6 @@ def _competitive(per: dict[str, Any], key: str) -> list[str]:
 # ---- uncertainty --------------------------------------------------------------------------------
 def uncertainty(spec: StudySpec, rows: Sequence[Row], figures: Path) -> Section:
     """Failure rate, err2 degradation, most sensitive parameter (Morris/Sobol), per controller."""
-    from capri_gym.metrics import FAIL_ERR2
-
     sec = Section()
     numbers: dict[str, Any] = {"cases": {}}
     mc = next((s for s in spec.sweeps if s.design in ("morris", "sobol", "random")), None)
@@ -674,8 +671,6 @@ def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
 
 
 def _tornado(case: dict[str, Any], sweep: Any, path: Path, title: str) -> Path:
-    from tuning.studies.report import _pyplot
-
     plt = _pyplot()
     ctrls = [c for c, v in case.items() if "oat" in v]
     n = len(ctrls)
@@ -708,8 +703,6 @@ def _tornado(case: dict[str, Any], sweep: Any, path: Path, title: str) -> Path:
 
 
 def _sens_bars(case: dict[str, Any], sweep: Any, path: Path, title: str) -> Path:
-    from tuning.studies.report import _pyplot
-
     plt = _pyplot()
     ctrls = [c for c, v in case.items() if "sensitivity" in v]
     names = [a.field for a in sweep.axes]
@@ -851,8 +844,6 @@ def what_ran(spec: StudySpec, stats: RunStats) -> list[str]:
 
 
 def _scenario_T(spec: StudySpec) -> tuple[float, tuple[float, float]]:
-    from capri_gym.scenario import Scenario
-
     sim = {k: v for k, v in spec.scenario.items() if k.startswith("sim.") or k == "window"}
     s = Scenario().replace(**sim)
     return s.sim.T, s.metric_window

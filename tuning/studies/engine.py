@@ -37,10 +37,15 @@ from typing import Any
 
 import numpy as np
 
+from capri_gym import __version__
 from capri_gym.metrics import METRIC_NAMES
-from capri_gym.provenance import to_jsonable
+from capri_gym.provenance import git_commit, to_jsonable
 from capri_gym.scenario import Scenario
+from tuning.objective import Objective
+from tuning.space import SearchSpace
+from tuning.storage import open_storage, parse_storage
 from tuning.studies.spec import Point, Retune, StudySpec
+from tuning.study import Budget, make_sampler, optimize, prepare_study
 
 __all__ = [
     "Cell",
@@ -264,8 +269,6 @@ def _task(spec: StudySpec, cell: Cell, start: np.ndarray | None) -> tuple[CellTa
 
 
 def _version() -> str:
-    from capri_gym import __version__
-
     return __version__
 
 
@@ -314,10 +317,6 @@ def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, A
     """Re-tune at the point with the tuner (batch ask/tell on one Optuna study)."""
     import optuna
 
-    from tuning.objective import Objective
-    from tuning.space import SearchSpace
-    from tuning.study import Budget, make_sampler, optimize, prepare_study
-
     r = task.retune
     assert r is not None
     ctrl = scenario.controller(task.controller)
@@ -335,8 +334,6 @@ def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, A
     if r.storage is None:
         storage: Any = optuna.storages.InMemoryStorage()
     else:
-        from tuning.storage import open_storage, parse_storage
-
         storage = open_storage(parse_storage(r.storage))
     study = prepare_study(storage, task.name, space, initial)
     done = len(study.get_trials(deepcopy=False))
@@ -538,8 +535,6 @@ def _log_run(cache: Path, stats: RunStats) -> None:
     """Append this invocation to ``<cache>/runs.jsonl`` (the wall time of the runs that
     computed the cells, for the report)."""
     import datetime
-
-    from capri_gym.provenance import git_commit
 
     cache.mkdir(parents=True, exist_ok=True)
     line = {

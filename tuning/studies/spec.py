@@ -50,6 +50,7 @@ import numpy as np
 from capri_gym.config import check_keys, config_dir, load_config
 from capri_gym.controllers.base import CONTROLLER_NAMES
 from tuning.objective import ObjectiveConfig
+from tuning.storage import parse_storage
 
 __all__ = [
     "Axis",
@@ -412,8 +413,6 @@ def _retune(gains: Any, where: str) -> Retune | None:
         raise ValueError(f"{where}: gains.retune.sampler={sampler!r}; allowed: tpe, cmaes, random")
     storage = r.get("storage")
     if storage is not None:
-        from tuning.storage import parse_storage
-
         parse_storage(str(storage))
     trials = _int(r.get("trials", 24), f"{where}: gains.retune.trials", 1)
     return Retune(
