@@ -596,7 +596,8 @@ def uncertainty(spec: StudySpec, rows: Sequence[Row], figures: Path) -> Section:
         "draws (SALib). A draw fails when half of its seeds fail; its err2 and err2 ratio count as "
         "infinite (a quantile reads 'failed' when that many draws failed). The ratio is err2 over the "
         "nominal plant's err2 for the same controller; the sensitivity index is of log10 err2 (a "
-        "failed draw at the failure level).",
+        "failed draw at the failure level). A controller that already fails at the nominal plant (C2; C1 "
+        "with the rig's sensors) has no ratio.",
         "",
     ]
     for key, case in numbers["cases"].items():
@@ -693,7 +694,9 @@ def _tornado(case: dict[str, Any], sweep: Any, path: Path, title: str) -> Path:
                     hatch=None if math.isfinite(r) else "xx",
                 )
         ax.axvline(0, color="k", lw=0.8)
-        ax.set_title(c.upper(), fontsize=9)
+        ax.set_title(
+            c.upper() + (" (fails at the nominal plant)" if case[c].get("nominal_failed") else ""), fontsize=8
+        )
         ax.set_xlabel("log10 err2 ratio")
     axs[0][0].set_yticks(range(len(names)), names)
     fig.suptitle(f"{title}\nblue: x{fmt(lo_v)}, red: x{fmt(hi_v)}; hatched = failed", fontsize=9)
