@@ -113,13 +113,7 @@ def write_report(
 ) -> dict[str, Any]:
     """Figures, data files, provenance and README of a study; returns the answer's numbers."""
     kind = spec.report.get("kind", spec.name)
-    figures = out / "figures"
-    figures.mkdir(parents=True, exist_ok=True)
-    for old in figures.glob("*.png"):
-        old.unlink()
-    section = answers.REPORTS[kind](spec, rows, figures)
-    fixed = answers.fixed_gains(spec, rows)
-    prov = provenance(
+    prov = provenance(  # before any file is rewritten: the work tree's state is the code's
         study=spec.name,
         quick=spec.quick,
         seeds=list(spec.seeds),
@@ -130,6 +124,12 @@ def write_report(
         cells_computed=stats.computed,
         wall_s=wall_s,
     )
+    figures = out / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    for old in figures.glob("*.png"):
+        old.unlink()
+    section = answers.REPORTS[kind](spec, rows, figures)
+    fixed = answers.fixed_gains(spec, rows)
     write_json(out / "provenance.json", prov)
     write_data(
         out,
