@@ -128,3 +128,15 @@ def test_multi_objective_study_resumes_after_sigkill(tmp_path):
         front = list(csv.DictReader(fh))
     assert front and {"number", "tracking", "chattering"} <= set(front[0])
     assert int(best["trial"]) in {int(r["number"]) for r in front}
+
+
+def test_resume_run_dir_of_a_multi_objective_transfer_run(tmp_path):
+    args = [*TINY, "--train", "1", "2", "--objectives", "tracking,effort", "--test", "3", "--trials", "2",
+            "--out", str(tmp_path)]
+    assert main(args) == 0
+    run = _run(tmp_path)
+    assert run.parent.name == "train-1+2"
+    assert main(["tune", "--resume", str(run), "--trials", "2", "--no-progress"]) == 0
+    study = _study(run)
+    assert len(study.get_trials(states=COMPLETE)) == 4 and len(study.directions) == 2
+    assert len(list(tmp_path.glob("pd/*/*/config.json"))) == 1
