@@ -4,9 +4,9 @@ Usage: ``python benchmarks/period_profile.py [controller ...] [--profile NAME] [
 
 A profiler that samples Python frames (py-spy, line_profiler) sees one compiled call per
 batch, so this script measures the compiled period itself. It compiles seven loops over a
-20 s episode, each calling the core's own kernels (``_integrate_period``, ``law_of``,
-``_measure_step``, ``_advance``, ``_check``, ``_draw_block``) and each adding one stage to
-the previous loop, in the order of the period (capri-artefacts.md section 3):
+20 s episode, each calling the core's own kernels (:mod:`capri_gym.sim.kernels`) and each
+adding one stage to the previous loop, in the order of the period (capri-artefacts.md
+section 3):
 
 1. the plant alone, integrated under a torque that does not depend on the state;
 2. the controller's law on the exact state (closed loop);
@@ -14,7 +14,8 @@ the previous loop, in the order of the period (capri-artefacts.md section 3):
 4. torque -> current command -> limit, DAC, delay (the actuator);
 5. the error and command traces;
 6. the divergence check;
-7. the noise draws: the full period of the batched evaluator.
+7. the noise draws: the core's episode loop itself, ``kernels.period`` after
+   ``kernels.draw_noise`` (the full period of the batched evaluator and the env).
 
 The loops run interleaved, repeat after repeat, in one process, so that the machine's
 drift hits every row alike; the table gives medians. Each stage's cost is the difference
@@ -34,50 +35,65 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit
+from numba.typed import List
 
 from capri_gym.artefacts.config import streams
-from capri_gym.artefacts.stages import A_IUNIT, NS, _command_from_torque, _reset_state
 from capri_gym.bench import _batch_inputs
-from capri_gym.controllers.laws import law_of
-from capri_gym.model.dynamics import _integrate_period
 from capri_gym.provenance import provenance
-from capri_gym.sim.core import _advance, _check, _draw_block, _measure_step
+from capri_gym.sim import kernels as kn
+from capri_gym.sim.core import NFULL, lanes_kernel
 
 STAGES = ("plant alone (open loop)", "+ law on the exact state", "+ measurement", "+ actuator",
           "+ traces", "+ divergence check", "+ noise draws (= the core's period)")
 
 
 def _loop(cid: int, level: int):
-    """The period loop with the first ``level`` stages of STAGES switched on."""
+    """The period with the first ``level`` < 7 stages of STAGES switched on."""
 
     @njit(nogil=True)
     def run(P, Pb, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts, err, cmd):
-        S = np.empty(NS)
-        xi = np.zeros(7)
-        _reset_state(S)
+        S = np.empty(kn.NS)
+        XI = np.zeros((1, kn.NXI))
+        kn.reset_state(S)
         x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5])
-        iunit = A[A_IUNIT]
+        iunit = A[kn.A_IUNIT]
         for k in range(n_steps):
             r = ref[k]
-            if level >= 7:
-                _draw_block(A, gp, gt, xi)
-            y = _measure_step(A, S, x, xi, Ts) if level >= 3 else x
+            y = kn.measure(A, S, x, XI, 0, Ts) if level >= 3 else x
             if level >= 5:
                 err[k, 0], err[k, 1], err[k, 2] = x[0] - r[0, 0], x[1] - r[1, 0], y[1] - r[1, 0]
             if level >= 2:
-                tau1, tau2, _ = law_of(cid, g, o, Pb, y, r)
+                tau1, tau2, _ = kn.law_of(cid, g, o, Pb, y, r)
             else:
                 tau1, tau2 = 0.01 * math.sin(k * Ts), 0.01
             if level >= 4:
-                u1, u2 = _command_from_torque(A, tau1, tau2)
+                u1, u2 = kn.command_from_torque(A, tau1, tau2)
                 if level >= 5:
                     cmd[k, 0], cmd[k, 1] = u1 * iunit, u2 * iunit
-                x, _, _ = _advance(P, A, S, x, u1, u2, substeps, Ts)
+                x, _, _ = kn.advance(P, A, S, x, u1, u2, substeps, Ts)
             else:
-                x = _integrate_period(P, x, tau1, tau2, tau1, tau2, 0, substeps, Ts)
-            if level >= 6 and _check(x, 20.0, 500.0) != 0:
+                x = kn.integrate_period(P, x, tau1, tau2, tau1, tau2, 0, substeps, Ts)
+            if level >= 6 and kn.check(x, 20.0, 500.0) != 0:
                 return k
         return n_steps
+
+    return run
+
+
+def _core(cid: int):
+    """Row 7: one lane of the core's own lanes kernel (episode loop over ``kernels.period``)."""
+    kernel = lanes_kernel(cid)
+    status, t_end = np.zeros(1, dtype=np.int64), np.zeros(1)
+
+    gens: dict[int, List] = {}
+
+    def run(P, Pb, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts, err, cmd):
+        if id(gp) not in gens:
+            gens.clear()
+            gens[id(gp)], gens[id(gt)] = List([gp]), List([gt])
+        kernel(0, 1, P[None], Pb[None], g[None], o, A[None], ref, x0[None], gens[id(gp)],
+               gens[id(gt)], n_steps, substeps, Ts, 20.0, 500.0, err[None], cmd[None],
+               np.empty((1, 1, NFULL)), False, status, t_end)
 
     return run
 
@@ -92,7 +108,8 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     ref = np.array(inp.ref)
     args = (inp.plants[0], inp.beliefs, inp.gains_si[0], inp.options, inp.artefacts, ref, inp.x0,
             gp, gt, n, sim.substeps, sim.Ts, err, cmd)
-    loops = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES) + 1)]
+    loops = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES))]
+    loops.append(_core(inp.controller.cid))
     for run in loops:
         run(*args)  # compile
     times: list[list[float]] = [[] for _ in loops]

@@ -66,38 +66,29 @@ def naive_episode(controller: str, T: float, seed: int = 0) -> dict[str, float]:
     """
     from scipy.integrate import solve_ivp
 
-    from capri_gym.artefacts.config import noise_blocks, streams
-    from capri_gym.artefacts.stages import (
-        A_POT_ON,
-        A_TACH_ON,
-        NS,
-        _actuate,
-        _command_from_torque,
-        _reset_state,
-    )
-    from capri_gym.controllers.laws import _law
-    from capri_gym.model.dynamics import _rhs
-    from capri_gym.sim.core import _measure_step
+    from capri_gym.artefacts.config import streams
+    from capri_gym.sim import kernels as kn
 
     lanes = _batch_inputs(controller, 1, T)
     ctrl, P, A, Ts, ref = lanes.controller, lanes.plants[0], lanes.artefacts, lanes.sim.Ts, lanes.ref
     g, o, Pb = lanes.gains_si[0], lanes.options, lanes.beliefs
     n = lanes.sim.n_steps
     pot, tach, _ = streams(seed)
-    xi = noise_blocks((A[A_POT_ON] != 0.0, A[A_TACH_ON] != 0.0), pot, tach, n + 1)
-    S = np.zeros(NS)
-    _reset_state(S)
+    xi = np.zeros((n + 1, kn.NXI))
+    kn.draw_noise(A[kn.A_POT_ON] != 0.0, A[kn.A_TACH_ON] != 0.0, pot, tach, xi, 0, n + 1)
+    S = np.zeros(kn.NS)
+    kn.reset_state(S)
     x = np.zeros(6)
     t0 = time.perf_counter()
     e12 = []
     for k in range(n):
-        y = _measure_step(A, S, tuple(x), xi[k], Ts)
-        tau1, tau2, _ = _law(ctrl.cid, g, o, Pb, np.array(y), ref[k])
-        u1, u2 = _command_from_torque(A, tau1, tau2)
-        ta1, ta2 = _actuate(A, u1, u2)
+        y = kn.measure(A, S, tuple(x), xi, k, Ts)
+        tau1, tau2, _ = kn.law_of(ctrl.cid, g, o, Pb, np.array(y), ref[k])
+        u1, u2 = kn.command_from_torque(A, tau1, tau2)
+        ta1, ta2 = kn.actuate(A, u1, u2)
 
         def rhs(_t: float, s: np.ndarray, ta1: float = ta1, ta2: float = ta2) -> np.ndarray:
-            return np.array(_rhs(P, *s, ta1, ta2))
+            return np.array(kn.rhs(P, *s, ta1, ta2))
 
         sol = solve_ivp(rhs, (0.0, Ts), x, rtol=1e-8, atol=1e-10)
         x = sol.y[:, -1]

@@ -24,7 +24,7 @@ from capri_gym.controllers import get_controller
 from capri_gym.model import accelerations, plant_array
 from capri_gym.model.dynamics import _rhs
 from capri_gym.sim import SimConfig, open_loop, run_batch
-from capri_gym.sim.core import _advance
+from capri_gym.sim.kernels import advance as _advance
 from capri_gym.trajectories import make_reference
 
 N, NKT = 25.0, 3.125

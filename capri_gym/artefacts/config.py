@@ -50,8 +50,7 @@ def auto_substeps(artefacts: ArtefactConfig, Ts: float = 1e-3) -> int:
         f"delay_s={artefacts.delay_s!r} must be a multiple of the substep Ts/n for some n in "
         f"{start}..20 (or set SimConfig.substeps explicitly)"
     )
-NXI = 7
-"""Width of one period's noise block: [xi_pot, tach (2 channels x [ripple, additive, burst])]."""
+NXI = st.NXI
 
 
 def _positive(obj: object, *names: str) -> None:
@@ -329,8 +328,8 @@ def noise_blocks(
 ) -> np.ndarray:
     """The next ``n`` periods' noise blocks of a run, drawn as section 4 prescribes.
 
-    One call for n periods gives the same numbers as n per-period draws (and as the
-    compiled core's draws from the same streams): column 0 is the pot block, columns 1-6
+    One call for n periods gives the same numbers as n per-period draws (it runs the core's
+    own :func:`capri_gym.artefacts.stages.draw_noise`): column 0 is the pot block, columns 1-6
     the tach block [p11' channel, p22' channel] x [ripple, additive, burst]. A disabled
     stage leaves its columns at 0 and does not touch its stream.
 
@@ -351,7 +350,5 @@ def noise_blocks(
         (n, 7) standard normals.
     """
     out = np.empty((n, NXI)) if out is None else out
-    pot_on, tach_on = random_stages
-    out[:, 0] = pot.standard_normal(n) if pot_on else 0.0
-    out[:, 1:] = tach.standard_normal((n, 6)) if tach_on else 0.0
+    st.draw_noise(bool(random_stages[0]), bool(random_stages[1]), pot, tach, out, 0, int(n))
     return out

@@ -61,6 +61,26 @@ S_TAU_PREV1 = 9
 S_TAU_PREV2 = 10
 NS = 11
 
+# ---- layout of one period's noise block (a row of XI) ------------------------------------------
+NXI = 7
+"""Width of one period's noise block: [xi_pot, tach (2 channels x [ripple, additive, burst])]."""
+
+
+@njit(cache=True, nogil=True, inline="always")
+def draw_noise(pot_on, tach_on, gp, gt, XI, lo, hi):
+    """Draw rows lo .. hi-1 of ``XI``: the next periods' noise blocks of a run (section 4).
+
+    The one noise routine: the core draws one row per period, the env a chunk of rows at
+    once (``artefacts.noise_blocks``), from the run's pot stream ``gp`` and tach stream ``gt``
+    in period order, so both see the same numbers. Column 0 is the pot block, columns 1-6 the
+    tach block [p11' channel, p22' channel] x [ripple, additive, burst]; a stage that is off
+    (``pot_on``, ``tach_on`` false) leaves its columns at 0 and does not touch its stream.
+    """
+    for k in range(lo, hi):
+        XI[k, 0] = gp.standard_normal() if pot_on else 0.0
+        for j in range(1, NXI):
+            XI[k, j] = gt.standard_normal() if tach_on else 0.0
+
 
 @njit(cache=True, nogil=True)
 def _reset_state(S):

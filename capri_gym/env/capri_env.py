@@ -257,7 +257,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def artefact_array(self) -> np.ndarray:
-        """The packed artefact array of the lane (for ``_command_from_torque``)."""
+        """The packed artefact array of the lane (for ``kernels.command_from_torque``)."""
         return self.lanes.A[0]
 
     # ---- helpers ------------------------------------------------------------------------

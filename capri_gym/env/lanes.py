@@ -1,11 +1,10 @@
 """N closed-loop lanes stepped by one compiled call: the engine of the single and vector env.
 
-The kernels call the simulation core's own period functions (:func:`capri_gym.sim.core._advance`,
-``_check``, ``_measure_step``), so an env step is the core's period with the controller
-replaced by the action: actuate (limit, DAC, delay) and integrate [t_k, t_k + Ts), check
-divergence, then draw the period's noise block and measure at t_(k+1). The noise comes from
-the same section-4 streams as the core, drawn in chunks by :func:`noise_blocks`
-(bit-identical to the core's per-period draws).
+An env step is the simulation core's own control period, :func:`capri_gym.sim.kernels.period`,
+with the action in place of the controller (``CID_EXTERNAL``): actuate (limit, DAC, delay),
+integrate [t_k, t_k + Ts), check divergence, measure at t_(k+1). Its noise blocks come from
+the same section-4 streams and the same routine as the core's
+(:func:`capri_gym.sim.kernels.draw_noise`), drawn in chunks of periods.
 
 Array layouts (lane i = row i): ``IDX[i]`` = [k, noise row, status, active]; ``OUT[i]`` =
 [reward, tracking e11 term, tracking e12 term, input term, termination term, e11, e12, e12m];
@@ -19,13 +18,26 @@ import math
 import numpy as np
 from numba import njit
 
-from capri_gym.artefacts.config import NXI, noise_blocks, streams
-from capri_gym.artefacts.stages import A_IUNIT, NA, NS, _reset_state
+from capri_gym.artefacts.config import streams
 from capri_gym.env.layout import NOBS, OBS_PREV, OBS_REF, OBS_Y, observation_bounds
 from capri_gym.env.setup import EnvSetup
 from capri_gym.metrics import PAPER_ERR_UNIT
-from capri_gym.model.dynamics import NP
-from capri_gym.sim.core import NONFINITE_STATE, OK, _advance, _check, _measure_step
+from capri_gym.sim.kernels import (
+    A_IUNIT,
+    A_POT_ON,
+    A_TACH_ON,
+    CID_EXTERNAL,
+    NA,
+    NONFINITE_STATE,
+    NP,
+    NS,
+    NXI,
+    OK,
+    draw_noise,
+    measure_once,
+    period,
+    reset_state,
+)
 
 __all__ = ["LaneBatch", "OUT_NAMES"]
 
@@ -58,27 +70,22 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, nogil=True)
-def _observe(L, i, xi, r, K, obs):
-    """Measure the lane's state (steps 2-5 of a period): fill y, the errors and obs.
+def _observe(L, i, r, K, obs):
+    """The observation and the errors of the lane's state and measurement columns at t_k.
 
-    Not inlined: reset and step share one compiled copy of the measurement stages (half the
-    env's compile time; an env step is dominated by Python, not by this call).
+    Not inlined: reset and step share one compiled copy.
     """
-    A, S = L[i, L_A:L_S], L[i, L_S:L_X]
-    x = (L[i, L_X], L[i, L_X + 1], L[i, L_X + 2], L[i, L_X + 3], L[i, L_X + 4], L[i, L_X + 5])
-    y = _measure_step(A, S, x, xi, K[K_TS])
     for j in range(6):
-        L[i, L_Y + j] = y[j]
-        obs[OBS_Y + j] = _clip(y[j], -K[K_HIGH + OBS_Y + j], K[K_HIGH + OBS_Y + j])
+        obs[OBS_Y + j] = _clip(L[i, L_Y + j], -K[K_HIGH + OBS_Y + j], K[K_HIGH + OBS_Y + j])
     for j in range(2):
         for m in range(5):
             c = OBS_REF + 5 * j + m
             obs[c] = _clip(r[j, m], -K[K_HIGH + c], K[K_HIGH + c])
     obs[OBS_PREV] = _clip(L[i, L_U], -1.0, 1.0)
     obs[OBS_PREV + 1] = _clip(L[i, L_U + 1], -1.0, 1.0)
-    L[i, L_OUT + O_E11] = x[0] - r[0, 0]
-    L[i, L_OUT + O_E12] = x[1] - r[1, 0]
-    L[i, L_OUT + O_E12M] = y[1] - r[1, 0]
+    L[i, L_OUT + O_E11] = L[i, L_X] - r[0, 0]
+    L[i, L_OUT + O_E12] = L[i, L_X + 1] - r[1, 0]
+    L[i, L_OUT + O_E12M] = L[i, L_Y + 1] - r[1, 0]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -88,6 +95,11 @@ def _record_errors(L, i, TR, k):
     TR[i, k, 2] = L[i, L_OUT + O_E12M]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _state(L, i, c):
+    return (L[i, c], L[i, c + 1], L[i, c + 2], L[i, c + 3], L[i, c + 4], L[i, c + 5])
+
+
 @njit(cache=True, nogil=True)
 def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
     """Start the lanes of ``mask`` at their state columns (set by the caller); observe t_0."""
@@ -95,10 +107,13 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
     for i in range(L.shape[0]):
         if not mask[i]:
             continue
-        _reset_state(L[i, L_S:L_X])
+        reset_state(L[i, L_S:L_X])
         L[i, L_U], L[i, L_U + 1] = 0.0, 0.0
         L[i, L_OUT:L_OUT + NOUT] = 0.0
-        _observe(L, i, XI[i, 0], ref[0], K, OBS[i])
+        y = measure_once(L[i, L_A:L_S], L[i, L_S:L_X], _state(L, i, L_X), XI[i], 0, K[K_TS])
+        for j in range(6):
+            L[i, L_Y + j] = y[j]
+        _observe(L, i, ref[0], K, OBS[i])
         IDX[i, I_K], IDX[i, I_POS], IDX[i, I_STATUS], IDX[i, I_ACTIVE] = 0, 1, OK, 1
         if record:
             TR[i, :, :] = math.nan
@@ -127,20 +142,21 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR):
         if record:
             TR[i, k, 3] = u1 * A[A_IUNIT]
             TR[i, k, 4] = u2 * A[A_IUNIT]
-        x = (L[i, L_X], L[i, L_X + 1], L[i, L_X + 2], L[i, L_X + 3], L[i, L_X + 4], L[i, L_X + 5])
-        x, _, _ = _advance(P, A, S, x, u1, u2, substeps, Ts)
-        code = _check(x, K[K_MAXANG], K[K_MAXSPD])
+        pos = IDX[i, I_POS]
+        code, x, y, _, _, _, _, _, _, _ = period(
+            CID_EXTERNAL, P, P, P, P, A, S, _state(L, i, L_X), _state(L, i, L_Y), ref[k], u1, u2,
+            XI[i], pos, substeps, Ts, K[K_MAXANG], K[K_MAXSPD])
         k += 1
         IDX[i, I_K], IDX[i, I_STATUS] = k, code
-        if code == NONFINITE_STATE:  # keep the last finite state, observation and errors
+        if code == NONFINITE_STATE:  # the period kept the last finite state: keep its observation
             OBS[i, OBS_PREV] = _clip(u1, -1.0, 1.0)
             OBS[i, OBS_PREV + 1] = _clip(u2, -1.0, 1.0)
         else:
             for j in range(6):
                 L[i, L_X + j] = x[j]
-            pos = IDX[i, I_POS]
+                L[i, L_Y + j] = y[j]
             IDX[i, I_POS] = pos + 1
-            _observe(L, i, XI[i, pos], ref[k], K, OBS[i])
+            _observe(L, i, ref[k], K, OBS[i])
             if record and code == OK:
                 _record_errors(L, i, TR, k)
         o = L_OUT
@@ -203,7 +219,6 @@ class LaneBatch:
         self.ref = np.require(setup.samples, requirements=["C", "W"])
         self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
         self._gens: list[list[np.random.Generator]] = [[] for _ in range(n_lanes)]
-        self._random = setup.artefacts.random_stages
         self._max_pos = chunk  # an upper bound of the noise rows used by any lane
         assert self.K.shape[0] == NK
 
@@ -224,7 +239,7 @@ class LaneBatch:
             self._gens[i] = [gp, gt]
             self.run_seeds[i] = seed
             self.P[i] = self.setup.plant_arrays([seed])[0]
-            noise_blocks(self._random, gp, gt, self.chunk, self.XI[i])
+            self._draw(i)
         self.X[lanes] = x0
         _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask)
         self._max_pos = int(self.IDX[:, I_POS].max())
@@ -239,8 +254,7 @@ class LaneBatch:
         """
         if self._max_pos >= self.chunk:
             for i in np.flatnonzero(self.IDX[:, I_POS] >= self.chunk):
-                gp, gt = self._gens[i]
-                noise_blocks(self._random, gp, gt, self.chunk, self.XI[i])
+                self._draw(i)
                 self.IDX[i, I_POS] = 0
             self._max_pos = int(self.IDX[:, I_POS].max())
         if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR) == BAD_ACTION:
@@ -248,6 +262,12 @@ class LaneBatch:
             raise ValueError(f"actions must be finite (current commands in units of 2.4 A), "
                              f"got {bad.tolist()}")
         self._max_pos += 1
+
+    def _draw(self, i: int) -> None:
+        """The next ``chunk`` periods' noise blocks of lane i (the core's own routine)."""
+        gp, gt = self._gens[i]
+        draw_noise(self.A[i, A_POT_ON] != 0.0, self.A[i, A_TACH_ON] != 0.0, gp, gt, self.XI[i], 0,
+                   self.chunk)
 
     # ---- views ------------------------------------------------------------------------
     @property

@@ -1,8 +1,9 @@
 """``ControllerPolicy``: a paper controller driving the Capri env (SB3-style ``predict``).
 
 The policy calls the controller's compiled law (the function the simulation core calls) and
-converts its torques to actions with the core's own :func:`_command_from_torque`, so a
-controller run through the env reproduces ``capri_gym.rollout`` bit for bit. Bound to an env
+converts its torques to actions with the core's own
+:func:`capri_gym.sim.kernels.command_from_torque`, so a controller run through the env
+reproduces ``capri_gym.rollout`` bit for bit. Bound to an env
 (``env=...``) it reads the env's exact float64 measurement and reference instead of the
 float32 observation; unbound it rebuilds both from the observation (float32 rounding then
 makes the run close to, not identical with, the rollout).
@@ -16,11 +17,11 @@ import gymnasium as gym
 import numpy as np
 
 from capri_gym.artefacts import get_profile
-from capri_gym.artefacts.stages import _command_from_torque
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.controllers.base import GainsLike
 from capri_gym.env.layout import OBS_REF, OBS_Y
 from capri_gym.model import PlantParams
+from capri_gym.sim.kernels import command_from_torque
 from capri_gym.trajectories import paper_trajectory
 
 __all__ = ["ControllerPolicy"]
@@ -66,7 +67,7 @@ class ControllerPolicy:
     def action(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Action (2,) float64 for measurement y (6,) and reference block r (2, 5) at t (s)."""
         tau = self.controller(t, y, r)
-        return np.array(_command_from_torque(self._A, tau[0], tau[1]))
+        return np.array(command_from_torque(self._A, tau[0], tau[1]))
 
     def predict(
         self,

@@ -1,11 +1,10 @@
-"""The compiled simulation core: one control period, the episode loop, batched lanes.
+"""The compiled simulation core: the episode loop over :func:`kernels.period`, batched lanes.
 
-Everything that simulates the Capri loop runs these functions: the Gymnasium env (one lane,
-one period per call through :func:`_advance` and :func:`_measure_step`), ``rollout`` and the
-batched evaluator of the tuner (:func:`lanes_kernel`, lanes in parallel). One period at
-t_k = k Ts (capri-artefacts.md section 3): measure (drawing the period's noise blocks),
-control, command, actuate (limit, DAC), integrate over [t_k, t_k + Ts) with RK4 substeps,
-check for divergence.
+Everything that simulates the Capri loop runs the one period of
+:func:`capri_gym.sim.kernels.period`: the Gymnasium env (one period per call, the action in
+place of the law), ``rollout`` and the batched evaluator of the tuner (:func:`lanes_kernel`,
+lanes in parallel, one episode per lane: measure t_0, then one period after another, each
+drawing its noise block first).
 """
 
 from __future__ import annotations
@@ -16,80 +15,47 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from capri_gym.artefacts.stages import (
-    A_DELAY,
+from capri_gym.sim.kernels import (
     A_IUNIT,
     A_POT_ON,
     A_TACH_ON,
+    ANGLE_BOUND,
+    MEAS_COLS,
+    NONFINITE_COMMAND,
+    NONFINITE_STATE,
     NS,
-    S_TAU_PREV1,
-    S_TAU_PREV2,
-    _actuate,
-    _command_from_torque,
-    _measure,
-    _reset_state,
+    NXI,
+    OK,
+    REASONS,
+    SPEED_BOUND,
+    STATE_COLS,
+    draw_noise,
+    integrate_period,
+    measure_once,
+    period,
+    reset_state,
 )
-from capri_gym.controllers.laws import law_of
-from capri_gym.model.dynamics import _integrate_period
 
-# Divergence reasons (status codes); 0 = ran to the end.
-OK, NONFINITE_STATE, ANGLE_BOUND, SPEED_BOUND, NONFINITE_COMMAND = 0, 1, 2, 3, 4
-REASONS = {
-    OK: "",
-    NONFINITE_STATE: "non-finite state",
-    ANGLE_BOUND: "angle bound exceeded",
-    SPEED_BOUND: "speed bound exceeded",
-    NONFINITE_COMMAND: "non-finite control command",
-}
+__all__ = ["lanes_kernel", "OK", "NONFINITE_STATE", "ANGLE_BOUND", "SPEED_BOUND",
+           "NONFINITE_COMMAND", "REASONS", "ERR_COLS", "CMD_COLS", "FULL_COLS", "NFULL"]
+
 # Columns of the traces.
 ERR_COLS = ("e11", "e12", "e12m")
 CMD_COLS = ("Ic1", "Ic2")
-FULL_COLS = (
-    "p11", "p12", "p22", "v11", "v12", "v22",
-    "p11m", "p12m", "p22m", "v11m", "v12m", "v22m",
-    "tau1_cmd", "tau2_cmd", "tau1", "tau2", "V",
-)
+FULL_COLS = STATE_COLS + MEAS_COLS + ("tau1_cmd", "tau2_cmd", "tau1", "tau2", "V")
 NFULL = len(FULL_COLS)
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _check(x, max_angle, max_speed):
-    """Divergence status of a state 6-tuple (0 = fine)."""
-    for i in range(6):
-        if not math.isfinite(x[i]):
-            return NONFINITE_STATE
-    for i in range(3):
-        if abs(x[i]) > max_angle:
-            return ANGLE_BOUND
-    for i in range(3, 6):
-        if abs(x[i]) > max_speed:
-            return SPEED_BOUND
-    return OK
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _advance(P, A, S, x, u1, u2, substeps, Ts):
-    """Actuate the command u (current-limit units) and integrate one period (steps 7-8)."""
-    ta1, ta2 = _actuate(A, u1, u2)
-    x = _integrate_period(P, x, S[S_TAU_PREV1], S[S_TAU_PREV2], ta1, ta2,
-                          int(A[A_DELAY]), substeps, Ts)
-    S[S_TAU_PREV1] = ta1
-    S[S_TAU_PREV2] = ta2
-    return x, ta1, ta2
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _measure_step(A, S, x, xi, Ts):
-    """Measure x with a pre-drawn noise block xi = [pot, tach x 6] (steps 2-5)."""
-    return _measure(A, S, x, xi[0], xi[1], xi[2], xi[3], xi[4], xi[5], xi[6], Ts)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _draw_block(A, gp, gt, xi):
-    """Draw one period's noise block from the lane's streams (only the stages that are on)."""
-    xi[0] = gp.standard_normal() if A[A_POT_ON] != 0.0 else 0.0
-    for j in range(6):
-        xi[1 + j] = gt.standard_normal() if A[A_TACH_ON] != 0.0 else 0.0
+def _record(err, full, record_full, k, x, y, r):
+    """The errors (and the full trace's x, y) of sample k."""
+    err[k, 0] = x[0] - r[0, 0]
+    err[k, 1] = x[1] - r[1, 0]
+    err[k, 2] = y[1] - r[1, 0]
+    if record_full:
+        for i in range(6):
+            full[k, i] = x[i]
+            full[k, 6 + i] = y[i]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -101,37 +67,29 @@ def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts,
     constant, so that only the law of that controller is compiled into it.
     """
     S = np.empty(NS)
-    xi = np.zeros(7)
-    _reset_state(S)
+    XI = np.zeros((1, NXI))
+    reset_state(S)
+    pot_on, tach_on = A[A_POT_ON] != 0.0, A[A_TACH_ON] != 0.0
     x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5])
+    draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
+    y = measure_once(A, S, x, XI, 0, Ts)
+    _record(err, full, record_full, 0, x, y, ref[0])
     iunit = A[A_IUNIT]
-    for k in range(n_steps + 1):
-        _draw_block(A, gp, gt, xi)
-        y = _measure_step(A, S, x, xi, Ts)
-        r = ref[k]
-        err[k, 0] = x[0] - r[0, 0]
-        err[k, 1] = x[1] - r[1, 0]
-        err[k, 2] = y[1] - r[1, 0]
-        if record_full:
-            for i in range(6):
-                full[k, i] = x[i]
-                full[k, 6 + i] = y[i]
-        if k == n_steps:
-            break
-        tau1, tau2, V = law_of(cid, g, o, Pb, y, r)
-        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+    for k in range(n_steps):
+        draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
+        code, x, y, u1, u2, tau1, tau2, ta1, ta2, V = period(
+            cid, g, o, Pb, P, A, S, x, y, ref[k], 0.0, 0.0, XI, 0, substeps, Ts, max_angle, max_speed)
+        if code == NONFINITE_COMMAND:
             _fill_nan(err, cmd, full, record_full, k)
-            return NONFINITE_COMMAND, k * Ts
-        u1, u2 = _command_from_torque(A, tau1, tau2)
+            return code, k * Ts
         cmd[k, 0] = u1 * iunit
         cmd[k, 1] = u2 * iunit
-        x, ta1, ta2 = _advance(P, A, S, x, u1, u2, substeps, Ts)
         if record_full:
             full[k, 12], full[k, 13], full[k, 14], full[k, 15], full[k, 16] = tau1, tau2, ta1, ta2, V
-        code = _check(x, max_angle, max_speed)
         if code != OK:
             _fill_nan(err, cmd, full, record_full, k + 1)
             return code, (k + 1) * Ts
+        _record(err, full, record_full, k + 1, x, y, ref[k + 1])
     if record_full:
         for i in range(12, 17):
             full[n_steps, i] = math.nan
@@ -194,7 +152,7 @@ def _open_loop(P, x0, taus, substeps, Ts, out):
     for i in range(6):
         out[0, i] = x[i]
     for k in range(taus.shape[0]):
-        x = _integrate_period(P, x, taus[k, 0], taus[k, 1], taus[k, 0], taus[k, 1], 0,
-                              substeps, Ts)
+        x = integrate_period(P, x, taus[k, 0], taus[k, 1], taus[k, 0], taus[k, 1], 0,
+                             substeps, Ts)
         for i in range(6):
             out[k + 1, i] = x[i]
