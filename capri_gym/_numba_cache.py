@@ -4,13 +4,16 @@ numba's on-disk cache only checks the source file of the function it compiles, b
 kernels inline functions from other files (the core inlines the laws, the stages and the
 dynamics). Editing ``laws.py`` would leave a stale cached core. Keying the cache folder on
 a hash of every file holding compiled kernels makes any edit start a fresh cache.
-``CAPRI_GYM_NUMBA_CACHE`` overrides the parent folder (default: the user's cache folder).
+``CAPRI_GYM_NUMBA_CACHE`` overrides the parent folder (default: the user's cache folder); an
+unwritable folder falls back to a temporary one with a warning.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
+import warnings
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parent
@@ -34,11 +37,42 @@ def cache_dir() -> Path:
     return Path(base) / digest.hexdigest()[:16]
 
 
+def _writable(path: Path) -> str | None:
+    """``None`` when ``path`` can be created and written to, else why not."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".probe-"):
+            pass
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
 def configure() -> Path:
-    """Point numba's cache at :func:`cache_dir` (before any kernel module is imported)."""
+    """Point numba's cache at :func:`cache_dir` (before any kernel module is imported).
+
+    When that folder cannot be written (say ``CAPRI_GYM_NUMBA_CACHE`` names a read-only
+    directory), one warning says so and the kernels are cached in a temporary folder for
+    this process only: they compile in every new process, but nothing fails.
+    """
     import numba
 
     path = cache_dir()
-    path.mkdir(parents=True, exist_ok=True)
+    why = _writable(path)
+    if why is not None:
+        fallback = Path(tempfile.mkdtemp(prefix="capri-gym-numba-"))
+        warnings.warn(f"numba cache folder {str(path)!r} is not writable ({why}); compiled kernels "
+                      f"are cached in {fallback} for this process only (set CAPRI_GYM_NUMBA_CACHE to a "
+                      "writable folder to keep them)", RuntimeWarning, stacklevel=2)
+        path = fallback
     numba.config.CACHE_DIR = str(path)
     return path
+
+
+def is_cold(pattern: str = "*run_lanes*.nbi") -> bool:
+    """Whether the cache folder holds no compiled kernel named like ``pattern`` yet (the
+    first run of this version of the kernels compiles them, ~15-40 s on 2 cores)."""
+    import numba
+
+    folder = Path(numba.config.CACHE_DIR or cache_dir())
+    return not any(folder.rglob(pattern))

@@ -66,6 +66,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UsageError, ValueError, FileNotFoundError) as exc:
         print(f"capri {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file the checks before the work could not foresee (disk full, ...)
+        where = f" {str(exc.filename)!r}" if exc.filename else ""
+        print(f"capri {args.command}: error: cannot access{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"capri {args.command}: interrupted", file=sys.stderr)
         return 130

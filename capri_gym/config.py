@@ -14,7 +14,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["config_dir", "load_config", "check_keys"]
+__all__ = ["config_dir", "load_config", "load_data_file", "check_keys"]
 
 
 @lru_cache(maxsize=1)
@@ -52,11 +52,36 @@ def load_config(name_or_path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         available = sorted(p.stem for p in config_dir().glob("*.yaml"))
         raise FileNotFoundError(f"config {str(name_or_path)!r} not found; available: {available}")
-    with path.open() as fh:
-        data = yaml.safe_load(fh)
+    data = load_data_file(path)
     if not isinstance(data, dict):
         raise ValueError(f"config {path} must hold a mapping, got {type(data).__name__}")
     return data
+
+
+def load_data_file(path: str | Path) -> Any:
+    """Parse a YAML or JSON file (JSON is read as YAML) with ``yaml.safe_load``.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read (missing, a directory, no permission, not UTF-8 text) or is
+        not valid YAML/JSON; the one-line message names the file and the place of the error.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"file {str(path)!r} is not UTF-8 text; allowed: a YAML or JSON file") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        kind = "JSON" if path.suffix.lower() == ".json" else "YAML"
+        raise ValueError(f"file {str(path)!r} is not valid {kind}{where}: {problem}") from None
 
 
 def check_keys(given: Mapping[str, Any] | Iterable[str], allowed: Iterable[str], what: str) -> None:

@@ -85,3 +85,40 @@ def test_a_gains_file_for_another_controller_exits_2(capsys, tmp_path):
     path.write_text(json.dumps({"controller": "c3", "gains": list(get_controller("c3").gains())}))
     assert main(["simulate", "--controller", "c4", "--gains", str(path)]) == 2
     assert "for controller 'c3', not 'c4'" in capsys.readouterr().err
+
+
+# ---- issue 13: what a new user hit ----------------------------------------------------------------
+def test_a_failed_run_says_failed_and_why(capsys):
+    """Item 2: SLI with its paper gains on trajectory 2 completes but tracks nothing (err2 > 1e4)."""
+    assert main(["simulate", "--controller", "sli", "--traj", "2", "--seed", "0"]) == 0
+    text = capsys.readouterr().out
+    assert "completed" not in text
+    assert "FAILED: err2 = " in text and "above the failure threshold 10000" in text
+    out = _json(capsys, "--controller", "sli", "--traj", "2")
+    assert out["failed"] is True and out["diverged"] is False
+
+
+def test_a_user_trajectory_runs_with_paper_1_gains_by_default_and_shows_its_name(capsys, tmp_path):
+    """Item 16: the default --gains works on a user trajectory, which is named in the summary."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "configs" / "trajectory_example.yaml"
+    assert main(["simulate", "--controller", "sli", "--traj", str(example), "--T", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "on trajectory two_tone_example (paper:1 (default on a user trajectory" in text
+    assert "trajectory ?" not in text
+    assert main(["simulate", "--controller", "sli", "--traj", str(example), "--gains", "paper"]) == 2
+    assert "--gains paper on user trajectory 'two_tone_example'" in capsys.readouterr().err
+
+
+def test_plot_says_where_the_figure_went(capsys, tmp_path):
+    """Item 15: the PNG's path is printed; its folder is created."""
+    figure = tmp_path / "new" / "c4.png"
+    assert main(["simulate", "--controller", "c4", "--T", "2", "--plot", str(figure)]) == 0
+    assert f"figure: {figure}" in capsys.readouterr().out and figure.is_file()
+
+
+def test_the_help_gives_the_gains_file_format(capsys):
+    """Item 16: the gains-file format (its 'controller' key) is in --help."""
+    assert main(["simulate", "--help"]) == 0
+    assert '"controller": "sli", "gains":' in " ".join(capsys.readouterr().out.split())

@@ -367,3 +367,14 @@ def test_step_benchmark_reports_capri_against_cartpole():
                 "capri_vector_per_lane_us"):
         assert 0 < result[key] < 1e5
     assert "CartPole-v1" in format_benchmark(result)
+
+
+def test_human_mode_without_a_display_says_so():
+    """Issue 13 item 16: render_mode='human' on a file-only backend warns instead of showing nothing."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    env = CapriArmEnv(render_mode="human", render_fps=1000, episode_length=0.01)
+    with pytest.warns(UserWarning, match="render_mode='human' opens no window: matplotlib's backend is"):
+        env.reset(seed=0)
+    env.close()

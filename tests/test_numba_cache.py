@@ -23,3 +23,19 @@ def test_editing_a_kernel_source_changes_the_folder(tmp_path, monkeypatch):
     laws.write_text("@njit(cache=True)\ndef f(): return 2\n")
     after = _numba_cache.cache_dir()
     assert before != after and before.parent == after.parent == tmp_path / "cache"
+
+
+def test_an_unwritable_cache_folder_warns_once_and_falls_back(tmp_path):
+    """Issue 13 item 11: CAPRI_GYM_NUMBA_CACHE on a read-only place is a warning, not a traceback."""
+    import os
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    env = {**os.environ, "CAPRI_GYM_NUMBA_CACHE": str(blocker / "cache")}
+    code = "import numba, capri_gym; print(numba.config.CACHE_DIR)"
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and done.stderr.count("is not writable") == 1
+    assert str(blocker) in done.stderr and "capri-gym-numba-" in done.stdout

@@ -282,6 +282,8 @@ def test_callable_orders_and_shape_check() -> None:
         ({"type": "sines", "p12d": [{"amplitude": 1.0}]}, {}, r"needs 'amplitude' .* 'omega'"),
         ({"type": "sines", "p12d": [{"amplitude": 1, "omega": 1, "freq": 2}]}, {}, r"freq"),
         ({"type": "sines", "offset": [0.0]}, {}, r"offset=\(0.0,\) is not allowed"),
+        ({"type": "sines"}, {}, r"sines trajectory 'sines' has no terms in p11d or p12d"),  # issue 13
+        ({"type": "sines", "p11d": [], "offset": [0.1, 0.2]}, {}, r"has no terms"),
     ],
 )
 def test_bad_input_raises(spec, options, match) -> None:

@@ -42,7 +42,7 @@ from tuning.config import TuneConfig
 from tuning.evaluator import Setting
 from tuning.objective import Objective
 from tuning.space import SearchSpace
-from tuning.storage import StorageSpec, exclusive, parse_storage
+from tuning.storage import StorageSpec, check_nothing_lost, exclusive, parse_storage
 from tuning.study import Budget, Job, prepare_study, run_study
 from tuning.transfer import traj_label, transfer_matrix
 
@@ -222,7 +222,6 @@ def tune(
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_command(run_dir, command)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
     if stage1_info.get("report"):
         log(stage1_info["report"])
@@ -237,7 +236,12 @@ def tune(
     job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
               cfg.grace_period, cfg.max_retry)
+    study_file = storage_spec.path
+    if study_file is not None and (not study_file.exists() or study_file.stat().st_size == 0):
+        check_nothing_lost(0, run_dir, study_file)  # before Optuna writes its tables into it
     storage = job.open()
+    check_nothing_lost(_n_stored(storage, study_name), run_dir, study_file)
+    write_command(run_dir, command)
     with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
         prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
     write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
@@ -258,6 +262,15 @@ def tune(
         result.transfer = _transfer(setting, cfg, objective, space, best, paper_label, paper, out, command,
                                     run_dir, log)
     return result
+
+
+def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:
+    """Trials stored in ``study_name`` (0 when the study does not exist yet)."""
+    try:
+        study_id = storage.get_study_id_from_name(study_name)
+    except KeyError:
+        return 0
+    return len(storage.get_all_trials(study_id, deepcopy=False))
 
 
 def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objective: Objective,

@@ -36,7 +36,7 @@ import optuna
 from optuna.trial import TrialState
 
 __all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER", "recover_dead_local_trials",
-           "ALLOWED_FORMS", "exclusive"]
+           "ALLOWED_FORMS", "exclusive", "check_study_file", "check_nothing_lost"]
 
 ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH (relative PATH; four slashes for an absolute one)",
                  "postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB",
@@ -150,6 +150,7 @@ def open_storage(spec: StorageSpec, heartbeat_interval: int = 10, grace_period: 
         times).
     """
     if spec.path is not None:
+        check_study_file(spec)
         spec.path.parent.mkdir(parents=True, exist_ok=True)
     if spec.kind == "sqlite":
         return optuna.storages.RDBStorage(spec.url, engine_kwargs={"creator": _sqlite_connector(spec.path)})
@@ -164,6 +165,76 @@ def open_storage(spec: StorageSpec, heartbeat_interval: int = 10, grace_period: 
             spec.url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
             engine_kwargs={"pool_pre_ping": True}, **{key: callback},
         )
+
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def check_study_file(spec: StorageSpec) -> None:
+    """Refuse a study file that is not what its URL says, before Optuna touches it.
+
+    Raises
+    ------
+    ValueError
+        A ``sqlite`` file that exists, is not empty and does not start with SQLite's header
+        (garbage bytes, a truncated copy, another format); a ``journal`` file whose first
+        line is not a JSON object; or a path that is a directory. Nothing is written.
+    """
+    path = spec.path
+    if path is None or not path.exists():
+        return
+    if path.is_dir():
+        raise ValueError(f"study file {str(path)!r} is a directory; allowed: a {spec.kind} file path")
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(4096)
+    except OSError as exc:
+        raise ValueError(f"study file {str(path)!r} cannot be read ({exc.strerror or exc})") from None
+    if not head:
+        return
+    if spec.kind == "sqlite" and not head.startswith(_SQLITE_MAGIC):
+        raise ValueError(f"study file {str(path)!r} is not a SQLite database (corrupted or another "
+                         "format); move it away to start a new study, or restore it from a copy")
+    if spec.kind == "journal" and not head.lstrip().startswith(b"{"):
+        raise ValueError(f"study file {str(path)!r} is not an Optuna journal (corrupted or another "
+                         "format); move it away to start a new study, or restore it from a copy")
+
+
+def check_nothing_lost(n_stored: int, run_dir: Path, study_file: Path | None) -> None:
+    """Refuse to go on when the stored study is empty but the run directory reports trials
+    (an emptied or replaced ``study.db``): going on would overwrite ``trials.csv`` and
+    ``best.json`` with a study started from zero.
+
+    Raises
+    ------
+    ValueError
+        Naming the study file and what the run directory holds.
+    """
+    if n_stored:
+        return
+    reported = _reported_trials(run_dir)
+    if reported:
+        where = str(study_file) if study_file is not None else "the storage"
+        raise ValueError(f"study file {where!r} holds no trials but {run_dir} reports {reported} "
+                         "(best.json, trials.csv); refusing to overwrite them: restore the study file, "
+                         "or move the run directory away to start again")
+
+
+def _reported_trials(run_dir: Path) -> int:
+    """Trials that ``best.json`` or ``trials.csv`` of ``run_dir`` say were stored (0: none)."""
+    import json
+
+    best = run_dir / "best.json"
+    try:
+        n = int(json.loads(best.read_text()).get("n_trials", 0)) if best.is_file() else 0
+    except (OSError, ValueError, AttributeError):
+        n = 0
+    csv = run_dir / "trials.csv"
+    try:
+        rows = max(0, len(csv.read_text().splitlines()) - 1) if csv.is_file() else 0
+    except (OSError, UnicodeDecodeError):
+        rows = 0
+    return max(n, rows)
 
 
 _LOCK_KEY = 0x4361_7072  # "Capr": the advisory lock of capri-gym's tuner

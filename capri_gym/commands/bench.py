@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
+
+from capri_gym.commands.checks import writable_file
 
 HELP = "benchmark the naive baseline, the env, one compiled episode and the batched evaluator"
 
@@ -25,8 +26,8 @@ def run(args: argparse.Namespace) -> int:
     from capri_gym.provenance import provenance, write_json
 
     stem = "bench-quick" if args.quick else "bench"
-    json_path = Path(args.json or f"results/{stem}.json")
-    md_path = Path(args.md or f"results/{stem}.md")
+    json_path = writable_file(args.json or f"results/{stem}.json", "--json", ".json")
+    md_path = writable_file(args.md or f"results/{stem}.md", "--md", ".md")
     t0 = time.perf_counter()
     res = run_bench(quick=args.quick, log=lambda s: print(s, flush=True))
     prov = provenance(command="capri bench" + (" --quick" if args.quick else ""),

@@ -37,9 +37,11 @@ def parse_saturation(text: str) -> tuple[float, float] | None:
 def run(args: argparse.Namespace) -> int:
     """Print the report."""
     from capri_gym import __version__
+    from capri_gym.commands.checks import episode_length
     from capri_gym.feasibility import feasibility
     from capri_gym.trajectories import make_reference
 
+    episode_length(args.T)
     params = PlantParams.variant(args.variant)
     saturation = parse_saturation(args.saturation)
     refs = [(spec, make_reference(spec)) for spec in args.traj or []]  # validate before printing

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from capri_gym.cli import UsageError
+from capri_gym.commands.checks import episode_length, writable_dir
 
 HELP = "reproduce the paper: Tables 1-2 side by side, figures, findings scorecard (results/paper)"
 
@@ -47,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from capri_gym.reproduce import load_repro_config, reproduce
     from capri_gym.reproduce.tables import case_label
 
+    if args.T is not None:
+        episode_length(args.T)
     cfg = load_repro_config(args.config)
     changes: dict = {}
     if args.artefacts:
@@ -59,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if args.T is not None:
         changes["T"] = args.T
     cfg = cfg.replace(**changes)
+    writable_dir(args.out, "--out")
     command = (f"capri reproduce --artefacts {','.join(cfg.artefacts)} --seeds {cfg.seeds} --out {args.out}"
                + (f" --config {args.config}" if args.config else "") + (f" --T {args.T:g}" if args.T else "")
                + (" --no-figures" if args.no_figures else ""))

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.cli import UsageError
+from capri_gym.commands.checks import episode_length, writable_dir
 from capri_gym.trajectories import paper_trajectory
 
 HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
@@ -78,7 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Dispatch to the subcommand (after checking that the rl extra is installed)."""
+    """Dispatch to the subcommand (after checking its outputs and that the rl extra is installed)."""
+    _check_args(args)
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
@@ -86,6 +88,29 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"the rl extra is not installed ({exc.name} missing): "
                          "pip install -e '.[rl]'") from None
     return int(args._rl(args) or 0)
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """What can be checked without the rl extra: counts, trajectories and output folders."""
+    from capri_gym.trajectories import make_reference
+
+    for flag in ("timesteps", "seeds", "eval_seeds"):
+        value = getattr(args, flag, None)
+        if value is not None and value < 1:
+            raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 1")
+    for flag in ("n_envs", "eval_every"):
+        value = getattr(args, flag, None)
+        if value is not None and value < 0:
+            raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 0 (0: default)")
+    if getattr(args, "episode_length", None) is not None:
+        episode_length(args.episode_length, "--episode-length")
+    trajs = args.traj if isinstance(args.traj, list) else [args.traj]
+    for t in trajs:
+        make_reference(_traj(t))
+    if getattr(args, "notes", None) and not Path(args.notes).is_file():
+        raise UsageError(f"--notes {args.notes!r}: not an existing file")
+    if args.out:
+        writable_dir(args.out, "--out")
 
 
 def _traj(value: str) -> Any:

@@ -12,7 +12,12 @@ from typing import Any
 import yaml
 
 from capri_gym.cli import UsageError
+from capri_gym.commands.checks import MAX_TRACE_SECONDS, episode_length, writable_file
 from capri_gym.commands.info import parse_saturation
+
+GAINS_FILE_HELP = ('{"controller": "sli", "gains": {"lam1": 50, ...}} (every gain by name, table units, '
+                   'or a list in the order of configs/controllers.yaml), e.g. a tune run\'s best.json')
+"""The gains-file format, for the ``--help`` of every command that reads one."""
 
 HELP = "simulate a paper controller on a trajectory: err1/err2, torques, --json, --plot"
 
@@ -21,15 +26,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``capri simulate``."""
     parser.add_argument("--controller", required=True, help="pd, sli, spb, c1, c2, c3 or c4")
     parser.add_argument("--traj", default="1", help="trajectory 1, 2, 3 or a user definition file")
-    parser.add_argument("--gains", default="paper",
-                        help="'paper' (the trajectory's column), 'paper:N' or a JSON gains file")
+    parser.add_argument("--gains", default=None, metavar="paper|paper:N|FILE.json",
+                        help="'paper' (the trajectory's column; the default, paper:1 on a user "
+                             "trajectory), 'paper:N' (trajectory N's column) or a JSON gains file "
+                             + GAINS_FILE_HELP)
     parser.add_argument("--x0", default="zero", help="'zero' (rest) or 'offset' (p12 = p22 = 0.4 rad)")
     parser.add_argument("--saturation", default="7.5,7.5",
                         help="torque limits 'tau1,tau2' (N m, link side) or 'none'")
     parser.add_argument("--artefacts", default="paper",
                         help="artefact profile: paper (default, the rig's sensors), ideal (exact state), ...")
     parser.add_argument("--seed", type=int, default=0, help="run seed (noise, mismatch), >= 0")
-    parser.add_argument("--T", type=float, default=20.0, help="duration (s)")
+    parser.add_argument("--T", type=float, default=20.0, help=f"duration (s), at most {MAX_TRACE_SECONDS:g}")
     parser.add_argument("--Ts", type=float, default=1e-3, help="control period (s)")
     parser.add_argument("--substeps", type=int, default=None,
                         help="RK4 steps per control period (default: auto, 2; 6 with friction)")
@@ -66,34 +73,72 @@ def run(args: argparse.Namespace) -> int:
     from capri_gym import __version__
     from capri_gym.rollout import rollout
     from capri_gym.sim import SimConfig
+    from capri_gym.trajectories import make_reference
 
     if args.x0 not in ("zero", "offset"):
         raise UsageError(f"--x0 {args.x0!r}: expected 'zero' or 'offset'")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise UsageError(f"--plot {args.plot!r}: expected a .png file name")
-    sim = SimConfig(Ts=args.Ts, substeps=args.substeps, T=args.T)
-    result = rollout(args.controller, traj=args.traj, gains=args.gains, T=args.T,
-                     x0="offset" if args.x0 == "offset" else None,
+    figure = writable_file(args.plot, "--plot", ".png") if args.plot else None
+    ref = make_reference(args.traj)
+    gains, note = _gains_spec(args.gains, args.traj, ref)
+    sim = SimConfig(Ts=args.Ts, substeps=args.substeps, T=episode_length(args.T))
+    result = rollout(args.controller, traj=args.traj, gains=gains,
+                     T=args.T, x0="offset" if args.x0 == "offset" else None,
                      saturation=parse_saturation(args.saturation), seed=args.seed,
                      artefacts=args.artefacts, sim=sim, **parse_options(args.option))
-    if args.plot:
-        plot(result, args.plot)
-    summary = {**result.summary(), "gains_spec": args.gains, "version": __version__,
+    if figure is not None:
+        figure.parent.mkdir(parents=True, exist_ok=True)
+        plot(result, str(figure))
+    summary = {**result.summary(), "gains_spec": gains, "version": __version__,
                "git_commit": git_commit()}
     if args.json:
         print(json.dumps(_finite_or_null(summary)))
     else:
-        print(_text(summary))
+        print(_text(summary, note))
+        if figure is not None:
+            print(f"figure: {figure}")
     return 0
 
 
-def _text(s: dict[str, Any]) -> str:
-    status = f"diverged at {s['t_diverged']:.3f} s ({s['reason']})" if s["diverged"] else "completed"
+def _is_user(traj: str) -> bool:
+    return str(traj).strip() not in ("1", "2", "3", "traj1", "traj2", "traj3")
+
+
+def _gains_spec(gains: str | None, traj: str, ref: Any) -> tuple[str, str]:
+    """``--gains`` resolved: the default is the paper's column, paper:1 on a user trajectory."""
+    if gains is not None:
+        if gains == "paper" and _is_user(traj):
+            raise UsageError(f"--gains paper on user trajectory {ref.name!r}: the paper has gains for "
+                             "trajectories 1-3 only; allowed: paper:1, paper:2, paper:3 or a gains file")
+        return gains, ""
+    if _is_user(traj):
+        return "paper:1", " (default on a user trajectory: the paper's trajectory-1 gains)"
+    return "paper", ""
+
+
+def trajectory_name(described: dict[str, Any]) -> str:
+    """'1' for the paper's trajectory 1, the name of a user trajectory."""
+    return str(described.get("trajectory") or described.get("name") or "?")
+
+
+def status_line(s: dict[str, Any]) -> str:
+    """'completed', 'diverged at ... (reason)' or 'FAILED: err2 ... above the threshold'."""
+    from capri_gym.metrics import FAIL_ERR2
+
+    if s["diverged"]:
+        return f"FAILED: diverged at {s['t_diverged']:.3f} s ({s['reason']})"
+    if s.get("failed"):
+        return (f"FAILED: err2 = {s['err2']:.4g} is above the failure threshold {FAIL_ERR2:g} "
+                f"(RMS e12 {s['rms_e12']:.3g} rad); the errors below are not a result")
+    return "completed"
+
+
+def _text(s: dict[str, Any], note: str = "") -> str:
+    status = status_line(s)
     gains = ", ".join(f"{k}={v:g}" for k, v in s["gains"].items())
     w0, w1 = s["window"]
     return "\n".join([
-        f"controller {s['controller']} on trajectory {s['trajectory'].get('trajectory', '?')} "
-        f"({s['gains_spec']}: {gains}), {s['T']:g} s, Ts {s['Ts']:g} s: {status}",
+        f"controller {s['controller']} on trajectory {trajectory_name(s['trajectory'])} "
+        f"({s['gains_spec']}{note}: {gains}), {s['T']:g} s, Ts {s['Ts']:g} s: {status}",
         f"err1 = {s['err1']:.4g}, err2 = {s['err2']:.4g} (1e-4 rad^2 s, {w0:g}-{w1:g} s); "
         f"RMS e12 = {s['rms_e12']:.3g} rad",
         f"max |tau| computed ({s['max_abs_tau'][0]:.3g}, {s['max_abs_tau'][1]:.3g}) N m, "
@@ -117,7 +162,7 @@ def plot(result: Any, path: str) -> None:
     """The paper's figure layout: p11~, p12~ (rad) and Ic1, Ic2 (A) versus time (s)."""
     from capri_gym.reproduce.figures import Trace, paper_layout
 
-    traj = result.provenance["trajectory"].get("trajectory", "?")
+    traj = trajectory_name(result.provenance["trajectory"])
     paper_layout(path, [Trace(result.t, result.e, result.ic)],
                  f"{result.controller} on trajectory {traj}: "
                  f"err1 = {result.err1:.3g}, err2 = {result.err2:.3g} (1e-4 rad^2 s)", dpi=120)

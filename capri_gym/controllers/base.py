@@ -182,7 +182,9 @@ class Controller:
         spec
             ``"paper"``: the paper's column of ``traj``; ``"paper:N"``: trajectory N's column
             on any trajectory; a path to a JSON gains file ``{"controller": name, "gains":
-            {...} or [...]}`` (extra keys are provenance; a ``gain_scale`` key must match);
+            {...} or [...]}`` (extra keys are provenance; a ``gain_scale`` key must match; a
+            ``bounds`` key ``{name: [low, high]}``, written by ``tune`` into ``best.json``,
+            replaces those gains' bounds of ``configs/controllers.yaml`` for the check);
             ``{name: value}`` with every gain; or a (G,) sequence in vector order.
         traj
             The trajectory being run (1, 2, 3; ``None`` for a user trajectory), for ``"paper"``.
@@ -201,7 +203,13 @@ class Controller:
             return self.gains(_load_gains_file(spec), traj, check_bounds)
         if isinstance(spec, Mapping):
             if "controller" in spec:
-                return self.spec.check(self._from_file_data(spec), check_bounds)
+                vector = self._from_file_data(spec)
+                if spec.get("bounds") is None:
+                    return self.spec.check(vector, check_bounds)
+                self.spec.check(vector, check_bounds=False)
+                if check_bounds:
+                    _check_file_bounds(self.spec, vector, spec["bounds"])
+                return np.asarray(vector, dtype=float)
             return self.spec.check(self.spec.from_mapping(spec), check_bounds)
         try:
             vector = np.asarray(spec, dtype=float)
@@ -292,14 +300,35 @@ def _paper_column(spec: str, traj: int | None) -> int:
     return int(col)
 
 
+def _check_file_bounds(spec: Any, vector: np.ndarray, box: Any) -> None:
+    """Check ``vector`` against the bounds a gains file records (its search box)."""
+    if not isinstance(box, Mapping):
+        raise ValueError(f"gains file 'bounds' must map gain names to [low, high], got {box!r}")
+    for name, value, g in zip(spec.names, np.asarray(vector, dtype=float), spec.gains):
+        b = box.get(name, g.bounds)
+        try:
+            lo, hi = (float(v) for v in b)
+        except (TypeError, ValueError):
+            raise ValueError(f"gains file bounds of {name} must be [low, high], got {b!r}") from None
+        if not 0 < lo < hi or not math.isfinite(hi):
+            raise ValueError(f"gains file bounds of {name} must be 0 < low < high, got {b!r}")
+        if not lo <= value <= hi:
+            raise ValueError(f"gain {name} = {value:g} of controller {spec.controller} is outside the "
+                             f"bounds [{lo:g}, {hi:g}] its file records (table units)")
+
+
 def _load_gains_file(path: str | os.PathLike) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"gains {str(path)!r}: not 'paper', 'paper:N' or an existing JSON file")
     try:
-        data = json.loads(p.read_text())
+        data = json.loads(p.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise ValueError(f"gains file {p}: not valid JSON ({exc})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"gains file {p}: not UTF-8 text; allowed: a JSON gains file") from None
+    except OSError as exc:
+        raise ValueError(f"gains file {p}: cannot be read ({exc.strerror or exc})") from None
     if not isinstance(data, dict) or "controller" not in data:
         raise ValueError(f"gains file {p}: expected an object with 'controller' and 'gains'")
     return data

@@ -178,7 +178,8 @@ class GainSpec:
             out = (col < g.bounds[0]) | (col > g.bounds[1])
             if out.any():
                 raise ValueError(f"gain {g.name} = {col[out][0]:g} of controller {self.controller} is "
-                                 f"outside its bounds [{g.bounds[0]:g}, {g.bounds[1]:g}] (table units)")
+                                 f"outside its bounds [{g.bounds[0]:g}, {g.bounds[1]:g}] (table units, "
+                                 "configs/controllers.yaml)")
         return a
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 
@@ -17,6 +18,9 @@ __all__ = ["ArmRenderer", "HumanViewer", "LINK2_LENGTH"]
 
 LINK2_LENGTH = 0.27
 """Drawn length of link 2 (m; the paper's text gives link lengths 0.16 and 0.27 m)."""
+
+_NON_INTERACTIVE = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")
+"""matplotlib backends that draw to files only: a 'human' viewer on them shows nothing."""
 
 _BG = np.array([246, 246, 242], dtype=np.float32)
 _LINK1 = np.array([60, 60, 70], dtype=np.float32)
@@ -129,6 +133,11 @@ class HumanViewer:
     def __init__(self, fps: int):
         import matplotlib.pyplot as plt
 
+        backend = str(plt.get_backend())
+        if backend.lower() in _NON_INTERACTIVE:
+            warnings.warn(f"render_mode='human' opens no window: matplotlib's backend is {backend!r} "
+                          "(no display found; set DISPLAY or MPLBACKEND to an interactive backend such as "
+                          "TkAgg), or use render_mode='rgb_array' for frames", UserWarning, stacklevel=3)
         self._plt, self.fps = plt, fps
         self._fig = self._im = None
         self._last = 0.0

@@ -14,7 +14,8 @@ Sum-of-sines definition (YAML or JSON file, or the same mapping as a dict)::
 Each joint is ``offset + sum_i amplitude_i sin(omega_i t + phase_i)`` with amplitude in
 rad, omega in rad/s and phase in rad; its m-th derivative is
 ``sum_i amplitude_i omega_i^m sin(omega_i t + phase_i + m pi/2)`` (exact, any order; six
-orders 0..5 are returned). Unknown keys are errors. Note that a controller started at
+orders 0..5 are returned). Unknown keys are errors, and so is a definition without any
+term (it would be a constant reference). Note that a controller started at
 rest sees an initial error unless the definition starts at rest too.
 
 Python objects: any callable ``ref(t)`` returning an array of shape
@@ -145,12 +146,16 @@ def from_definition(definition: Mapping[str, Any]) -> SinesReference:
     offset = definition.get("offset", (0.0, 0.0))
     if not isinstance(offset, Sequence) or isinstance(offset, str):
         raise ValueError(f"offset={offset!r} is not allowed: must be [p11d, p12d] (rad)")
-    return SinesReference(
+    ref = SinesReference(
         p11d=_terms(definition.get("p11d"), "p11d"),
         p12d=_terms(definition.get("p12d"), "p12d"),
         offset=tuple(offset),
         name=definition.get("name", "sines"),
     )
+    if not ref.p11d and not ref.p12d:
+        raise ValueError(f"sines trajectory {ref.name!r} has no terms in p11d or p12d (a constant "
+                         "reference); allowed: at least one {amplitude, omega} term")
+    return ref
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,134 @@
+"""Bad input to every ``capri`` command: one line naming the value, exit 2, nothing lost.
+
+Each row is a command line with one bad value: a missing, malformed, out-of-range or
+wrongly typed value, a file that is unreadable (a folder, binary bytes, broken YAML/JSON)
+or an output place that cannot be written (a file, a path under a file, a read-only
+folder). Every row must exit with code 2 before any work starts, print one line that names
+the value, and leave an existing tune run directory byte for byte as it was.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from capri_gym.cli import main
+
+TINY = ["--T", "2", "--seeds", "1", "--batch-size", "2", "--no-plots", "--no-progress", "--no-stage1",
+        "--transfer", "1"]
+UNWRITABLE = "/sys/capri-gym-out"  # read-only even for root
+
+
+@pytest.fixture(scope="module")
+def run_root(tmp_path_factory) -> Path:
+    """A results root with one finished tune run (pd, trajectory 1)."""
+    root = tmp_path_factory.mktemp("results")
+    argv = ["tune", "--controller", "pd", "--traj", "1", *TINY, "--trials", "2", "--out", str(root)]
+    assert main(argv) == 0
+    return root
+
+
+@pytest.fixture()
+def files(tmp_path: Path) -> dict[str, str]:
+    """Bad files: broken YAML, truncated JSON, binary bytes, a folder, a plain file."""
+    (tmp_path / "broken.yaml").write_text("type: sines\np11d: [{amplitude: 0.5, omega: 3.0\n")
+    (tmp_path / "truncated.json").write_text('{"controller": "sli", "gains": {"lam1": 5')
+    (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00garbage\x9c")
+    (tmp_path / "folder.yaml").mkdir()
+    (tmp_path / "folder.png").mkdir()
+    (tmp_path / "plain").write_text("a file, not a folder")
+    (tmp_path / "wide.json").write_text('{"controller": "sli", "gains": {"lam1": -50, "lam2": 50, '
+                                        '"kd11": 42, "kd22": 6}}')
+    (tmp_path / "huge.json").write_text('{"controller": "sli", "gains": {"lam1": 1e9, "lam2": 50, '
+                                        '"kd11": 42, "kd22": 6}}')
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    return {k: str(tmp_path / v) for k, v in {
+        "BROKEN": "broken.yaml", "TRUNC": "truncated.json", "BINARY": "binary.yaml", "FOLDER": "folder.yaml",
+        "FOLDER_PNG": "folder.png",
+        "FILE": "plain", "UNDER": "plain/sub", "NEG": "wide.json", "HUGE": "huge.json", "LIST": "list.yaml",
+    }.items()} | {"UNWRITABLE": UNWRITABLE}
+
+
+ROWS = [
+    # info
+    (["info", "--variant", "chain99"], "chain99"),
+    (["info", "--traj", "7"], "'7'"),
+    (["info", "--traj", "{BROKEN}"], "is not valid YAML at line 3"),
+    (["info", "--traj", "{BINARY}"], "is not UTF-8 text"),
+    (["info", "--traj", "{FOLDER}"], "not an existing file"),
+    (["info", "--traj", "{LIST}"], "must hold a mapping"),
+    (["info", "--saturation", "7.5"], "--saturation '7.5'"),
+    (["info", "--saturation=-1,2"], "--saturation '-1,2'"),
+    (["info", "--T", "abc"], "invalid float value: 'abc'"),
+    (["info", "--T", "-1"], "--T -1.0"),
+    (["info", "--T", "1e6"], "--T 1000000.0"),
+    (["info", "--traj"], "--traj: expected one argument"),
+    # simulate
+    (["simulate"], "--controller"),
+    (["simulate", "--controller", "c5"], "unknown controller 'c5'"),
+    (["simulate", "--controller", "sli", "--traj", "{BROKEN}"], "is not valid YAML"),
+    (["simulate", "--controller", "sli", "--traj", "{TRUNC}"], "truncated.json"),
+    (["simulate", "--controller", "sli", "--gains", "{TRUNC}"], "not valid JSON"),
+    (["simulate", "--controller", "sli", "--gains", "{BINARY}"], "not UTF-8 text"),
+    (["simulate", "--controller", "sli", "--gains", "{FOLDER}"], "existing JSON file"),
+    (["simulate", "--controller", "sli", "--gains", "{NEG}"], "gain lam1 = -50"),
+    (["simulate", "--controller", "sli", "--gains", "{HUGE}"], "gain lam1 = 1e+09"),
+    (["simulate", "--controller", "sli", "--gains", "paper:9"], "paper:9"),
+    (["simulate", "--controller", "sli", "--x0", "far"], "--x0 'far'"),
+    (["simulate", "--controller", "sli", "--saturation", "x,y"], "--saturation 'x,y'"),
+    (["simulate", "--controller", "sli", "--artefacts", "nowhere"], "'nowhere'"),
+    (["simulate", "--controller", "sli", "--seed", "-1"], "seed"),
+    (["simulate", "--controller", "sli", "--seed", "1.5"], "invalid int value: '1.5'"),
+    (["simulate", "--controller", "sli", "--T", "1e6"], "--T 1000000.0"),
+    (["simulate", "--controller", "sli", "--T", "nan"], "--T nan"),
+    (["simulate", "--controller", "sli", "--Ts", "0"], "Ts must be finite and > 0, got 0.0"),
+    (["simulate", "--controller", "sli", "--substeps", "0"], "substeps"),
+    (["simulate", "--controller", "sli", "--option", "kc"], "--option 'kc'"),
+    (["simulate", "--controller", "sli", "--option", "nope=1"], "nope"),
+    (["simulate", "--controller", "sli", "--plot", "f.pdf"], "--plot 'f.pdf'"),
+    (["simulate", "--controller", "sli", "--plot", "{FOLDER_PNG}"], "is a directory"),
+    (["simulate", "--controller", "sli", "--plot", "{UNDER}.png"], "is a file"),
+    (["simulate", "--controller", "sli", "--plot", "{UNWRITABLE}/f.png"], "cannot write in"),
+    # reproduce
+    (["reproduce", "--seeds", "0"], "--seeds 0"),
+    (["reproduce", "--T", "-2"], "--T -2.0"),
+    (["reproduce", "--config", "{BROKEN}"], "is not valid YAML"),
+    (["reproduce", "--out", "{FILE}"], "is a file"),
+    (["reproduce", "--out", "{UNDER}"], "is a file"),
+    (["reproduce", "--out", "{UNWRITABLE}"], "cannot write in"),
+    # bench
+    (["bench", "--json", "{FOLDER}"], "--json"),
+    (["bench", "--json", "{UNDER}.json"], "is a file"),
+    (["bench", "--md", "{UNWRITABLE}/b.md"], "cannot write in"),
+    # rl (checked before the rl extra is needed)
+    (["rl", "train", "--algo", "sac", "--timesteps", "0"], "--timesteps 0"),
+    (["rl", "train", "--algo", "sac", "--traj", "{BROKEN}"], "is not valid YAML"),
+    (["rl", "train", "--algo", "sac", "--episode-length", "-1"], "--episode-length -1.0"),
+    (["rl", "train", "--algo", "sac", "--out", "{FILE}"], "is a file"),
+    (["rl", "train", "--algo", "dqn"], "invalid choice: 'dqn'"),
+    (["rl", "eval", "missing-run", "--seeds", "0"], "--seeds 0"),
+    (["rl", "eval", "missing-run", "--out", "{UNWRITABLE}"], "cannot write in"),
+    (["rl", "compare", "--notes", "{FOLDER}"], "--notes"),
+    (["rl", "compare", "--out", "{UNDER}"], "is a file"),
+]
+
+
+def _snapshot(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(("argv", "message"), ROWS, ids=[" ".join(r[0]) for r in ROWS])
+def test_bad_input_is_one_line_exit_2_and_loses_nothing(argv, message, files, run_root, capsys, tmp_path,
+                                                        monkeypatch):
+    monkeypatch.chdir(tmp_path)  # default outputs (results/...) would land here
+    argv = [a.format(**files) for a in argv]
+    message = message.format(**files)
+    before = _snapshot(run_root)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = [line for line in captured.err.splitlines() if "error:" in line]  # argparse adds usage
+    assert len(lines) == 1, captured.err
+    assert message in lines[0] and "Traceback" not in captured.err
+    assert _snapshot(run_root) == before
+    assert not (tmp_path / "results").exists()
