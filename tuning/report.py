@@ -17,11 +17,13 @@ from typing import Any
 import numpy as np
 import optuna
 
+from capri_gym.trajectories import paper_trajectory
 from tuning.evaluator import Setting
 from tuning.transfer import traj_label
 
 __all__ = ["write_trials_csv", "plot_history", "plot_transfer", "plot_time_series", "transfer_table",
-           "markdown_table", "atomic_write_text"]
+           "transfer_legend", "failed_text", "row_meaning", "markdown_table", "atomic_write_text",
+           "TRANSFER_HEAD", "applied_current", "time_series_sets"]
 
 _CSV_CRITERIA = ("err1", "err2", "ic_rms1", "ic_rms2", "chattering1", "chattering2", "hf_rms2",
                  "ic_peak2", "sat_frac1", "sat_frac2", "cost_err", "cost_input", "cost_chattering",
@@ -114,21 +116,48 @@ def plot_transfer(matrix: Mapping[str, Mapping[str, Mapping[str, Any]]], path: P
     return path
 
 
+def applied_current(cmd: np.ndarray, limits: Sequence[float]) -> np.ndarray:
+    """The current the drives deliver: the computed command ``cmd`` (..., 2) clipped to the
+    current limits (A) per joint."""
+    lim = np.broadcast_to(np.asarray(limits, dtype=float), (2,))
+    return np.clip(cmd, -lim, lim)
+
+
+def time_series_sets(controller: Any, trajectories: Sequence[Any], tuned: np.ndarray, paper_label: str,
+                     paper: np.ndarray) -> dict[Any, dict[str, np.ndarray]]:
+    """Gain sets of the time-series figure, labelled by what they are: ``tuned``, the frozen
+    ``paper:1`` the run compares with and, on trajectories 2 and 3, their own column
+    (``paper:2``, ``paper:3``)."""
+    out: dict[Any, dict[str, np.ndarray]] = {}
+    for t in trajectories:
+        sets = {"tuned": tuned, paper_label: paper}
+        column = paper_trajectory(t)
+        if column is not None and f"paper:{column}" != paper_label:
+            sets[f"paper:{column}"] = controller.spec.paper_values(column)
+        out[t] = sets
+    return out
+
+
 def plot_time_series(setting: Setting, sets: Mapping[Any, Mapping[str, np.ndarray]], seed: int,
                      path: Path, title: str) -> Path:
-    """e12 and Ic2 against time, one row per trajectory, the gain sets overlaid (one batched
-    call per trajectory)."""
+    """e12 and the applied Ic2 against time, one row per trajectory, the gain sets overlaid
+    (one batched call per trajectory); the current limit is drawn dashed."""
     plt = _pyplot()
+    limits = setting.scenario.resolved().current_limits
+    lim2 = float(np.broadcast_to(np.asarray(limits, dtype=float), (2,))[1])
     fig, axes = plt.subplots(len(sets), 2, figsize=(11, 2.6 * len(sets)), squeeze=False)
     for row, (traj, gains) in enumerate(sets.items()):
         labels = list(gains)
         b = setting.with_traj(traj).rollout(np.array([gains[k] for k in labels]), np.full(len(labels), seed))
         t = np.arange(b.result.err.shape[1]) * setting.scenario.sim.Ts
+        ic = applied_current(b.result.cmd, limits)
         for i, label in enumerate(labels):
             axes[row, 0].plot(t, b.result.err[i, :, 1], lw=0.7, label=label, zorder=3 - i)
-            axes[row, 1].plot(t[:-1], b.result.cmd[i, :, 1], lw=0.5, label=label, zorder=3 - i)
+            axes[row, 1].plot(t[:-1], ic[i, :, 1], lw=0.5, label=label, zorder=3 - i)
+        for sign in (-1.0, 1.0) if math.isfinite(lim2) else ():
+            axes[row, 1].axhline(sign * lim2, color="0.4", ls="--", lw=0.7)
         axes[row, 0].set_ylabel(f"{traj_label(traj)}\ne12 (rad)")
-        axes[row, 1].set_ylabel("Ic2 (A)")
+        axes[row, 1].set_ylabel(f"Ic2 applied (A)\nlimit \u00b1{lim2:g}")
         axes[row, 0].legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
@@ -147,14 +176,61 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+TRANSFER_HEAD = ["trajectory", "gains", "objective", "err1 (1e-4 rad^2 s)", "err2 (1e-4 rad^2 s)",
+                 "chattering2 (A/sample)", "failed seeds"]
+"""Columns of :func:`transfer_table` (the objective is unitless: a weighted sum, lower is better)."""
+
+ROW_MEANINGS = {
+    "tuned": "the best gains of this run, frozen",
+    "paper": "the paper's gains for that trajectory (its own column, tuned by hand on it)",
+    "retuned": "gains re-tuned on that trajectory (--retune)",
+}
+
+
+def row_meaning(label: str) -> str:
+    """What a row label of the transfer matrix means (``paper:N``, ``tuned``, a file name)."""
+    if label in ROW_MEANINGS:
+        return ROW_MEANINGS[label]
+    if label.startswith("paper:"):
+        return f"the paper's trajectory-{label.split(':', 1)[1]} gains, frozen on every trajectory"
+    return f"the gains of {label}, frozen"
+
+
+def failed_text(cell: Mapping[str, Any]) -> str:
+    """'0/4', '3/4 failed (err2 > 1e4)', '4/4 failed (2 diverged)'."""
+    n_failed, n_div = int(cell.get("n_failed", 0)), int(cell.get("n_diverged", 0))
+    n = cell.get("n_seeds")
+    of = f"{n_failed}/{n}" if n is not None else str(n_failed)
+    if not n_failed:
+        return of
+    why = f"{n_div} diverged" if n_div == n_failed else (
+        "err2 > 1e4" if not n_div else f"{n_div} diverged, {n_failed - n_div} err2 > 1e4")
+    return f"{of} failed ({why})"
+
+
 def transfer_table(matrix: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[list[str]]:
-    """Rows [trajectory, gains, objective, err1, err2, chattering2, diverged] of the matrix."""
-    rows = [["trajectory", "gains", "objective", "err1", "err2", "chattering2", "diverged"]]
+    """Rows of :data:`TRANSFER_HEAD`, one per (trajectory, gain set) cell of the matrix.
+
+    The objective is always shown: it is finite and comparable (a failed seed costs its
+    penalty). The error columns of a cell where a seed failed say ``failed`` instead of a
+    mean that would read as a result; the last column counts the failed seeds and says why.
+    """
+    rows = [list(TRANSFER_HEAD)]
     for tr, cells in matrix.items():
         for label, c in cells.items():
-            rows.append([tr, label, _fmt(c["objective"]), _fmt(c["err1"]), _fmt(c["err2"]),
-                         _fmt(c["chattering2"]), str(c["n_diverged"])])
+            bad = int(c.get("n_failed", 0)) > 0
+            errs = ["failed" if bad else _fmt(c[k]) for k in ("err1", "err2", "chattering2")]
+            rows.append([tr, label, _fmt(c["objective"]), *errs, failed_text(c)])
     return rows
+
+
+def transfer_legend(matrix: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[str]:
+    """One line per row label of the matrix, saying which gains it is."""
+    labels = dict.fromkeys(k for cells in matrix.values() for k in cells)
+    return [f"{label}: {row_meaning(label)}" for label in labels] + [
+        "objective: the weighted sum of err1, err2, input RMS, chattering and saturation (lower is "
+        "better), mean over the seeds; a failed seed (diverged, or err2 above 1e4) is counted in "
+        "'failed seeds'"]
 
 
 def markdown_table(rows: Sequence[Sequence[str]]) -> str:

@@ -320,6 +320,8 @@ def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: Se
     ctrl, traj = setting.controller, setting.scenario.trajectory
     tuned = space.vector(best["gains"])
     trajs = [resolve_traj(t) for t in cfg.transfer_trajectories]
+    if traj not in trajs:  # the matrix always shows the tuning trajectory itself
+        trajs.insert(0, traj)
     per_traj: dict[Any, dict[str, np.ndarray]] = {}
     retuned: dict[str, str] = {}
     for t in trajs:
@@ -345,9 +347,7 @@ def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: Se
     if cfg.plots:
         title = f"{ctrl.name}: objective of frozen gains (tuned on {traj_label(traj)})"
         report.plot_transfer(matrix, run_dir / "transfer.png", title)
-        sets = {t: {"tuned": tuned, **({"paper": ctrl.spec.paper_values(paper_trajectory(t))}
-                                       if paper_trajectory(t) is not None else {paper_label: paper})}
-                for t in trajs}
+        sets = report.time_series_sets(ctrl, trajs, tuned, paper_label, paper)
         report.plot_time_series(setting, sets, cfg.seed_list[0], run_dir / "time_series.png",
                                 f"{ctrl.name}: tuned ({traj_label(traj)}) vs paper gains, seed "
                                 f"{cfg.seed_list[0]}")

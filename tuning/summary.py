@@ -19,11 +19,15 @@ from tuning.config import TuneConfig
 from tuning.run import RunResult
 from tuning.transfer import traj_label
 
-__all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows"]
+__all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows", "criteria_changes",
+           "worse_tracking"]
 
 
 _CRITERIA = ("err1", "err2", "ic_rms1", "ic_rms2", "chattering1", "chattering2", "sat_frac1", "sat_frac2",
-             "cost_err", "cost_input", "cost_chattering", "cost_saturation", "n_diverged")
+             "cost_err", "cost_input", "cost_chattering", "cost_saturation", "n_diverged", "n_failed")
+_CHANGES = (("err1", "1e-4 rad^2 s"), ("err2", "1e-4 rad^2 s"), ("ic_rms1", "A"), ("ic_rms2", "A"),
+            ("chattering1", "A/sample"), ("chattering2", "A/sample"), ("sat_frac2", "-"))
+"""The criteria whose change from the paper's gains every run summary shows."""
 
 
 def _g(v: Any) -> str:
@@ -32,8 +36,36 @@ def _g(v: Any) -> str:
     return str(v) if isinstance(v, int) else f"{v:.4g}"
 
 
+def criteria_changes(b: Mapping[str, Any]) -> list[list[str]]:
+    """Rows [criterion, unit, tuned, paper, change] of the tuned against the paper's gains on the
+    tuning trajectory, so that a lower objective with worse tracking is visible."""
+    rows = [["criterion", "unit", "tuned", b["paper_label"], "change"]]
+    for key, unit in _CHANGES:
+        t, p = b["criteria"].get(key), b["paper_criteria"].get(key)
+        if t is None or p is None:
+            change = "x"
+        elif p == 0:
+            change = "0" if t == 0 else "+inf"
+        else:
+            change = f"{100 * (t - p) / abs(p):+.1f} %"
+        rows.append([key, unit, _g(t), _g(p), change])
+    return rows
+
+
+def worse_tracking(b: Mapping[str, Any]) -> list[str]:
+    """The tracking errors (err1, err2) that got worse while the objective got better."""
+    if b["improvement"] <= 0:
+        return []
+    out = []
+    for key in ("err1", "err2"):
+        t, p = b["criteria"].get(key), b["paper_criteria"].get(key)
+        if t is not None and p is not None and t > p:
+            out.append(key)
+    return out
+
+
 def print_run_summary(result: RunResult, out: Any = print) -> None:
-    """Best vs paper on the tuning trajectory, then the transfer matrix."""
+    """Best vs paper on the tuning trajectory, each criterion's change, the transfer matrix."""
     b = result.best
     gains = ", ".join(f"{k}={v:.4g}" for k, v in b["gains"].items())
     out(f"\n{b['controller']} on {traj_label(b['trajectory'])}: {b['n_complete']} trials "
@@ -41,13 +73,26 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
     out(f"  tuned gains: {gains}")
     verdict = (f"{100 * b['improvement']:.1f} % lower than the paper's" if b["improvement"] >= 0
                else "the paper's gains are better")
+    failed = b["criteria"].get("n_failed")
+    seeds = len(b["seeds"])
     out(f"  objective: tuned {_g(b['objective'])}, paper ({b['paper_label']}) {_g(b['paper_objective'])} "
         f"on seeds {b['seeds']}: {verdict}")
+    if failed:
+        out(f"  the tuned gains FAIL on {failed}/{seeds} seeds (diverged or err2 above 1e4): not a result")
     h = b.get("held_out")
     if h:
         out(f"  on held-out seeds {h['seeds']}: tuned {_g(h['objective'])}, paper {_g(h['paper_objective'])}")
+    for line in report.text_table(criteria_changes(b)).splitlines():
+        out(f"  {line}")
+    worse = worse_tracking(b)
+    if worse:
+        out(f"  note: {' and '.join(worse)} got worse with the tuned gains; the lower objective comes "
+            "from the other terms (inputs, chattering, saturation): check the weights in configs/tuning.yaml")
     if result.transfer:
+        out("")
         out(report.text_table(report.transfer_table(result.transfer)))
+        for line in report.transfer_legend(result.transfer):
+            out(f"  {line}")
 
 
 def _held_out_text(b: Mapping[str, Any]) -> str:
@@ -89,14 +134,23 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         report.markdown_table([["gains", *_CRITERIA],
                                ["tuned", *(_g(b["criteria"].get(k)) for k in _CRITERIA)],
                                [b["paper_label"], *(_g(b["paper_criteria"].get(k)) for k in _CRITERIA)]]),
-        "Transfer: the frozen gains on every trajectory (err in 1e-4 rad^2 s, means over the seeds).",
+        "Each criterion of the tuned gains against the paper's on the tuning trajectory:",
+        "",
+        report.markdown_table(criteria_changes(b)),
+        "Transfer: the frozen gains on every trajectory (means over the seeds; a cell where a seed "
+        "failed shows the count instead of its errors).",
         "",
         report.markdown_table(report.transfer_table(result.transfer)) if result.transfer else "(none)\n",
+        *_legend_lines(result.transfer),
         f"capri-gym {prov['version']}, commit {prov['git']['commit']} (dirty: {prov['git']['dirty']}), "
         + ", ".join(f"{k} {v}" for k, v in prov["versions"].items() if v) + f", {prov['time_utc']}.",
         "",
     ]
     return report.atomic_write_text(result.run_dir / "summary.md", "\n".join(lines))
+
+
+def _legend_lines(matrix: Mapping[str, Any]) -> list[str]:
+    return [f"- {line}" for line in report.transfer_legend(matrix)] + [""] if matrix else []
 
 
 def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
@@ -138,12 +192,9 @@ def _trial_counts(results: Mapping[str, RunResult]) -> str:
 
 
 def _err_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
-    rows = [["controller", "trajectory", "gains", "err1", "err2", "chattering2", "diverged (of seeds)"]]
+    rows = [["controller", *report.TRANSFER_HEAD]]
     for name, r in results.items():
-        for t, cells in r.transfer.items():
-            for label, c in cells.items():
-                rows.append([name, t, label, _g(c["err1"]), _g(c["err2"]), _g(c["chattering2"]),
-                             str(c["n_diverged"])])
+        rows += [[name, *row] for row in report.transfer_table(r.transfer)[1:]]
     return rows
 
 

@@ -24,7 +24,8 @@ from tuning.objective import Objective
 __all__ = ["transfer_matrix", "traj_label", "paper_gain_sets", "CELL_KEYS"]
 
 CELL_KEYS = ("objective", "err1", "err2", "chattering2", "sat_frac2", "n_diverged", "n_failed")
-"""What each cell of the matrix holds (criteria are means over the seeds)."""
+"""What each cell of the matrix holds (criteria are means over the seeds), beside ``n_seeds``
+and ``gains``; ``n_failed`` counts the seeds that diverged or ended with err2 above 1e4."""
 
 
 def traj_label(traj: Any) -> str:
@@ -80,6 +81,7 @@ def transfer_matrix(
         for label, cost, crit in zip(labels, result.costs, result.criteria):
             cell: dict[str, Any] = {"objective": float(cost)}
             cell.update({k: crit[k] for k in CELL_KEYS[1:]})
+            cell["n_seeds"] = len(objective.seeds)
             cell["gains"] = setting.controller.spec.as_dict(sets[label])
             cells[label] = cell
         out[traj_label(traj)] = cells
