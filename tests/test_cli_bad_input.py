@@ -43,10 +43,12 @@ def files(tmp_path: Path) -> dict[str, str]:
     (tmp_path / "huge.json").write_text('{"controller": "sli", "gains": {"lam1": 1e9, "lam2": 50, '
                                         '"kd11": 42, "kd22": 6}}')
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    (tmp_path / "garbage.db").write_bytes(b"\x00not sqlite" * 50)
     return {k: str(tmp_path / v) for k, v in {
         "BROKEN": "broken.yaml", "TRUNC": "truncated.json", "BINARY": "binary.yaml", "FOLDER": "folder.yaml",
         "FOLDER_PNG": "folder.png",
         "FILE": "plain", "UNDER": "plain/sub", "NEG": "wide.json", "HUGE": "huge.json", "LIST": "list.yaml",
+        "GARBAGE_DB": "garbage.db",
     }.items()} | {"UNWRITABLE": UNWRITABLE}
 
 
@@ -111,6 +113,58 @@ ROWS = [
     (["rl", "eval", "missing-run", "--out", "{UNWRITABLE}"], "cannot write in"),
     (["rl", "compare", "--notes", "{FOLDER}"], "--notes"),
     (["rl", "compare", "--out", "{UNDER}"], "is a file"),
+    # transfer
+    (["transfer", "--controller", "sli"], "--gains"),
+    (["transfer", "--controller", "c9", "--gains", "paper"], "'c9'"),
+    (["transfer", "--controller", "sli", "--gains", "{TRUNC}"], "not valid JSON"),
+    (["transfer", "--controller", "sli", "--gains", "{BINARY}"], "not UTF-8 text"),
+    (["transfer", "--controller", "sli", "--gains", "{FOLDER}"], "existing JSON file"),
+    (["transfer", "--controller", "sli", "--gains", "{NEG}"], "gain lam1 = -50"),
+    (["transfer", "--controller", "sli", "--gains", "{HUGE}"], "gain lam1 = 1e+09"),
+    (["transfer", "--controller", "sli", "--gains", "paper:7"], "paper:7"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--traj", "9"], "'9'"),
+    (["transfer", "--controller", "sli", "--gains", "paper:1", "--traj", "{BROKEN}"], "is not valid YAML"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--seeds", "0"], "--seeds 0"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--seeds", "x"], "invalid int value: 'x'"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--artefacts", "nowhere"], "'nowhere'"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--T", "-1"], "--T -1.0"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--T", "1e6"], "--T 1000000.0"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--config", "{BROKEN}"], "is not valid YAML"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--config", "missing.yaml"], "missing.yaml"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--out", "{FILE}"], "is a file"),
+    (["transfer", "--controller", "sli", "--gains", "paper", "--out", "{UNWRITABLE}"], "cannot write in"),
+    # tune (TINY keeps a row that wrongly ran short)
+    (["tune", *TINY], "--controller is required"),
+    (["tune", "--controller", "c9", *TINY], "'c9'"),
+    (["tune", "--controller", "pd", "--traj", "{BROKEN}", *TINY], "is not valid YAML"),
+    (["tune", "--controller", "pd", "--traj", "{TRUNC}", *TINY], "truncated.json"),
+    (["tune", "--controller", "pd", "--traj", "8", *TINY], "'8'"),
+    (["tune", "--controller", "pd", "--sampler", "bayes", *TINY], "'bayes'"),
+    (["tune", "--controller", "pd", "--trials", "-1", *TINY], "--trials -1"),
+    (["tune", "--controller", "pd", "--trials", "two", *TINY], "invalid int value: 'two'"),
+    (["tune", "--controller", "pd", "--time-budget", "-5", *TINY], "--time-budget -5"),
+    (["tune", "--controller", "pd", "--seeds", "0", *TINY[:2], *TINY[4:]], "--seeds 0"),
+    (["tune", "--controller", "pd", "--artefacts", "nowhere", *TINY], "'nowhere'"),
+    (["tune", "--controller", "pd", "--workers", "0", *TINY], "--workers 0"),
+    (["tune", "--controller", "pd", "--storage", "nonsense://x", *TINY], "'nonsense://x'"),
+    (["tune", "--controller", "pd", "--storage", "sqlite:///study.txt", *TINY], "'sqlite:///study.txt'"),
+    (["tune", "--controller", "pd", "--storage", "sqlite:///{GARBAGE_DB}", *TINY], "not a SQLite database"),
+    (["tune", "--controller", "pd", "--out", "{FILE}", *TINY], "is a file"),
+    (["tune", "--controller", "pd", "--out", "{UNDER}", *TINY], "is a file"),
+    (["tune", "--controller", "pd", "--out", "{UNWRITABLE}", *TINY], "cannot write in"),
+    (["tune", "--resume", "{FILE}", *TINY], "not a run directory"),
+    (["tune", "--controller", "pd", "--config", "{BROKEN}", *TINY], "is not valid YAML"),
+    (["tune", "--controller", "pd", "--config", "missing.yaml", *TINY], "missing.yaml"),
+    (["tune", "--controller", "pd", "--bound", "kd2", *TINY], "--bound 'kd2'"),
+    (["tune", "--controller", "pd", "--bound", "kd2=5:1", *TINY], "kd2"),
+    (["tune", "--controller", "pd", "--bound", "kp1=1:2", *TINY], "kp1"),
+    (["tune", "--controller", "pd", "--bound", "zz=1:2", *TINY], "'zz'"),
+    (["tune", "--controller", "pd", *TINY, "--transfer", "7"], "'7'"),
+    (["tune", "--controller", "pd", *TINY, "--transfer", "{BROKEN}"], "is not valid YAML"),
+    (["tune", "--controller", "pd", *TINY[2:], "--T", "-1"], "--T -1.0"),
+    (["tune", "--controller", "pd", *TINY[2:], "--T", "1e6"], "--T 1000000.0"),
+    (["tune", "--controller", "pd", "--batch-size", "0", *TINY[:4], *TINY[6:]], "--batch-size 0"),
+    (["tune", "--controller", "pd", "--sampler-seed", "-1", *TINY], "--sampler-seed -1"),
 ]
 
 

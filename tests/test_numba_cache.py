@@ -39,3 +39,23 @@ def test_an_unwritable_cache_folder_warns_once_and_falls_back(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and done.stderr.count("is not writable") == 1
     assert str(blocker) in done.stderr and "capri-gym-numba-" in done.stdout
+
+
+def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
+    """Issue 13 item 13: the first run can say that it compiles."""
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    assert _numba_cache.is_cold()
+    sub = tmp_path / "sim_abc"
+    sub.mkdir()
+    (sub / "core._make_lanes_kernel.locals.run_lanes-153.py311.nbi").write_bytes(b"")
+    assert not _numba_cache.is_cold()
+
+
+def test_simulate_says_it_compiles_on_a_cold_cache(capsys, monkeypatch):
+    from capri_gym.cli import main
+
+    monkeypatch.setattr(_numba_cache, "is_cold", lambda: True)
+    assert main(["simulate", "--controller", "pd", "--T", "1", "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "compiling the simulation kernels (first run only" in captured.err
+    assert captured.out.startswith("{")  # the JSON on stdout stays clean

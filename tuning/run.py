@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import optuna
 
+from capri_gym import _numba_cache
 from capri_gym.artefacts import get_profile
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.provenance import provenance, write_json
@@ -46,8 +47,13 @@ from tuning.storage import StorageSpec, check_nothing_lost, exclusive, parse_sto
 from tuning.study import Budget, Job, prepare_study, run_study
 from tuning.transfer import traj_label, transfer_matrix
 
-__all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains",
+__all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains", "stage1_line",
            "storage_for", "evaluate_gains", "write_command"]
+
+
+COMPILE_NOTICE = ("compiling the simulation kernels (first run only, ~15-40 s; later runs load them "
+                  "from the cache in about a second)")
+"""Said before the first batch when the numba cache holds no compiled core yet."""
 
 
 @dataclass
@@ -132,6 +138,7 @@ def stage1_gains(controller: Controller, cfg: TuneConfig,
                             gain_scale=controller.gain_scale, bounds=box)
     info: dict[str, Any] = {"enabled": True, "supported": bool(p.supported), "report": poles.format_report(p)}
     if not p.supported:
+        info["why"] = p.reason
         return [], info
     gains = space.vector(p.gains)
     info.update(gains=space.params(gains), clipped=space.params(space.clip(gains)),
@@ -139,6 +146,21 @@ def stage1_gains(controller: Controller, cfg: TuneConfig,
                 achieved_poles={k: _complex_list(v) for k, v in p.achieved_poles.items()},
                 max_rel_pole_error=float(p.max_rel_pole_error))
     return [("stage1", space.clip(gains))], info
+
+
+def stage1_line(controller: str, info: Mapping[str, Any], paper_label: str) -> str:
+    """Stage 1 in one plain line (the full report is in ``config.json``, ``stage1.report``)."""
+    name = controller.upper()
+    if not info.get("enabled", True):
+        return f"stage 1 off (--no-stage1): the study of {name} starts from the paper's gains ({paper_label})"
+    if not info.get("supported", False):
+        return (f"stage 1: no pole-placement stage for {name} (its closed-loop polynomial is trilinear in "
+                f"the gains, not convex): the study starts from the paper's gains ({paper_label})")
+    err = float(info.get("max_rel_pole_error", float("nan")))
+    clipped = info.get("clipped") != info.get("gains")
+    return (f"stage 1: pole placement for {name}, placed poles up to {100 * err:.0f} % off their targets"
+            f"{' (gains clipped into the bounds)' if clipped else ''}; the study starts from these gains, "
+            f"then the paper's ({paper_label})")
 
 
 def storage_for(cfg: TuneConfig, run_dir: Path) -> StorageSpec:
@@ -223,8 +245,7 @@ def tune(
     storage_spec = storage_for(cfg, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
-    if stage1_info.get("report"):
-        log(stage1_info["report"])
+    log(stage1_line(ctrl.name, stage1_info, paper_label))
     study_name = f"{ctrl.name}-{traj_label(traj)}-{run_id}"
     config = {"run_id": run_id, "controller": ctrl.name, "trajectory": traj, "tune": cfg.to_dict(),
               "search_space": space.describe(), "seeds": list(cfg.seed_list),
@@ -248,6 +269,8 @@ def tune(
     write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                        command=list(command)))
     budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
+    if _numba_cache.is_cold():
+        log(COMPILE_NOTICE)
     added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
     study = optuna.load_study(study_name=study_name, storage=storage)
     if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):

@@ -6,15 +6,18 @@ import argparse
 import json
 import math
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from capri_gym import _numba_cache
 from capri_gym.cli import UsageError
 from capri_gym.commands.checks import MAX_TRACE_SECONDS, episode_length, writable_file
 from capri_gym.commands.info import parse_saturation
 
+COMPILE_NOTICE = "compiling the simulation kernels (first run only, ~15-40 s)"
 GAINS_FILE_HELP = ('{"controller": "sli", "gains": {"lam1": 50, ...}} (every gain by name, table units, '
                    'or a list in the order of configs/controllers.yaml), e.g. a tune run\'s best.json')
 """The gains-file format, for the ``--help`` of every command that reads one."""
@@ -81,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
     ref = make_reference(args.traj)
     gains, note = _gains_spec(args.gains, args.traj, ref)
     sim = SimConfig(Ts=args.Ts, substeps=args.substeps, T=episode_length(args.T))
+    if _numba_cache.is_cold():
+        print(COMPILE_NOTICE, file=sys.stderr, flush=True)
     result = rollout(args.controller, traj=args.traj, gains=gains,
                      T=args.T, x0="offset" if args.x0 == "offset" else None,
                      saturation=parse_saturation(args.saturation), seed=args.seed,
