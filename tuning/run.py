@@ -310,6 +310,7 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
         "objective": tuned["objective"], "criteria": tuned["criteria"],
+        "bounds": {n: [float(lo), float(hi)] for n, lo, hi in zip(space.names, space.low, space.high)},
         "paper_gains": space.params(paper), "paper_label": paper_label,
         "paper_objective": pap["objective"], "paper_criteria": pap["criteria"],
         "improvement": 1.0 - tuned["objective"] / pap["objective"],
