@@ -122,3 +122,19 @@ def test_the_help_gives_the_gains_file_format(capsys):
     """Item 16: the gains-file format (its 'controller' key) is in --help."""
     assert main(["simulate", "--help"]) == 0
     assert '"controller": "sli", "gains":' in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_gains_file_is_checked_against_the_bounds_it_records(capsys, tmp_path):
+    """Item 3: one gains check; a tune run's best.json records its (maybe widened) bounds."""
+    gains = {"lam1": 1500.0, "lam2": 50, "kd11": 42, "kd22": 6}
+    plain = tmp_path / "plain.json"
+    plain.write_text(json.dumps({"controller": "sli", "gains": gains}))
+    assert main(["simulate", "--controller", "sli", "--gains", str(plain), "--T", "1"]) == 2
+    assert "gain lam1 = 1500 of controller sli is outside its bounds [2, 1000]" in capsys.readouterr().err
+    wide = tmp_path / "wide.json"
+    wide.write_text(json.dumps({"controller": "sli", "gains": gains, "bounds": {"lam1": [2, 2000]}}))
+    assert main(["simulate", "--controller", "sli", "--gains", str(wide), "--T", "1"]) == 0
+    capsys.readouterr()
+    wide.write_text(json.dumps({"controller": "sli", "gains": gains, "bounds": {"lam1": [2, 1200]}}))
+    assert main(["simulate", "--controller", "sli", "--gains", str(wide), "--T", "1"]) == 2
+    assert "outside the bounds [2, 1200] its file records" in capsys.readouterr().err
