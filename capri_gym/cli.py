@@ -70,8 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f" {str(exc.filename)!r}" if exc.filename else ""
         print(f"capri {args.command}: error: cannot access{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"capri {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a command may say what was saved and how to go on
+        print(f"capri {args.command}: interrupted{': ' + str(exc) if str(exc) else ''}", file=sys.stderr)
         return 130
 
 

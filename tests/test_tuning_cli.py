@@ -40,17 +40,22 @@ def _study(run_dir: Path) -> optuna.Study:
     return optuna.load_study(study_name=cfg["study_name"], storage=open_storage(parse_storage(url)))
 
 
-def test_rerunning_the_same_command_resumes_and_trial_counts_add_up(tmp_path):
+def test_rerunning_the_same_command_resumes_and_trial_counts_add_up(tmp_path, capsys):
     args = [*TINY, "--trials", "4", "--out", str(tmp_path)]
     assert main(args) == 0
     run = _run_dir(tmp_path)
-    assert main(args) == 0
-    assert main([*args, "--resume"]) == 0
+    assert f"pd on traj1: run {run}: new study, 4 to run (target 4)" in capsys.readouterr().out
+    assert main(args) == 0  # --trials is the study's total: a complete study only reports
+    assert "complete: 4/4 trials, use --more N to add N trials" in capsys.readouterr().out
+    assert len(_study(run).get_trials(states=COMPLETE)) == 4
+    assert main([*TINY, "--more", "4", "--out", str(tmp_path)]) == 0
+    assert "resumes 4 stored trials, 4 more (target 8)" in capsys.readouterr().out
+    assert main([*TINY, "--more", "4", "--out", str(tmp_path), "--resume"]) == 0
     study = _study(run)
     trials = study.get_trials(states=COMPLETE)
     assert [t.number for t in trials] == list(range(12))
     assert [t.user_attrs.get("origin") for t in trials].count("paper:1") == 1  # enqueued once
-    assert (run / "command.txt").read_text().count("tune --controller pd") == 3
+    assert (run / "command.txt").read_text().count("tune --controller pd") == 4
     for name in ("config.json", "provenance.json", "trials.csv", "best.json", "transfer.json", "study.db"):
         assert (run / name).is_file(), name
     assert len((run / "trials.csv").read_text().splitlines()) == 13
@@ -118,7 +123,7 @@ def test_two_journal_workers_share_one_study_without_duplicates(tmp_path):
     workers = {t.user_attrs["worker"] for t in trials}
     assert len(trials) == 8 and len(workers) == 2 and f":{os.getpid()}" not in " ".join(workers)
     # Rerun in this process: the run keeps its journal, and the counts add up.
-    assert main([*args[:-4], "--trials", "4", "--out", str(tmp_path)]) == 0
+    assert main([*args[:-6], "--more", "4", "--out", str(tmp_path)]) == 0
     trials = _study(run).get_trials(states=COMPLETE)
     numbers = [t.number for t in trials]
     assert sorted(numbers) == list(range(12)) and len(set(numbers)) == 12
@@ -151,7 +156,7 @@ def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
     run = _run_dir(tmp_path)
     before = {t.number: (t.value, t.params) for t in _study(run).get_trials(states=COMPLETE)}
     assert len(before) >= 6
-    assert main([*args[:-4], "--trials", "4", "--out", str(tmp_path)]) == 0
+    assert main([*args[:-4], "--more", "4", "--out", str(tmp_path)]) == 0
     study = _study(run)
     after = {t.number: (t.value, t.params) for t in study.get_trials(states=COMPLETE)}
     assert all(after[n] == before[n] for n in before)
@@ -159,6 +164,30 @@ def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
     assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
     for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,)):  # killed mid-batch: re-queued
         assert not t.params or any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
+
+
+def test_an_interrupted_run_says_what_it_saved_and_a_rerun_completes_it(tmp_path, capsys, monkeypatch):
+    """Issue 13 item 12: Ctrl-C keeps the told trials and says how to go on; the rerun of the
+    same command runs only the missing ones."""
+    import tuning.run
+    from tuning.study import Budget
+
+    real = tuning.run.run_study
+
+    def interrupted(job, budget, *a, **k):
+        real(job, Budget(2), *a, **k)
+        raise KeyboardInterrupt
+
+    args = [*TINY, "--trials", "6", "--out", str(tmp_path)]
+    monkeypatch.setattr(tuning.run, "run_study", interrupted)
+    assert main(args) == 130
+    run = _run_dir(tmp_path)
+    err = capsys.readouterr().err
+    assert f"interrupted: 2 trials saved in {run}; rerun the same command to resume" in err
+    monkeypatch.setattr(tuning.run, "run_study", real)
+    assert main(args) == 0
+    assert "resumes 2 stored trials, 4 to run (target 6)" in capsys.readouterr().out
+    assert len(_study(run).get_trials(states=COMPLETE)) == 6
 
 
 def test_tune_all_writes_one_summary_table(tmp_path):

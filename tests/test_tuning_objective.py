@@ -187,3 +187,22 @@ def test_sqlite_study_stores_every_evaluated_trial_once_in_order_across_a_resume
     evaluated = np.concatenate([gains[::2] for gains, _ in rec.calls])  # two seeds per trial
     np.testing.assert_allclose([space.vector(t.params) for t in trials], evaluated)
     assert len({tuple(space.vector(t.params)) for t in trials[1:]}) == 31  # no trial stored twice
+
+
+def test_a_resumed_cmaes_study_raises_no_deprecation_warning(tmp_path):
+    """Issue 13 item 17: no CmaEsSampler(x0=...) (deprecated in Optuna 4.9); CMA-ES goes on
+    from the state it stored, and its resumed trials stay inside the box."""
+    import warnings
+
+    space = SearchSpace.from_spec(gain_spec("sli"))
+    rec = _Recorder(gain_spec("sli").paper_values(1) * 1.2)
+    obj = Objective(rec, (0,), 20.0, ObjectiveConfig(input=0, chattering=0, saturation=0))
+    job = Job(obj, space, parse_storage(f"sqlite:///{tmp_path / 's.db'}"), "cma", "cmaes", 0, batch_size=4)
+    prepare_study(job.open(), "cma", space, [("paper:1", gain_spec("sli").paper_values(1))])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FutureWarning)
+        assert run_job(job, Budget(trials=9)) == 9
+        assert run_job(job, Budget(trials=8)) == 8  # resumed: the best trial exists now
+    trials = optuna.load_study(study_name="cma", storage=job.open()).get_trials()
+    assert any(k.startswith("cma:") for k in trials[-1].system_attrs)
+    assert all(np.all(space.low <= space.vector(t.params)) for t in trials)

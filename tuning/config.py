@@ -33,6 +33,13 @@ _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation"
                   "robust_config", "objectives", "constraints")
 
 
+MAX_T = 3600.0
+"""Longest episode (s) a study may use."""
+MAX_BATCH_GIB = 4.0
+"""Most memory (GiB) the traces of one batched call may take."""
+_BYTES_PER_LANE_STEP = 40 + 80 / 64  # err (3) and cmd (2) doubles per lane, the shared reference
+
+
 @dataclass(frozen=True)
 class TuneConfig:
     """Everything a tuning run needs besides controller and trajectory.
@@ -44,8 +51,9 @@ class TuneConfig:
     sampler_seed
         Seed of the sampler (re-derived on resume from it and the trials already done).
     trials, time_budget
-        Budget of this invocation: new trials (0: only report on the trials so far), or
-        seconds (``time_budget`` wins when set).
+        The study's target total of completed trials (a rerun runs only what is missing; 0:
+        only report on the trials so far), or seconds of tuning in this invocation
+        (``time_budget`` wins when set).
     batch_size
         Trials asked at once and evaluated in one batched call (x ``seeds`` lanes).
     seeds, seed_base
@@ -151,8 +159,18 @@ class TuneConfig:
             raise ValueError(f"de_polish={self.de_polish!r}; allowed: powell, nelder-mead")
         if not 0 <= self.de_polish_fraction < 1:
             raise ValueError(f"de_polish_fraction must be in [0, 1), got {self.de_polish_fraction!r}")
-        if self.seed_base < 0 or self.sampler_seed < 0:
-            raise ValueError("seed_base and sampler_seed must be >= 0")
+        for name in ("seed_base", "sampler_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if isinstance(self.T, bool) or not isinstance(self.T, (int, float)) or not 0 < self.T <= MAX_T:
+            raise ValueError(f"T must be in (0, {MAX_T:g}] s, got {self.T!r}")
+        gib = self.batch_size * self.seeds * self.T / 1e-3 * _BYTES_PER_LANE_STEP / 2**30
+        if gib > MAX_BATCH_GIB:
+            longest = MAX_BATCH_GIB * 2**30 * 1e-3 / (self.batch_size * self.seeds * _BYTES_PER_LANE_STEP)
+            raise ValueError(f"T={self.T:g} s with {self.batch_size} trials x {self.seeds} seeds per batch "
+                             f"keeps {gib:.1f} GiB of traces; allowed: at most {MAX_BATCH_GIB:g} GiB "
+                             f"(T <= {longest:.0f} s, or a smaller --batch-size or --seeds)")
         self._check_transfer_settings()
 
     def _check_transfer_settings(self) -> None:

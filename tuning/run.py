@@ -43,12 +43,12 @@ from tuning.config import TuneConfig
 from tuning.evaluator import Setting
 from tuning.objective import Objective
 from tuning.space import SearchSpace
-from tuning.storage import StorageSpec, check_nothing_lost, exclusive, parse_storage
+from tuning.storage import StorageSpec, check_nothing_lost, check_study_file, exclusive, parse_storage
 from tuning.study import Budget, Job, prepare_study, run_study
 from tuning.transfer import traj_label, transfer_matrix
 
 __all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains", "stage1_line",
-           "storage_for", "evaluate_gains", "write_command"]
+           "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete"]
 
 
 COMPILE_NOTICE = ("compiling the simulation kernels (first run only, ~15-40 s; later runs load them "
@@ -203,6 +203,7 @@ def tune(
     extra_initial: Sequence[tuple[str, np.ndarray]] = (),
     resume: bool = False,
     log: Any = print,
+    more: int | None = None,
 ) -> RunResult:
     """Tune ``controller`` on ``traj`` (stages 1-3) and write the run directory.
 
@@ -225,6 +226,9 @@ def tune(
         Require an existing run directory.
     log
         Where progress messages go.
+    more
+        Add this many trials to those stored, instead of completing ``cfg.trials`` (the
+        study's target total: a rerun only runs what is missing).
 
     Raises
     ------
@@ -243,6 +247,10 @@ def tune(
         raise ValueError(f"--resume: no run to resume at {run_dir}; allowed: an existing run "
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
+    check_study_file(storage_spec)  # before anything is written
+    study_file = storage_spec.path
+    if study_file is not None and (not study_file.exists() or study_file.stat().st_size == 0):
+        check_nothing_lost(0, run_dir, study_file)  # before Optuna writes its tables into it
     run_dir.mkdir(parents=True, exist_ok=True)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
     log(stage1_line(ctrl.name, stage1_info, paper_label))
@@ -257,9 +265,6 @@ def tune(
     job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
               cfg.grace_period, cfg.max_retry)
-    study_file = storage_spec.path
-    if study_file is not None and (not study_file.exists() or study_file.stat().st_size == 0):
-        check_nothing_lost(0, run_dir, study_file)  # before Optuna writes its tables into it
     storage = job.open()
     check_nothing_lost(_n_stored(storage, study_name), run_dir, study_file)
     write_command(run_dir, command)
@@ -268,10 +273,17 @@ def tune(
     write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
     write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                        command=list(command)))
-    budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
-    if _numba_cache.is_cold():
+    n_stored = n_complete(storage, study_name)
+    budget, plan = plan_budget(cfg, more, n_stored)
+    log(f"{ctrl.name} on {traj_label(traj)}: run {run_dir}: {plan}")
+    if budget is not None and _numba_cache.is_cold():
         log(COMPILE_NOTICE)
-    added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {traj_label(traj)}")
+    try:
+        added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
+                                                   desc=f"tune {ctrl.name} {traj_label(traj)}")
+    except KeyboardInterrupt:
+        n = n_complete(storage, study_name)
+        raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
     study = optuna.load_study(study_name=study_name, storage=storage)
     if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
         raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
@@ -285,6 +297,32 @@ def tune(
         result.transfer = _transfer(setting, cfg, objective, space, best, paper_label, paper, out, command,
                                     run_dir, log)
     return result
+
+
+def plan_budget(cfg: TuneConfig, more: int | None, n_stored: int) -> tuple[Budget | None, str]:
+    """This invocation's budget and the line that says it.
+
+    ``cfg.trials`` is the study's target total of completed trials: a new study runs all of
+    them, a resumed one what is missing, a complete one nothing (``None``: only report) unless
+    ``more`` asks for more; ``cfg.time_budget`` (s) runs for that long in any case.
+    """
+    resumed = f"resumes {n_stored} stored trials" if n_stored else "new study"
+    if cfg.time_budget is not None:
+        return Budget(None, cfg.time_budget), f"{resumed}, tuning for {cfg.time_budget:g} s"
+    if more is not None:
+        return (Budget(more) if more > 0 else None), f"{resumed}, {more} more (target {n_stored + more})"
+    missing = cfg.trials - n_stored
+    if missing <= 0:
+        return None, (f"complete: {n_stored}/{cfg.trials} trials, use --more N to add N trials; "
+                      "reporting on the stored study")
+    return Budget(missing), f"{resumed}, {missing} to run (target {cfg.trials})"
+
+
+def n_complete(storage: optuna.storages.BaseStorage, study_name: str) -> int:
+    """Completed trials of ``study_name``."""
+    study_id = storage.get_study_id_from_name(study_name)
+    trials = storage.get_all_trials(study_id, deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    return len(trials)
 
 
 def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:

@@ -43,7 +43,9 @@ from tuning.objective import Objective
 from tuning.run import (
     RunResult,
     make_setting,
+    n_complete,
     paper_gains,
+    plan_budget,
     resolve_traj,
     stage1_gains,
     storage_for,
@@ -51,7 +53,7 @@ from tuning.run import (
 )
 from tuning.space import SearchSpace
 from tuning.storage import exclusive
-from tuning.study import Budget, Job, prepare_study, run_study
+from tuning.study import Job, prepare_study, run_study
 from tuning.trainset import (
     RobustConfig,
     SetObjective,
@@ -233,7 +235,7 @@ def _plot_pareto(done: Sequence[Any], front: Sequence[Any], names: Sequence[str]
 
 
 def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Sequence[str] = ("tune",),
-             resume: bool = False, log: Any = print) -> RunResult:
+             resume: bool = False, log: Any = print, more: int | None = None) -> RunResult:
     """Tune ``controller`` on ``cfg.train`` (default ``[traj]``) and write the run directory.
 
     Returns
@@ -278,8 +280,14 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         "initial": [o for o, _ in stage1] + [paper_label], "extra_initial": []})
     write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                        command=list(command)))
-    budget = Budget(cfg.trials if cfg.time_budget is None else None, cfg.time_budget)
-    added = run_study(job, budget, cfg.workers, cfg.progress, desc=f"tune {ctrl.name} {label}")
+    budget, plan = plan_budget(cfg, more, n_complete(storage, study_name))
+    log(f"{ctrl.name} on {label}: run {run_dir}: {plan}")
+    try:
+        added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
+                                                   desc=f"tune {ctrl.name} {label}")
+    except KeyboardInterrupt:
+        n = n_complete(storage, study_name)
+        raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
     study = optuna.load_study(study_name=study_name, storage=storage)
     if not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
         raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")

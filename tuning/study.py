@@ -80,10 +80,16 @@ def trial_constraints(trial: optuna.trial.FrozenTrial) -> list[float]:
     return list((trial.user_attrs.get("criteria") or {}).get("constraints", []))
 
 
-def make_sampler(name: str, seed: int, batch_size: int, x0: dict[str, float] | None = None,
+def make_sampler(name: str, seed: int, batch_size: int,
                  constrained: bool = False) -> optuna.samplers.BaseSampler:
     """The Optuna sampler of ``name`` (``de`` records through a random sampler); ``constrained``
-    passes :func:`trial_constraints` to the samplers that take constraints (TPE, NSGA-II)."""
+    passes :func:`trial_constraints` to the samplers that take constraints (TPE, NSGA-II).
+
+    CMA-ES gets no start point (Optuna deprecated ``CmaEsSampler(x0=...)`` in 4.9): a new
+    study's sampler is made before any trial is complete, so CMA-ES always started at the
+    centre of the (log-scaled) box anyway; a resumed study restores CMA-ES's own state from
+    the trials it stored. The stage-1 and paper gains are enqueued trials either way.
+    """
     cons = trial_constraints if constrained and not _SET_CONSTRAINT else None
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True,
@@ -92,7 +98,7 @@ def make_sampler(name: str, seed: int, batch_size: int, x0: dict[str, float] | N
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=max(batch_size, 16),
                                              constraints_func=cons)
     if name == "cmaes":
-        return optuna.samplers.CmaEsSampler(x0=x0, seed=seed, popsize=max(batch_size, 4),
+        return optuna.samplers.CmaEsSampler(seed=seed, popsize=max(batch_size, 4),
                                             n_startup_trials=0, warn_independent_sampling=False)
     if name in ("random", "de"):
         return optuna.samplers.RandomSampler(seed=seed)
@@ -339,11 +345,6 @@ class Job:
         return open_storage(self.storage, self.heartbeat_interval, self.grace_period, self.max_retry)
 
 
-def _x0(study: optuna.Study, space: SearchSpace) -> dict[str, float] | None:
-    best = _best_unit_points(study, space, 1)
-    return space.params(space.from_unit(best[0])) if len(best) else None
-
-
 def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None = None) -> int:
     """One worker: load the study, recover trials of dead local workers, re-create the
     sampler seeded from (``sampler_seed``, trials so far, ``worker``), optimise."""
@@ -354,8 +355,7 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
                               grace_period=job.grace_period)
     n_before = len(study.get_trials(deepcopy=False))
     seed = derived_seed(job.sampler_seed, n_before, worker)
-    x0 = _x0(study, job.space)
-    sampler = make_sampler(job.sampler, seed, job.batch_size, x0, job.constrained)
+    sampler = make_sampler(job.sampler, seed, job.batch_size, job.constrained)
     study = optuna.load_study(study_name=job.study_name, storage=storage, sampler=sampler)
     if job.sampler == "de":
         popsize, polish, fraction = job.de
@@ -363,8 +363,7 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
     return optimize(study, job.objective, job.space, budget, job.batch_size, on_batch,
                     heartbeat=job.storage.kind == "postgresql",
                     in_memory=None if job.storage.shared else
-                    lambda: make_sampler(job.sampler, derived_seed(seed, 1), job.batch_size, x0,
-                                         job.constrained))
+                    lambda: make_sampler(job.sampler, derived_seed(seed, 1), job.batch_size, job.constrained))
 
 
 def _worker_main(job: Job, budget: Budget, worker: int) -> None:

@@ -14,7 +14,11 @@ from pathlib import Path
 
 from capri_gym.cli import UsageError
 
-__all__ = ["writable_dir", "writable_file", "episode_length", "MAX_TRACE_SECONDS"]
+__all__ = ["writable_dir", "writable_file", "episode_length", "MAX_TRACE_SECONDS", "GAINS_FILE_HELP"]
+
+GAINS_FILE_HELP = ('{"controller": "sli", "gains": {"lam1": 50, ...}} (every gain by name, table units, '
+                   'or a list in the order of configs/controllers.yaml), e.g. a tune run\'s best.json')
+"""The gains-file format, for the ``--help`` of every command that reads one."""
 
 MAX_TRACE_SECONDS = 3600.0
 """Longest episode (s) the commands accept: one lane of 1 ms samples with its full traces

@@ -14,13 +14,10 @@ import yaml
 
 from capri_gym import _numba_cache
 from capri_gym.cli import UsageError
-from capri_gym.commands.checks import MAX_TRACE_SECONDS, episode_length, writable_file
+from capri_gym.commands.checks import GAINS_FILE_HELP, MAX_TRACE_SECONDS, episode_length, writable_file
 from capri_gym.commands.info import parse_saturation
 
 COMPILE_NOTICE = "compiling the simulation kernels (first run only, ~15-40 s)"
-GAINS_FILE_HELP = ('{"controller": "sli", "gains": {"lam1": 50, ...}} (every gain by name, table units, '
-                   'or a list in the order of configs/controllers.yaml), e.g. a tune run\'s best.json')
-"""The gains-file format, for the ``--help`` of every command that reads one."""
 
 HELP = "simulate a paper controller on a trajectory: err1/err2, torques, --json, --plot"
 

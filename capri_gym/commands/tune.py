@@ -54,7 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "de")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--trials", type=int, default=None,
-                        help="new trials in this invocation (default 192; 0: only report)")
+                        help="the study's target total of trials (default 192): a rerun runs only what is "
+                             "missing; 0: only report")
+    budget.add_argument("--more", type=int, default=None, metavar="N",
+                        help="add N trials to those stored (a complete study goes on)")
     budget.add_argument("--time-budget", type=float, default=None, metavar="S",
                         help="seconds of tuning instead of a trial count")
     parser.add_argument("--seeds", type=int, default=None, metavar="K",
@@ -187,6 +190,12 @@ def _command(args: argparse.Namespace) -> list[str]:
     return out
 
 
+def _more(args: argparse.Namespace) -> int | None:
+    if args.more is not None and args.more < 0:
+        raise ValueError(f"--more {args.more}: expected N >= 0 trials to add")
+    return args.more
+
+
 def _controllers(name: str) -> tuple[str, ...]:
     key = name.strip().lower()
     if key == "all":
@@ -200,12 +209,14 @@ def run(args: argparse.Namespace) -> int:
     """Tune, write the run directories, print the summary table."""
     import optuna
 
-    from tuning.run import tune
+    from capri_gym.commands.checks import writable_dir
+    from tuning.run import resolve_traj, tune
     from tuning.setrun import tune_set
     from tuning.summary import print_run_summary, write_all_summary, write_run_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     command = _command(args)
+    _more(args)
     if args.resume:
         return _resume_dir(args, command)
     if args.controller is None:
@@ -213,12 +224,17 @@ def run(args: argparse.Namespace) -> int:
     controllers = _controllers(args.controller)
     traj, _ = _train_specs(args)
     cfg = _config(args)
+    for t in cfg.transfer_trajectories:  # before any run starts
+        if not str(t).startswith("family:"):
+            resolve_traj(t)
     for name in controllers:  # validate every controller's bounds before the first run starts
         _check_bounds(name, traj if not cfg.extended or not cfg.train else 1, cfg)
+    writable_dir(args.out, "--out")
     results = {}
     runner = tune_set if cfg.extended else tune
     for name in controllers:
-        results[name] = runner(name, traj, cfg, Path(args.out), command, resume=args.resume == "")
+        results[name] = runner(name, traj, cfg, Path(args.out), command, resume=args.resume == "",
+                               more=_more(args))
         print_run_summary(results[name])
         write_run_summary(results[name], command)
     if len(controllers) > 1:
@@ -256,10 +272,11 @@ def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
     cfg = _config(args, saved["tune"])
     extra = [(o, g) for o, g in saved.get("extra_initial", [])]
     if cfg.extended:
-        result = tune_set(name, saved["train"][0], cfg, run_dir.parent.parent.parent, command, resume=True)
+        result = tune_set(name, saved["train"][0], cfg, run_dir.parent.parent.parent, command, resume=True,
+                          more=_more(args))
     else:
         result = tune(name, saved["trajectory"], cfg, run_dir.parent.parent.parent, command, extra,
-                      resume=True)
+                      resume=True, more=_more(args))
     if result.run_dir.resolve() != run_dir.resolve():
         raise ValueError(f"--resume {str(run_dir)!r}: its settings give run {result.run_dir}")
     print_run_summary(result)
