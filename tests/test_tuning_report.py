@@ -78,3 +78,19 @@ def test_transfer_of_the_paper_gains_counts_the_failed_seeds(capsys):
     (row,) = [line for line in out.splitlines() if line.startswith("traj2")]
     assert row.split()[3:] == ["failed", "failed", "failed", "3/4", "failed", "(err2", ">", "1e4)"]
     assert "paper: the paper's gains for that trajectory" in out
+
+
+def test_a_tuned_gain_at_its_bound_is_named_with_the_bound_to_widen():
+    """Item 5: lam2 = 0.752 against the lower bound 0.7 of C4 gets a warning and a --bound."""
+    from capri_gym.controllers import gain_spec
+    from tuning.run import bound_warnings
+    from tuning.space import SearchSpace
+
+    space = SearchSpace.from_spec(gain_spec("c4"))
+    gains = gain_spec("c4").paper_values(1).copy()
+    gains[space.names.index("lam2")] = 0.752
+    found = space.at_bounds(gains)
+    assert [(b["gain"], b["side"], b["bound"]) for b in found] == [("lam2", "lower", 0.7)]
+    (line,) = bound_warnings({"at_bounds": found})
+    assert "tuned lam2 = 0.752 is at its lower search bound 0.7" in line and "--bound lam2=0.07:800" in line
+    assert space.at_bounds(gain_spec("c4").paper_values(1)) == []

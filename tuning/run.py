@@ -288,6 +288,8 @@ def tune(
     if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
         raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
     best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
+    for line in bound_warnings(best):
+        log(line)
     report.write_trials_csv(study, space.names, run_dir / "trials.csv")
     result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
     if cfg.plots:
@@ -316,6 +318,13 @@ def plan_budget(cfg: TuneConfig, more: int | None, n_stored: int) -> tuple[Budge
         return None, (f"complete: {n_stored}/{cfg.trials} trials, use --more N to add N trials; "
                       "reporting on the stored study")
     return Budget(missing), f"{resumed}, {missing} to run (target {cfg.trials})"
+
+
+def bound_warnings(best: Mapping[str, Any]) -> list[str]:
+    """One warning per tuned gain that ended at its search bound (``best["at_bounds"]``)."""
+    return [f"warning: tuned {b['gain']} = {b['value']:.4g} is at its {b['side']} search bound "
+            f"{b['bound']:g}: the optimum may lie beyond it; widen the box with {b['suggest']} and rerun"
+            for b in best.get("at_bounds", ())]
 
 
 def n_complete(storage: optuna.storages.BaseStorage, study_name: str) -> int:
@@ -349,6 +358,7 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
         "objective": tuned["objective"], "criteria": tuned["criteria"],
         "bounds": {n: [float(lo), float(hi)] for n, lo, hi in zip(space.names, space.low, space.high)},
+        "at_bounds": space.at_bounds(gains),
         "paper_gains": space.params(paper), "paper_label": paper_label,
         "paper_objective": pap["objective"], "paper_criteria": pap["criteria"],
         "improvement": 1.0 - tuned["objective"] / pap["objective"],

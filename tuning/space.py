@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import optuna
@@ -105,6 +106,27 @@ class SearchSpace:
         g = np.asarray(gains, dtype=float)
         w = np.where(self.log, np.log(g), g)
         return np.clip((w - lo) / (hi - lo), 0.0, 1.0)
+
+    def at_bounds(self, gains: np.ndarray, margin: float = 0.02) -> list[dict[str, Any]]:
+        """The gains of a (G,) vector within ``margin`` of the (log-scaled) box's width of a bound.
+
+        Returns
+        -------
+        list of dict
+            ``{"gain", "value", "bound", "side" ("lower" | "upper"), "suggest"}`` per gain at a
+            bound, where ``suggest`` is a ``--bound NAME=LOW:HIGH`` ten times wider on that side.
+        """
+        u = self.to_unit(gains)
+        out = []
+        for j, name in enumerate(self.names):
+            lo, hi, value = float(self.low[j]), float(self.high[j]), float(np.asarray(gains)[j])
+            if u[j] <= margin:
+                out.append({"gain": name, "value": value, "bound": lo, "side": "lower",
+                            "suggest": f"--bound {name}={lo / 10:g}:{hi:g}"})
+            elif u[j] >= 1.0 - margin:
+                out.append({"gain": name, "value": value, "bound": hi, "side": "upper",
+                            "suggest": f"--bound {name}={lo:g}:{hi * 10:g}"})
+        return out
 
     def describe(self) -> dict[str, dict]:
         """{name: {low, high, log}} for the run's config file."""

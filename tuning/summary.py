@@ -16,7 +16,7 @@ from typing import Any
 from capri_gym.provenance import provenance, write_json
 from tuning import report
 from tuning.config import TuneConfig
-from tuning.run import RunResult
+from tuning.run import RunResult, bound_warnings
 from tuning.transfer import traj_label
 
 __all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows", "criteria_changes",
@@ -84,6 +84,8 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
         out(f"  on held-out seeds {h['seeds']}: tuned {_g(h['objective'])}, paper {_g(h['paper_objective'])}")
     for line in report.text_table(criteria_changes(b)).splitlines():
         out(f"  {line}")
+    for line in bound_warnings(b):
+        out(f"  {line}")
     worse = worse_tracking(b)
     if worse:
         out(f"  note: {' and '.join(worse)} got worse with the tuned gains; the lower objective comes "
@@ -134,6 +136,7 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         report.markdown_table([["gains", *_CRITERIA],
                                ["tuned", *(_g(b["criteria"].get(k)) for k in _CRITERIA)],
                                [b["paper_label"], *(_g(b["paper_criteria"].get(k)) for k in _CRITERIA)]]),
+        *[f"**{line}**\n" for line in bound_warnings(b)],
         "Each criterion of the tuned gains against the paper's on the tuning trajectory:",
         "",
         report.markdown_table(criteria_changes(b)),
