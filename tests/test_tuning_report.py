@@ -69,6 +69,7 @@ def test_a_lower_objective_with_worse_tracking_is_visible():
     print_run_summary(RunResult(run_dir=__import__("pathlib").Path("r"), best=b), lines.append)
     text = "\n".join(lines)
     assert "+25.0 %" in text and "note: err2 got worse with the tuned gains" in text
+    assert "files in r: summary.md" in text  # item 15: what was written, where
 
 
 def test_transfer_of_the_paper_gains_counts_the_failed_seeds(capsys):
@@ -94,3 +95,38 @@ def test_a_tuned_gain_at_its_bound_is_named_with_the_bound_to_widen():
     (line,) = bound_warnings({"at_bounds": found})
     assert "tuned lam2 = 0.752 is at its lower search bound 0.7" in line and "--bound lam2=0.07:800" in line
     assert space.at_bounds(gain_spec("c4").paper_values(1)) == []
+
+
+def test_stage1_is_one_plain_line():
+    """Item 14: no 'status optimal' nor 'objective nan (lower bound nan), unsupported'."""
+    from tuning.config import TuneConfig
+    from tuning.run import make_setting, stage1_gains, stage1_line
+    from tuning.space import SearchSpace
+
+    lines = {}
+    for name in ("sli", "c3"):
+        ctrl = make_setting(name, 1, TuneConfig()).controller
+        _, info = stage1_gains(ctrl, TuneConfig(), SearchSpace.from_spec(ctrl.spec))
+        lines[name] = stage1_line(name, info, "paper:1")
+    assert lines["sli"].startswith("stage 1: pole placement for SLI, placed poles up to ")
+    assert "% off their targets" in lines["sli"]
+    assert lines["c3"].startswith("stage 1: no pole-placement stage for C3")
+    assert "starts from the paper's gains (paper:1)" in lines["c3"]
+    for line in lines.values():
+        assert "\n" not in line and "nan" not in line and "optimal" not in line
+
+
+def test_tuning_on_a_user_trajectory_puts_it_in_the_transfer_matrix(tmp_path, capsys):
+    """Item 6: the matrix includes the tuning trajectory itself, beside --transfer's."""
+    import json
+
+    from capri_gym.config import config_dir
+
+    user = config_dir() / "trajectory_example.yaml"
+    assert main(["tune", "--controller", "pd", "--traj", str(user), "--T", "2", "--seeds", "1", "--trials",
+                 "2", "--batch-size", "2", "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1",
+                 "--out", str(tmp_path)]) == 0
+    (run,) = (tmp_path / "pd" / "traj-trajectory_example").iterdir()
+    matrix = json.loads((run / "transfer.json").read_text())["matrix"]
+    assert list(matrix) == ["traj-trajectory_example", "traj1"]
+    assert "err2 (1e-4 rad^2 s)" in capsys.readouterr().out

@@ -95,6 +95,16 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
         out(report.text_table(report.transfer_table(result.transfer)))
         for line in report.transfer_legend(result.transfer):
             out(f"  {line}")
+    out(f"  files in {result.run_dir}: {', '.join(run_files(result.run_dir))} (what each holds: README.md, "
+        "'Where results land')")
+
+
+def run_files(run_dir: Path) -> list[str]:
+    """The files of a run directory (``summary.md`` included: it is written after the printout)."""
+    names = {p.name for p in Path(run_dir).iterdir() if p.is_file() and not p.name.startswith(".")} \
+        if Path(run_dir).is_dir() else set()
+    names -= {"study.db-wal", "study.db-shm"}
+    return sorted(names | {"summary.md"})
 
 
 def _held_out_text(b: Mapping[str, Any]) -> str:
