@@ -9,7 +9,11 @@ the value, and leave an existing tune run directory byte for byte as it was.
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import sqlite3
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -26,6 +30,7 @@ def run_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("results")
     argv = ["tune", "--controller", "pd", "--traj", "1", *TINY, "--trials", "2", "--out", str(root)]
     assert main(argv) == 0
+    gc.collect()  # close the run's SQLite connections now (their WAL checkpoint moves pages)
     return root
 
 
@@ -170,8 +175,19 @@ ROWS = [
 ]
 
 
-def _snapshot(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+def _snapshot(root: Path) -> dict[str, Any]:
+    """Every file's bytes; a SQLite study by its content (its pages move when the WAL of the
+    process that wrote it is checkpointed, whatever the command under test does)."""
+    out: dict[str, Any] = {}
+    for p in sorted(root.rglob("*")):
+        if not p.is_file() or p.name.endswith(("-wal", "-shm")):
+            continue
+        if p.suffix == ".db":
+            with contextlib.closing(sqlite3.connect(p)) as conn:
+                out[str(p.relative_to(root))] = list(conn.iterdump())
+        else:
+            out[str(p.relative_to(root))] = p.read_bytes()
+    return out
 
 
 @pytest.mark.parametrize(("argv", "message"), ROWS, ids=[" ".join(r[0]) for r in ROWS])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,7 @@ def _snapshot(run: Path) -> dict[str, bytes]:
 def run(tmp_path: Path) -> tuple[list[str], Path]:
     args = [*TINY, "--out", str(tmp_path)]
     assert main(args) == 0
+    gc.collect()  # close the run's SQLite connections before the study file is tampered with
     (run_dir,) = (tmp_path / "pd" / "traj1").iterdir()
     return args, run_dir
 
