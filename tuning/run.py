@@ -9,11 +9,15 @@
 ``provenance.json`` package version, git commit, library versions, host, seeds
 ``study.db``       the Optuna study (SQLite; ``journal.log`` with ``--workers``)
 ``trials.csv``     every trial: gains, objective, criteria
-``best.json``      named gains, ``objective``, each criterion, ``paper_objective``, and
-                   both on held-out noise seeds
-``transfer.json``  the transfer matrix (frozen gains on every trajectory)
+``best.json``      named gains, ``objective``, each criterion, ``paper_objective``, both on
+                   held-out noise seeds, the search ``bounds`` and the gains ``at_bounds``
+``transfer.json``  the transfer matrix (frozen gains on every trajectory, the tuning one first)
+``summary.md``     the run in words and tables (written by :mod:`tuning.summary`)
 ``*.png``          history, transfer heatmap, time series of tuned vs paper gains
 =================  ===========================================================================
+
+``cfg.trials`` is the study's target total: a rerun completes what is missing, ``more``
+adds trials beyond what is stored (:func:`plan_budget`).
 """
 
 from __future__ import annotations
