@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.cli import UsageError
-from capri_gym.commands.checks import episode_length, writable_dir
+from capri_gym.commands.checks import GAINS_FILE_HELP, episode_length, writable_dir
 from capri_gym.trajectories import paper_trajectory
 
 HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--residual", default=None, metavar="CONTROLLER",
                    help="residual RL on this controller (pd, sli, spb, c1, c3, c4)")
     t.add_argument("--gains", default="paper", metavar="FILE|paper|paper:N",
-                   help="gains of the residual's controller (default: the paper's, training trajectory)")
+                   help="gains of the residual's controller (default: the paper's, training trajectory); "
+                        "a gains file is " + GAINS_FILE_HELP)
     t.add_argument("--residual-scale", type=float, default=0.1, metavar="S",
                    help="correction = S x action, units of 2.4 A (default 0.1)")
     t.add_argument("--artefacts", default="paper", metavar="PROFILE", help="artefact profile (default paper)")
