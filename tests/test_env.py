@@ -369,12 +369,20 @@ def test_step_benchmark_reports_capri_against_cartpole():
     assert "CartPole-v1" in format_benchmark(result)
 
 
-def test_human_mode_without_a_display_says_so():
-    """Issue 13 item 16: render_mode='human' on a file-only backend warns instead of showing nothing."""
+def test_human_mode_without_a_display_says_so(caplog, monkeypatch):
+    """Issue 13 item 16: render_mode='human' on a file-only backend says so (once) instead of
+    showing nothing."""
     import matplotlib
 
+    from capri_gym.env import render
+
     matplotlib.use("Agg")
+    monkeypatch.setattr(render, "_SAID_NO_WINDOW", False)
     env = CapriArmEnv(render_mode="human", render_fps=1000, episode_length=0.01)
-    with pytest.warns(UserWarning, match="render_mode='human' opens no window: matplotlib's backend is"):
+    with caplog.at_level("WARNING", logger="capri_gym.env"):
         env.reset(seed=0)
+        env.close()
+        env.reset(seed=1)
+    said = [r.getMessage() for r in caplog.records if "opens no window" in r.getMessage()]
+    assert len(said) == 1 and "render_mode='human' opens no window: matplotlib's backend is" in said[0]
     env.close()

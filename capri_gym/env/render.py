@@ -8,9 +8,9 @@ arm (p11d, p12d) as a pale ghost, and a progress bar of the episode time at the 
 
 from __future__ import annotations
 
+import logging
 import math
 import time
-import warnings
 
 import numpy as np
 
@@ -127,6 +127,20 @@ class ArmRenderer:
         return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
 
+_LOG = logging.getLogger("capri_gym.env")
+_SAID_NO_WINDOW = False
+
+
+def _say_no_window(backend: str) -> None:
+    """Say once per process that 'human' rendering shows nothing on this backend (a log record,
+    not a Python warning: Gymnasium's ``check_env`` opens every declared render mode)."""
+    global _SAID_NO_WINDOW
+    _SAID_NO_WINDOW = True
+    _LOG.warning("render_mode='human' opens no window: matplotlib's backend is %r (no display found; "
+                 "set DISPLAY or MPLBACKEND to an interactive backend such as TkAgg), or use "
+                 "render_mode='rgb_array' for frames", backend)
+
+
 class HumanViewer:
     """A matplotlib window showing frames at (at most) ``fps`` frames per second."""
 
@@ -134,10 +148,8 @@ class HumanViewer:
         import matplotlib.pyplot as plt
 
         backend = str(plt.get_backend())
-        if backend.lower() in _NON_INTERACTIVE:
-            warnings.warn(f"render_mode='human' opens no window: matplotlib's backend is {backend!r} "
-                          "(no display found; set DISPLAY or MPLBACKEND to an interactive backend such as "
-                          "TkAgg), or use render_mode='rgb_array' for frames", UserWarning, stacklevel=3)
+        if backend.lower() in _NON_INTERACTIVE and not _SAID_NO_WINDOW:
+            _say_no_window(backend)
         self._plt, self.fps = plt, fps
         self._fig = self._im = None
         self._last = 0.0
