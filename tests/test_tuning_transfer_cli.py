@@ -117,7 +117,7 @@ def test_multi_objective_study_resumes_after_sigkill(tmp_path):
     run = _run(tmp_path)
     before = {t.number: (t.values, t.params) for t in _study(run).get_trials(states=COMPLETE)}
     assert len(before) >= 6 and all(len(v) == 2 for v, _ in before.values())
-    assert main([*args[:-4], "--trials", "4", "--out", str(tmp_path)]) == 0
+    assert main([*args[:-4], "--more", "4", "--out", str(tmp_path)]) == 0  # --trials is the total
     study = _study(run)
     after = {t.number: (t.values, t.params) for t in study.get_trials(states=COMPLETE)}
     assert all(after[n] == before[n] for n in before)
