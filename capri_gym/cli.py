@@ -3,6 +3,11 @@
 A subcommand module defines ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int``. User mistakes raise :class:`UsageError` (or ``ValueError`` from
 validation) and end with exit code 2 and a one-line message, never a traceback.
+
+The package's own subcommands are :data:`COMMANDS`; other installed packages add theirs
+through the ``capri_gym.commands`` entry-point group (``name = "package.module"``): the
+tuner's ``tune`` and ``transfer`` come that way from :mod:`tuning.commands`, so that
+``capri_gym`` does not import ``tuning``.
 """
 
 from __future__ import annotations
@@ -11,14 +16,17 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
+from types import ModuleType
 
-__all__ = ["main", "UsageError", "COMMANDS"]
+__all__ = ["main", "UsageError", "COMMANDS", "ENTRY_POINT_GROUP", "subcommands"]
 
-# name -> module implementing it
+ENTRY_POINT_GROUP = "capri_gym.commands"
+"""Entry-point group through which other packages add subcommands (``tune``, ``transfer``)."""
+
+# name -> module implementing it (the package's own subcommands)
 COMMANDS: dict[str, str] = {
     "info": "capri_gym.commands.info",
-    "tune": "capri_gym.commands.tune",
-    "transfer": "capri_gym.commands.transfer",
     "simulate": "capri_gym.commands.simulate",
     "rl": "capri_gym.commands.rl",
     "reproduce": "capri_gym.commands.reproduce",
@@ -36,15 +44,31 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(f"{self.prog}: error: {message}")
 
 
+def subcommands() -> dict[str, ModuleType]:
+    """name -> module of every subcommand: :data:`COMMANDS`, then the entry-point group's.
+
+    Raises
+    ------
+    ValueError
+        An entry point that reuses a name of :data:`COMMANDS`.
+    """
+    out = {name: importlib.import_module(module) for name, module in COMMANDS.items()}
+    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        if ep.name in out:
+            raise ValueError(f"entry point {ep.value!r} of group {ENTRY_POINT_GROUP} reuses the "
+                             f"subcommand name {ep.name!r}; taken: {', '.join(out)}")
+        out[ep.name] = ep.load()
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The ``capri`` parser with every registered subcommand."""
+    """The ``capri`` parser with every registered subcommand (:func:`subcommands`)."""
     from capri_gym import __version__
 
     parser = _Parser(prog="capri", description="The Capri flexible-joint robot benchmark.")
     parser.add_argument("--version", action="version", version=f"capri-gym {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name, module_name in COMMANDS.items():
-        module = importlib.import_module(module_name)
+    for name, module in subcommands().items():
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

@@ -287,8 +287,8 @@ def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """The ``tune`` console script: ``capri tune`` with ``argv``."""
     from capri_gym.cli import main as capri_main
-    from capri_gym.commands import tune as registered  # the module the registry runs, even
-                                                       # when this one is __main__ (python -m)
+    from tuning.commands import tune as registered  # the module the registry runs, even
+                                                    # when this one is __main__ (python -m)
     argv = list(sys.argv[1:] if argv is None else argv)
     registered._TYPED[:] = ["tune", *argv]
     try:
