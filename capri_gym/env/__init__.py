@@ -1,32 +1,41 @@
 """Gymnasium front ends of the Capri core: the env, its native vector env, ControllerPolicy.
 
-This package is the only place that imports gymnasium. :func:`register_envs` registers
-``capri_gym/CapriArm-v0`` (called on ``import capri_gym``).
+``capri_gym/CapriArm-v0`` is registered as soon as both capri_gym and gymnasium are imported
+(:mod:`capri_gym.env.registration`, armed by ``import capri_gym``). The names below load
+their modules on first use (PEP 562), so that importing :mod:`capri_gym.env.registration`
+loads no gymnasium.
 """
 
 from __future__ import annotations
 
-from capri_gym.env.capri_env import CapriArmEnv
-from capri_gym.env.layout import NOBS, OBS_FIELDS, OBS_NAMES, RewardWeights
-from capri_gym.env.policy import ControllerPolicy
-from capri_gym.env.vector import CapriArmVectorEnv
+import importlib
+from typing import Any
+
+from capri_gym.env.registration import ENV_ID, register_envs
+
+_LAZY = {
+    "CapriArmEnv": "capri_gym.env.capri_env",
+    "CapriArmVectorEnv": "capri_gym.env.vector",
+    "ControllerPolicy": "capri_gym.env.policy",
+    "OBS_FIELDS": "capri_gym.env.layout",
+    "OBS_NAMES": "capri_gym.env.layout",
+    "NOBS": "capri_gym.env.layout",
+    "RewardWeights": "capri_gym.env.layout",
+}
 
 __all__ = [
     "CapriArmEnv", "CapriArmVectorEnv", "ControllerPolicy", "OBS_FIELDS", "OBS_NAMES", "NOBS",
     "RewardWeights", "register_envs", "ENV_ID",
 ]
 
-ENV_ID = "capri_gym/CapriArm-v0"
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'capri_gym.env' has no attribute {name!r}")
 
 
-def register_envs() -> None:
-    """Register ``capri_gym/CapriArm-v0`` with Gymnasium (idempotent)."""
-    import gymnasium
-
-    if ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="capri_gym.env.capri_env:CapriArmEnv",
-        vector_entry_point="capri_gym.env.vector:CapriArmVectorEnv",
-    )
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
