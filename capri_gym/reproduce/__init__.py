@@ -9,7 +9,8 @@ reproduce`` is the command line.
 
 from capri_gym.reproduce.config import ReproConfig, Run, load_repro_config, plan
 from capri_gym.reproduce.findings import FINDINGS, Finding, Verdict, scorecard
-from capri_gym.reproduce.report import Report, reproduce
+from capri_gym.reproduce.pipeline import reproduce
+from capri_gym.reproduce.report import Report
 from capri_gym.reproduce.runner import Results, run_matrix
 
 __all__ = ["ReproConfig", "Run", "load_repro_config", "plan", "run_matrix", "Results", "FINDINGS",

@@ -1,15 +1,14 @@
-"""Run the reproduction and write its report: README.md, figures, CSV and JSON.
+"""The reproduction's report: judged findings, figures drawn by a worker thread, data files.
 
-:func:`reproduce` simulates the matrix (:func:`capri_gym.reproduce.runner.run_matrix`) while a
-worker thread draws each group's figures (the compiled core releases the GIL), then judges
-the findings and writes ``README.md`` (:mod:`capri_gym.reproduce.readme`), ``results.json``
-(everything, per seed, with provenance), ``runs.csv``, ``seeds.csv`` and ``scorecard.csv``.
+:class:`Report` holds a judged run; :class:`FigureWorker` draws each group's figures while
+the matrix simulates (the compiled core releases the GIL); :func:`write_data` writes
+``results.json`` (everything, per seed, with provenance), ``runs.csv``, ``seeds.csv`` and
+``scorecard.csv``. :func:`capri_gym.reproduce.pipeline.reproduce` runs the whole thing.
 """
 
 from __future__ import annotations
 
 import csv
-import os
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -20,16 +19,16 @@ from typing import Any
 import numpy as np
 
 from capri_gym.metrics import METRIC_NAMES
-from capri_gym.provenance import provenance, to_jsonable, write_json
-from capri_gym.reproduce.choices import choices_in_force
+from capri_gym.provenance import to_jsonable, write_json
 from capri_gym.reproduce.config import ReproConfig, Run
 from capri_gym.reproduce.figures import PaperFigure, Trace
 from capri_gym.reproduce.findings import LABEL, NOT, PARTLY, Finding, Verdict, fmt, scorecard
-from capri_gym.reproduce.runner import Results, is_random, run_matrix
+from capri_gym.reproduce.runner import Results
 from capri_gym.reproduce.summary import Transient, case_view, paper_view, stats, transients
-from capri_gym.reproduce.tables import case_label, reference_rows
+from capri_gym.reproduce.tables import case_label
 
-__all__ = ["Report", "reproduce", "judge", "figure_name", "transient_figure_name", "suspect"]
+__all__ = ["Report", "FigureWorker", "write_data", "judge", "figure_name", "transient_figure_name", "suspect",
+           "PAPER_SOURCE"]
 
 PAPER_SOURCE = "paper_tables"
 """Key of the scorecard column computed from the paper's own Tables 1-2."""
@@ -97,7 +96,7 @@ def judge(results: Results) -> tuple[Cards, dict[str, dict[str, Transient]]]:
 
 
 # ---- figures ------------------------------------------------------------------------------------
-class _FigureWorker:
+class FigureWorker:
     """Draws figures in one background thread as groups of runs finish."""
 
     def __init__(self, out: Path, enabled: bool) -> None:
@@ -203,7 +202,7 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> Path:
     return path
 
 
-def _write_data(report: Report, out: Path) -> list[Path]:
+def write_data(report: Report, out: Path) -> list[Path]:
     results = report.results
     records = _run_records(results)
     metrics = [m for m in METRIC_NAMES if m not in ("diverged", "failed")]
@@ -237,65 +236,3 @@ def _write_data(report: Report, out: Path) -> list[Path]:
     }
     files.append(write_json(out / "results.json", to_jsonable(data)))
     return files
-
-
-# ---- the whole run ------------------------------------------------------------------------------
-def reproduce(cfg: ReproConfig, out: str | Path = "results/paper", command: str = "capri reproduce",
-              figures: bool = True, progress: Callable[[str], None] | None = None,
-              started: float | None = None) -> Report:
-    """Run the reproduction and write the report into ``out``.
-
-    Parameters
-    ----------
-    cfg
-        The configuration (cases, seeds, matrix).
-    out
-        Output folder (created); ``README.md`` is regenerated there.
-    command
-        The command line to record.
-    figures
-        Draw the figures.
-    progress
-        Called with one line per batched call.
-    started
-        ``time.perf_counter()`` value at which the run started (default: now), for the
-        reported wall time.
-
-    Returns
-    -------
-    Report
-    """
-    from capri_gym.reproduce.readme import write_readme
-
-    entered = time.perf_counter()
-    started = entered if started is None else started
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    worker = _FigureWorker(out, figures)
-    results = run_matrix(cfg, progress, worker.on_group)
-    results.timing["startup"] = entered - started
-    t0 = time.perf_counter()
-    names = worker.finish()
-    results.timing["figures_busy"] = worker.busy
-    results.timing["figures_wait_after_simulation"] = time.perf_counter() - t0
-    cards, trans = judge(results)
-    refs = {case: reference_rows(results, case) for case in results.cases}
-    report = Report(results, cards, trans, refs, names)
-    report.provenance = provenance(
-        command=command, config=cfg.source, cases=list(results.cases), T=cfg.T,
-        seeds={case: cfg.seeds_for(is_random(p)).tolist() for case, p in results.profiles.items()},
-        choices=choices_in_force(results), cpu_count=os.cpu_count(), load_average=_load(),
-        controllers=results.run_provenance,
-    )
-    report.files = _write_data(report, out)
-    results.timing["total"] = time.perf_counter() - started
-    results.timing["cpu"] = time.process_time()  # the whole process, every thread
-    report.files.append(write_readme(report, out))
-    return report
-
-
-def _load() -> list[float] | None:
-    try:
-        return [round(v, 2) for v in os.getloadavg()]
-    except OSError:
-        return None

@@ -60,7 +60,7 @@ from __future__ import annotations
 from typing import Any
 
 from capri_gym.rl.config import ALGO_DEFAULTS, ALGOS, EVAL_EPISODE_S, RLConfig
-from capri_gym.rl.evaluate import agent_act, controller_act, episode_metrics, load_agent, summarise, transfer
+from capri_gym.rl.evaluate import agent_act, controller_act, episode_metrics, summarise, transfer
 from capri_gym.rl.features import FEATURE_NAMES, agent_features, feature_names
 from capri_gym.rl.interface import AgentEnv, AgentInterface, Residual
 
@@ -71,8 +71,9 @@ __all__ = [
     "CapriSB3VecEnv",
 ]
 
-_NEEDS_SB3 = {"train": "capri_gym.rl.training", "make_model": "capri_gym.rl.training",
-              "configure_torch": "capri_gym.rl.training", "CapriSB3VecEnv": "capri_gym.rl.vec"}
+_NEEDS_SB3 = {"train": "capri_gym.rl.training", "load_agent": "capri_gym.rl.training",
+              "make_model": "capri_gym.rl.training", "configure_torch": "capri_gym.rl.training",
+              "CapriSB3VecEnv": "capri_gym.rl.vec"}
 
 
 def __getattr__(name: str) -> Any:  # the SB3/torch parts load on first use

@@ -20,7 +20,7 @@ from typing import Any
 
 from capri_gym.provenance import provenance, write_json
 from capri_gym.rl.config import RLConfig
-from capri_gym.rl.evaluate import ActFactory, agent_act, controller_act, load_agent, transfer
+from capri_gym.rl.evaluate import ActFactory, agent_act, controller_act, transfer
 from capri_gym.rl.interface import Residual
 
 __all__ = ["compare", "tuned_gains_file", "transfer_text", "markdown_table"]
@@ -85,6 +85,8 @@ def _evaluate(make_act: ActFactory, trajs: Sequence[Any], seeds: Sequence[int],
 
 
 def _agent_row(run: str | Path, trajs: Sequence[Any], seeds: Sequence[int], artefacts: str) -> dict[str, Any]:
+    from capri_gym.rl.training import load_agent  # the rl extra (SB3), only for agent rows
+
     model, config, run_dir = load_agent(run)
     summary_file = run_dir / "summary.json"
     summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}

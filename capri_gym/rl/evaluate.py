@@ -11,18 +11,17 @@ maps raw observations (N, 18) to env actions (N, 2), so that it can bind to the 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from capri_gym.env import CapriArmVectorEnv, ControllerPolicy
 from capri_gym.metrics import METRIC_NAMES
-from capri_gym.rl.config import EVAL_EPISODE_S, RLConfig
+from capri_gym.rl.config import EVAL_EPISODE_S
 from capri_gym.rl.interface import AgentInterface, Residual
 
 __all__ = ["ActFactory", "episode_metrics", "summarise", "transfer", "agent_act", "controller_act",
-           "load_agent", "deterministic_actions", "SUMMARY_KEYS"]
+           "deterministic_actions", "SUMMARY_KEYS"]
 
 ActFactory = Callable[[CapriArmVectorEnv], Callable[[np.ndarray], np.ndarray]]
 SUMMARY_KEYS = ("err1", "err2", "err2_meas", "ic_rms1", "ic_rms2", "ic_peak1", "ic_peak2",
@@ -127,26 +126,3 @@ def controller_act(controller: str, gains: Any = "paper") -> ActFactory:
         policy = ControllerPolicy(controller, gains, env=venv)
         return lambda obs: policy.predict(obs)[0]
     return make
-
-
-def load_agent(path: str | Path) -> tuple[Any, RLConfig, Path]:
-    """Load a saved agent: a run directory or its ``model.zip`` (``config.json`` beside it).
-
-    Returns
-    -------
-    (model, RLConfig, run directory)
-    """
-    import json
-
-    from capri_gym.rl.training import algo_class
-
-    path = Path(path)
-    run_dir = path if path.is_dir() else path.parent
-    model_file = run_dir / "model.zip" if path.is_dir() else path
-    for needed in (model_file, run_dir / "config.json"):
-        if not needed.is_file():
-            raise FileNotFoundError(f"{needed} not found (expected a run directory of `capri rl train` "
-                                    f"or its model.zip)")
-    config = RLConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
-    model = algo_class(config.algo).load(model_file, device="cpu")
-    return model, config, run_dir

@@ -21,6 +21,7 @@ curves on the same machine.
 from __future__ import annotations
 
 import csv
+import json
 import os
 import shlex
 import sys
@@ -54,6 +55,25 @@ def algo_class(name: str) -> type[BaseAlgorithm]:
     if name not in classes:
         raise ValueError(f"algo {name!r}; allowed: {', '.join(classes)}")
     return classes[name]
+
+
+def load_agent(path: str | Path) -> tuple[Any, RLConfig, Path]:
+    """Load a saved agent: a run directory or its ``model.zip`` (``config.json`` beside it).
+
+    Returns
+    -------
+    (model, RLConfig, run directory)
+    """
+    path = Path(path)
+    run_dir = path if path.is_dir() else path.parent
+    model_file = run_dir / "model.zip" if path.is_dir() else path
+    for needed in (model_file, run_dir / "config.json"):
+        if not needed.is_file():
+            raise FileNotFoundError(f"{needed} not found (expected a run directory of `capri rl train` "
+                                    f"or its model.zip)")
+    config = RLConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+    model = algo_class(config.algo).load(model_file, device="cpu")
+    return model, config, run_dir
 
 
 def configure_torch() -> None:

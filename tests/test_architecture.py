@@ -1,0 +1,161 @@
+"""The package structure: one-way dependencies, no import cycles, a light package face."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("capri_gym", "tuning")
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str) -> str | None:
+    """The package module ``name`` refers to (itself or its longest package prefix)."""
+    while name and name not in MODULES:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def _is_type_checking(node: ast.AST) -> bool:
+    test = node.test if isinstance(node, ast.If) else None
+    return isinstance(test, ast.Name) and test.id == "TYPE_CHECKING" or \
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+
+
+def _imports(module: str, path: Path, top_level_only: bool) -> set[str]:
+    """Package modules that ``module`` imports (module level, or anywhere but TYPE_CHECKING)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    is_package = path.name == "__init__.py"
+    found: set[str] = set()
+
+    def visit(node: ast.AST, nested: bool) -> None:
+        if _is_type_checking(node):
+            return
+        if isinstance(node, ast.Import):
+            found.update(filter(None, (_resolve(a.name) for a in node.names)))
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = module.split(".")[: len(module.split(".")) - node.level + (1 if is_package else 0)]
+                base = ".".join([*anchor, base] if base else anchor)
+            for alias in node.names:
+                target = _resolve(f"{base}.{alias.name}") or _resolve(base)
+                if target:
+                    found.add(target)
+        deeper = nested or isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        if deeper and top_level_only:
+            return
+        for child in ast.iter_child_nodes(node):
+            visit(child, deeper)
+
+    for stmt in tree.body:
+        visit(stmt, False)
+    found.discard(module)
+    return found
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def connect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            connect(v)
+    return out
+
+
+def _graph(top_level_only: bool) -> dict[str, set[str]]:
+    return {m: _imports(m, p, top_level_only) for m, p in MODULES.items()}
+
+
+def _without_package_inits(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """Edges into a package's ``__init__`` from its own submodules are re-exports, not cycles."""
+    return {m: {t for t in targets if not (t in _packages() and m.startswith(t + "."))}
+            for m, targets in graph.items()}
+
+
+def _packages() -> set[str]:
+    return {m for m, p in MODULES.items() if p.name == "__init__.py"}
+
+
+def test_the_walk_sees_known_edges():
+    graph = _graph(top_level_only=True)
+    assert "capri_gym.sim.core" in graph["capri_gym.sim.batch"]
+    assert "capri_gym.controllers.laws" in graph["capri_gym.sim.core"]
+    assert "capri_gym.controllers" in graph["tuning.run"]
+
+
+@pytest.mark.parametrize("top_level_only", [True, False], ids=["module level", "with function-level"])
+def test_no_import_cycle(top_level_only):
+    """No cycle among module-level imports, nor one hidden by an import inside a function."""
+    assert _cycles(_without_package_inits(_graph(top_level_only))) == []
+
+
+def test_capri_gym_never_imports_tuning():
+    graph = _graph(top_level_only=False)
+    offenders = {m: sorted(t for t in targets if t.split(".")[0] == "tuning")
+                 for m, targets in graph.items() if m.split(".")[0] == "capri_gym"}
+    assert {m: t for m, t in offenders.items() if t} == {}
+
+
+def _python(code: str) -> str:
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_import_capri_gym_model_loads_no_gymnasium():
+    out = _python("import sys, capri_gym.model\n"
+                  "print(sorted(m for m in ('gymnasium', 'optuna', 'tuning', 'capri_gym.sim') "
+                  "if m in sys.modules))")
+    assert out == "[]"
+
+
+@pytest.mark.parametrize("order", ["capri_gym first", "gymnasium first"])
+def test_env_is_registered_after_import_in_either_order(order):
+    imports = "import capri_gym\nimport gymnasium" if order == "capri_gym first" else \
+        "import gymnasium\nimport capri_gym"
+    out = _python(f"{imports}\nprint(gymnasium.spec('capri_gym/CapriArm-v0').id)")
+    assert out == "capri_gym/CapriArm-v0"
