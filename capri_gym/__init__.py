@@ -10,6 +10,8 @@ in either order (:mod:`capri_gym.env.registration`).
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import Any
 
 __version__ = "0.1.0"
@@ -31,6 +33,20 @@ _LAZY = {
 }
 
 __all__ = ["__version__", "get_controller", "rollout", "rollout_batch", "ControllerPolicy", "Scenario"]
+
+
+class _Face(types.ModuleType):
+    """The package module: ``capri_gym.rollout`` stays the function once the submodule of the
+    same name is imported (the import system binds submodules as attributes of their package;
+    the module itself stays in ``sys.modules["capri_gym.rollout"]``)."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "rollout" and isinstance(value, types.ModuleType):
+            value = value.rollout
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Face
 
 
 def __getattr__(name: str) -> Any:
