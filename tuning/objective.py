@@ -202,7 +202,7 @@ class Objective:
     Attributes
     ----------
     evaluate
-        Lane evaluator (:data:`LaneEvaluator`), e.g. :func:`tuning.evaluator.lane_evaluator`.
+        Lane evaluator (:data:`LaneEvaluator`), e.g. :meth:`tuning.evaluator.Setting.evaluate`.
     seeds
         The S noise seeds, the same for every trial (common random numbers).
     T

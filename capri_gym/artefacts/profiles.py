@@ -6,7 +6,8 @@ another profile. :func:`get_profile` resolves a name, a YAML/JSON file, a mappin
 ``ArtefactConfig`` and applies overrides ``{"stage.param": value}``; :func:`parse_overrides`
 turns command-line strings ``stage.param=value`` into such a mapping (values through
 ``yaml.safe_load``, never ``eval``), and :func:`add_artefact_arguments` /
-:func:`artefacts_from_args` give every command the same two options.
+:func:`artefacts_from_args` give a command ``--artefacts`` and ``--artefact-set`` (the
+commands of ``capri`` and ``tune`` take ``--artefacts`` alone today).
 
 Override rules: naming a parameter of a stage switches the stage on (unless the same
 overrides set ``stage.enabled``); ``stage=null`` (or ``false``) switches it off,
