@@ -18,7 +18,7 @@ HELP = "run a study of the paper's open questions (configs/studies/NAME.yaml) an
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``capri study``."""
     parser.add_argument(
-        "name", metavar="NAME", help="stiffness, period, sensors, uncertainty or a study file"
+        "name", metavar="NAME", help="stiffness, period, sensors, uncertainty, identify or a study file"
     )
     parser.add_argument(
         "--quick", action="store_true", help="the file's quick variant (few points, small budgets)"
@@ -66,6 +66,15 @@ def run(args: argparse.Namespace) -> int:
         command,
     )
     s = res.stats
+    if hasattr(res, "result"):  # an identification study
+        r = res.result
+        v = r["validation"]["rows"]
+        print(f"study {res.spec.name}: {len(r['trials'])} fit trials, {s.computed} new evaluations in "
+              f"{s.wall_s:.0f} s; "
+              f"held-out loss fitted {v['fitted']['heldout']:.3g} vs trivial {v['trivial']['heldout']:.3g}; "
+              f"report {res.out / 'README.md'}")
+        print(f"rerun: {shlex.join(command)}")
+        return 0
     print(
         f"study {res.spec.name}: {s.total} cells ({s.computed} computed, {s.cached} cached) in "
         f"{s.wall_s:.0f} s; report {res.out / 'README.md'}"

@@ -23,11 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from capri_gym.config import load_config
 from capri_gym.provenance import provenance, write_json
 from tuning.studies import answers
 from tuning.studies.engine import RunStats, plan_cells, run_log, run_study_cells
+from tuning.studies.identify import is_identify
 from tuning.studies.report import table, write_data
-from tuning.studies.spec import StudySpec, load_study
+from tuning.studies.spec import StudySpec, load_study, study_path
 
 __all__ = ["StudyRun", "run_named_study", "default_out"]
 
@@ -85,6 +87,13 @@ def run_named_study(
     ValueError
         A bad study file or option (one line), before anything runs.
     """
+    data = load_config(study_path(name))
+    if is_identify(data):  # capri study identify: its own engine on the same evaluator
+        from tuning.studies.identify_report import run_identify
+
+        stem = Path(study_path(name)).stem
+        return run_identify(data, stem, quick, Path(out) if out is not None else default_out(stem, quick),
+                            progress, command)  # type: ignore[return-value]
     spec = load_study(name, quick, check=lambda s, _points: plan_cells(s))
     if spec.name not in answers.REPORTS and spec.report.get("kind") not in answers.REPORTS:
         kinds = ", ".join(answers.REPORTS)
