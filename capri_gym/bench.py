@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from capri_gym.controllers import reported_controllers
+
 __all__ = ["run_bench", "format_markdown", "naive_episode"]
 
 CONTROLLERS = ("sli", "c4")
@@ -269,7 +271,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
     log("tune --controller sli --traj 1 --sampler cmaes --seeds 1")
     res["tune"] = _tune_rate(16 if quick else 256)
     log("substeps: default against 10")
-    res["substeps"] = _substeps_fidelity(("pd", "sli", "spb", "c1", "c3", "c4") if not quick else ("c4",),
+    res["substeps"] = _substeps_fidelity(reported_controllers() if not quick else ("c4",),
                                          (1, 2, 3) if not quick else (1,))
     ctrls = res["controllers"]
     res["summary"] = {

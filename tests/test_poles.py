@@ -11,7 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from capri_gym.controllers import gain_spec, get_controller, laws
+from capri_gym.controllers import gain_spec, get_controller
+from capri_gym.controllers.dispatch import evaluate_law
 from capri_gym.model.dynamics import P_H
 from tuning.poles import CONTROLLERS, closed_loop_poles, format_report, initial_gains
 
@@ -111,7 +112,7 @@ def test_polynomials_match_the_compiled_laws_with_h_zero(controller, plant):
     o, r = ctrl.options_array(), np.zeros((2, 5))
 
     def rhs(x):
-        tau1, tau2, _ = laws._law(ctrl.cid, g, o, Pb, x, r)
+        tau1, tau2, _ = evaluate_law(ctrl.cid, g, o, Pb, x, r)
         spring = plant.k * (x[1] - x[2])
         accel = [tau1 / plant.d11, -spring / plant.d22, (tau2 + spring) / plant.J22]
         return np.array([x[3], x[4], x[5], *accel])

@@ -5,11 +5,15 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from capri_gym.artefacts import get_profile
-from capri_gym.controllers.laws import CID_PD, NO, _law
+from capri_gym.controllers import get_controller
+from capri_gym.controllers.dispatch import evaluate_law as _law
+from capri_gym.controllers.laws import NO
 from capri_gym.model import accelerations, plant_array
 from capri_gym.sim import SimConfig, open_loop, run_batch
 from capri_gym.sim.core import ANGLE_BOUND, OK
 from capri_gym.trajectories import make_reference
+
+CID_PD = get_controller("pd").cid
 
 PD_GAINS = 0.25 * np.array([1500.0, 250.0, 30.0, 5.0])  # Table 3, trajectory 1, link-side SI
 
@@ -134,8 +138,6 @@ def _sampled_loop_dop853(plant, cid, gains, ref, x0, n_periods, Ts=1e-3, o=None)
 def test_check6_rk4_agrees_with_dop853_over_2s_of_closed_loop(plant, name):
     """Spec check 6: C4 (and PD), trajectory 1, 0.4 rad offset, 10 RK4 substeps vs DOP853."""
     from capri_gym import rollout
-    from capri_gym.controllers import get_controller
-
     ctrl = get_controller(name)
     x0 = np.array([0.0, 0.4, 0.4, 0.0, 0.0, 0.0])
     sim = SimConfig(T=2.0, substeps=10)

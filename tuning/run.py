@@ -37,7 +37,7 @@ import optuna
 
 from capri_gym import _numba_cache
 from capri_gym.artefacts import get_profile
-from capri_gym.controllers import Controller, get_controller
+from capri_gym.controllers import Controller, controller_entry, get_controller
 from capri_gym.provenance import provenance, write_json
 from capri_gym.scenario import Scenario
 from capri_gym.sim import SimConfig
@@ -133,6 +133,9 @@ def stage1_gains(controller: Controller, cfg: TuneConfig,
     """
     if not cfg.stage1:
         return [], {"enabled": False}
+    if controller_entry(controller.name).poles is None:
+        return [], {"enabled": True, "supported": False,
+                    "why": f"controller {controller.name} is registered without a pole structure"}
     if importlib.util.find_spec("tuning.poles") is None:
         return [], {"enabled": True, "supported": False, "why": "tuning.poles is not installed"}
     from tuning import poles

@@ -17,6 +17,7 @@ from typing import Any
 
 from capri_gym.cli import UsageError
 from capri_gym.commands.checks import GAINS_FILE_HELP, episode_length, writable_dir
+from capri_gym.controllers import controller_names, reported_controllers
 from capri_gym.trajectories import paper_trajectory
 
 HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
@@ -30,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--traj", default="1", help="training trajectory: 1, 2, 3 or a user file (default 1)")
     t.add_argument("--timesteps", type=int, default=20_000, help="training steps of 1 ms (default 20000)")
     t.add_argument("--residual", default=None, metavar="CONTROLLER",
-                   help="residual RL on this controller (pd, sli, spb, c1, c3, c4)")
+                   help=f"residual RL on this controller ({', '.join(controller_names())})")
     t.add_argument("--gains", default="paper", metavar="FILE|paper|paper:N",
                    help="gains of the residual's controller (default: the paper's, training trajectory); "
                         "a gains file is " + GAINS_FILE_HELP)
@@ -66,7 +67,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
     c.add_argument("runs", nargs="*", metavar="RUN", help="run directories of trained agents")
-    c.add_argument("--controllers", nargs="+", default=["pd", "sli", "spb", "c1", "c3", "c4"],
+    c.add_argument("--controllers", nargs="+", default=list(reported_controllers()),
                    help="classical rows (paper gains, and tuned gains where a best.json exists)")
     c.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
     c.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")

@@ -16,6 +16,7 @@ from capri_gym import _numba_cache
 from capri_gym.cli import UsageError
 from capri_gym.commands.checks import GAINS_FILE_HELP, MAX_TRACE_SECONDS, episode_length, writable_file
 from capri_gym.commands.info import parse_saturation
+from capri_gym.controllers import controller_names
 
 COMPILE_NOTICE = "compiling the simulation kernels (first run only, ~15-40 s)"
 
@@ -24,7 +25,7 @@ HELP = "simulate a paper controller on a trajectory: err1/err2, torques, --json,
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``capri simulate``."""
-    parser.add_argument("--controller", required=True, help="pd, sli, spb, c1, c2, c3 or c4")
+    parser.add_argument("--controller", required=True, help=", ".join(controller_names()))
     parser.add_argument("--traj", default="1", help="trajectory 1, 2, 3 or a user definition file")
     parser.add_argument("--gains", default=None, metavar="paper|paper:N|FILE.json",
                         help="'paper' (the trajectory's column; the default, paper:1 on a user "

@@ -1,6 +1,7 @@
-"""The controller protocol shared by the seven paper controllers.
+"""The controller protocol shared by every registered controller, and :func:`get_controller`.
 
-A :class:`Controller` is configuration only: which law (``name`` -> compiled ``cid``), the
+A :class:`Controller` is configuration only: which law (``name`` -> compiled ``cid``, from
+the registry :mod:`capri_gym.controllers.registry`), the
 controller's belief about the plant, and the convention choices of capri-model.md sections 5
 and 8 (the [CHOICE]s). The law itself is compiled (:mod:`capri_gym.controllers.laws`) and
 runs inside the simulation core for every lane; calling the object runs the very same
@@ -25,28 +26,30 @@ from typing import Any
 import numpy as np
 
 from capri_gym.controllers import laws
-from capri_gym.controllers.spec import GainSpec, gain_spec
+from capri_gym.controllers.dispatch import signals_kernel
+from capri_gym.controllers.registry import SPECIFIC_OPTIONS, controller_entry, controller_names
+from capri_gym.controllers.spec import GainSpec
 from capri_gym.model.dynamics import plant_array
 from capri_gym.model.params import PlantParams
 from capri_gym.trajectories import paper_trajectory
 
-__all__ = ["Controller", "CONTROLLER_NAMES", "CIDS", "OPTIONS", "GainsLike"]
+__all__ = ["Controller", "CONTROLLER_NAMES", "GainsLike", "get_controller", "option_users"]
 
-CIDS: dict[str, int] = {
-    "pd": laws.CID_PD, "sli": laws.CID_SLI, "spb": laws.CID_SPB, "c1": laws.CID_C1,
-    "c2": laws.CID_C2, "c3": laws.CID_C3, "c4": laws.CID_C4,
-}
-CONTROLLER_NAMES: tuple[str, ...] = tuple(CIDS)
+CONTROLLER_NAMES: tuple[str, ...] = ("pd", "sli", "spb", "c1", "c2", "c3", "c4")
+"""The seven paper controllers (:func:`capri_gym.controllers.controller_names`: every
+registered one)."""
 
-OPTIONS: dict[str, tuple[str, ...]] = {
-    "belief": CONTROLLER_NAMES,
-    "gain_scale": CONTROLLER_NAMES,
-    "kc": ("c2",),
-    "spb_correction": ("spb",),
-    "c4_base": ("c4",),
-    "rigid_joint2": ("sli", "spb"),
-}
-"""Configuration options and the controllers they apply to."""
+OPTIONS = ("belief", "gain_scale", *SPECIFIC_OPTIONS)
+"""Configuration options of a :class:`Controller`."""
+
+
+def option_users() -> dict[str, tuple[str, ...]]:
+    """Each option and the registered controllers it applies to."""
+    names = controller_names()
+    out = {"belief": names, "gain_scale": names}
+    for option in SPECIFIC_OPTIONS:
+        out[option] = tuple(n for n in names if option in controller_entry(n).options)
+    return out
 
 _CHOICES = {
     "spb_correction": ("velocity", "position"),
@@ -60,12 +63,12 @@ GainsLike = str | os.PathLike | Mapping[str, Any] | np.ndarray | list | tuple
 
 @dataclass(frozen=True)
 class Controller:
-    """One of the seven paper controllers, configured.
+    """A registered controller (one of the paper's seven, or another one), configured.
 
     Attributes
     ----------
     name
-        ``pd``, ``sli``, ``spb``, ``c1``, ``c2``, ``c3`` or ``c4``.
+        ``pd``, ``sli``, ``spb``, ``c1``, ``c2``, ``c3``, ``c4`` or another registered name.
     belief
         The plant the controller believes in (its model-based terms use it); the nominal
         plant by default. The simulated plant may differ.
@@ -101,8 +104,7 @@ class Controller:
     _g: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.name not in CIDS:
-            raise ValueError(f"unknown controller {self.name!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
+        controller_entry(self.name)  # a registered name
         if not isinstance(self.belief, PlantParams):
             raise TypeError(f"belief must be a PlantParams, got {type(self.belief).__name__}")
         _positive("gain_scale", self.gain_scale)
@@ -113,7 +115,7 @@ class Controller:
                 raise ValueError(f"{option}={getattr(self, option)!r} is not allowed; "
                                  f"allowed: {list(allowed)}")
         defaults = {f.name: f.default for f in dataclasses.fields(Controller)}
-        for option, users in OPTIONS.items():
+        for option, users in option_users().items():
             if option != "belief" and self.name not in users and getattr(self, option) != defaults[option]:
                 raise ValueError(f"option {option} applies to controller(s) {', '.join(users)}, "
                                  f"not {self.name}")
@@ -125,13 +127,13 @@ class Controller:
     # ---- identity and configuration ----------------------------------------------------------
     @property
     def cid(self) -> int:
-        """Id of the compiled law (``laws.CID_*``)."""
-        return CIDS[self.name]
+        """Id of the compiled law (the registry's)."""
+        return controller_entry(self.name).cid
 
     @property
     def spec(self) -> GainSpec:
         """The gain specification (names, units, bounds, paper values)."""
-        return gain_spec(self.name)
+        return controller_entry(self.name).spec
 
     @property
     def kc_value(self) -> float:
@@ -166,7 +168,7 @@ class Controller:
         """The configuration as plain data (provenance records)."""
         out: dict[str, Any] = {"controller": self.name, "gain_scale": self.gain_scale,
                                "belief": self.belief.variant_name}
-        for option, users in OPTIONS.items():
+        for option, users in option_users().items():
             if option not in ("belief", "gain_scale") and self.name in users:
                 out[option] = getattr(self, option)
         if self.name == "c2":
@@ -264,20 +266,55 @@ class Controller:
         numpy.ndarray
             (2,) [tau1, tau2].
         """
-        tau1, tau2, _ = laws._law(self.cid, self._gains_si(gains), self._o, self._Pb,
-                                  _measurement(measurement), _reference_block(reference, t))
-        return np.array([tau1, tau2])
+        out = np.empty(laws.NSIG)
+        signals_kernel(self.cid)(self._gains_si(gains), self._o, self._Pb, _measurement(measurement),
+                                 _reference_block(reference, t), out)
+        return out[:2].copy()
 
     def signals(self, t: float, measurement: Any, reference: Any, gains: Any = None) -> dict[str, float]:
         """The law's internal signals (``laws.SIGNAL_NAMES``: torques, V, p22d and its two
         derivatives, s11, s12 and the controller's auxiliary error), nan where undefined."""
         out = np.empty(laws.NSIG)
-        laws._signals(self.cid, self._gains_si(gains), self._o, self._Pb, _measurement(measurement),
-                      _reference_block(reference, t), out)
+        signals_kernel(self.cid)(self._gains_si(gains), self._o, self._Pb, _measurement(measurement),
+                                 _reference_block(reference, t), out)
         return dict(zip(laws.SIGNAL_NAMES, out.tolist()))
 
     def _gains_si(self, gains: Any) -> np.ndarray:
         return self._g if gains is None else np.ascontiguousarray(self.to_si(self.gains(gains, None)))
+
+
+def get_controller(name: str | Controller, **options: Any) -> Controller:
+    """A controller by registry name, configured with ``options``.
+
+    Parameters
+    ----------
+    name
+        ``pd``, ``sli``, ``spb``, ``c1``, ``c2``, ``c3``, ``c4`` or another registered name
+        (case-insensitive), or a :class:`Controller` (returned with ``options`` applied).
+    **options
+        ``belief`` (PlantParams), ``gain_scale`` (all); ``kc`` (c2); ``spb_correction``
+        (spb); ``c4_base`` (c4); ``rigid_joint2`` (sli, spb). See :class:`Controller`.
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists the registered ones), an option that does not exist
+        or does not apply to this controller, or a bad option value.
+    """
+    if isinstance(name, Controller):
+        return name.replace(**options) if options else name
+    key = name.strip().lower() if isinstance(name, str) else name
+    if key not in controller_names():
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(controller_names())}")
+    users = option_users()
+    for option in options:
+        if option not in users:
+            raise ValueError(f"unknown option {option!r} for controller {key}; allowed: "
+                             f"{sorted(o for o, u in users.items() if key in u)}")
+        if key not in users[option]:
+            raise ValueError(f"option {option} applies to controller(s) {', '.join(users[option])}, "
+                             f"not {key}")
+    return Controller(key, **options)
 
 
 # ---- helpers ------------------------------------------------------------------------------------

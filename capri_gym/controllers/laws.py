@@ -1,25 +1,17 @@
 """Compiled control laws of the seven paper controllers (capri-model.md section 8).
 
-``_law(cid, g, o, Pb, y, r)`` is the entry point (``law_of`` in compiled callers, which
-compiles only the law of a constant ``cid``): ``cid`` picks the controller, ``g`` its gain
-vector in link-side SI (table gains already converted by ``gain_scale``), ``o`` the option
-array (layout ``O_*``), ``Pb`` the controller's *belief* plant array
-(:func:`capri_gym.model.plant_array`), ``y`` the measured 6-vector [p11, p12, p22, p11', p12',
-p22'] (tuple or array) and ``r`` the (2, 5) reference block [p11d, p12d] x orders 0..4 at the
-current sample. It returns (tau1, tau2, V): link-side torques (N m) and the controller's
-Lyapunov function (nan where none is defined).
+A law is ``law(g, o, Pb, y, r) -> signals``: ``g`` its gain vector in link-side SI (table
+gains already converted by ``gain_scale``), ``o`` the option array (layout ``O_*``), ``Pb``
+the controller's *belief* plant array (:func:`capri_gym.model.plant_array`), ``y`` the
+measured 6-vector [p11, p12, p22, p11', p12', p22'] (tuple or array) and ``r`` the (2, 5)
+reference block [p11d, p12d] x orders 0..4 at the current sample. It returns the ``NSIG``
+signals of the ``SIG_*`` layout: link-side torques (N m), the controller's Lyapunov function
+and the internal signals the checks of section 12 need (nan where undefined).
 
-``_signals`` runs the same dispatch and also returns the internal signals the checks of
-section 12 need (``SIG_*`` layout). Gain vectors, in table order (``configs/controllers.yaml``):
-
-=====  ================================================
-PD     kp1, kp2, kd1, kd2
-SLI    lam1, lam2, kd11, kd22
-SPB    lam1, lam2, kp, kd11, kd22
-C1     lam1, lam2, k1, k2, kd11, kd22
-C2/C3  lam1, lam2, lb2, lb3, kd11, kd22
-C4     lam1, lam2, kd11, kd22, kd33
-=====  ================================================
+Each law declares the names of its gain vector, in the order of ``g``, with :func:`law`
+beside its code; the registry (:mod:`capri_gym.controllers.registry`) checks them against
+``configs/controllers.yaml`` and gives each law its id. Compiled callers reach a law through
+:func:`capri_gym.controllers.dispatch.law_of`, which compiles only the law of a constant id.
 
 The model-based laws take their accelerations from the model's own ``_link_accel`` with the
 belief array; only the 2x2 solve with D for the jerks is written here.
@@ -28,15 +20,12 @@ belief array; only the 2x2 solve with D for the jerks is written here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
-from numba import njit, types
-from numba.extending import overload
+from numba import njit
 
 from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, _link_accel, cos_sin
-
-# Controller ids in the compiled core.
-CID_EXTERNAL = -1
-CID_PD, CID_SLI, CID_SPB, CID_C1, CID_C2, CID_C3, CID_C4 = 0, 1, 2, 3, 4, 5, 6
 
 # Option array layout.
 O_KC = 0          # C2: stiffness factor kc (N m/rad in controller units)
@@ -55,6 +44,35 @@ NSIG = 9
 SIGNAL_NAMES = ("tau1", "tau2", "V", "p22d", "dp22d", "ddp22d", "s11", "s12", "aux")
 
 _NAN = math.nan
+
+_F = TypeVar("_F", bound=Callable)
+
+
+def law(*gain_names: str) -> Callable[[_F], _F]:
+    """Declare a compiled law's gain vector: ``@law("kp1", "kp2", ...)`` above ``@njit``.
+
+    Parameters
+    ----------
+    *gain_names
+        The names of ``g[0], g[1], ...`` as the law reads them; the controller's gain
+        specification (``configs/controllers.yaml`` or the one given to
+        :func:`capri_gym.controllers.register_controller`) must list the same names in the
+        same order.
+
+    Returns
+    -------
+    callable
+        A decorator that stores the names on the law as ``gain_names`` and returns it.
+    """
+    if not gain_names or len(set(gain_names)) != len(gain_names) or \
+            not all(isinstance(n, str) and n.isidentifier() for n in gain_names):
+        raise ValueError(f"a law's gain names must be distinct identifiers, got {gain_names!r}")
+
+    def declare(fn: _F) -> _F:
+        fn.gain_names = tuple(gain_names)
+        return fn
+
+    return declare
 
 
 # ---- shared building blocks ---------------------------------------------------------------
@@ -139,8 +157,9 @@ def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
 
 
 # ---- the seven laws: each returns the NSIG signals -------------------------------------------
+@law("kp1", "kp2", "kd1", "kd2")
 @njit(cache=True, nogil=True, inline="always")
-def _pd(g, o, Pb, y, r):
+def pd_law(g, o, Pb, y, r):
     """PD on the motor variables (8.1): g = [kp1, kp2, kd1, kd2]."""
     tau1 = -g[0] * (y[0] - r[0, 0]) - g[2] * (y[3] - r[0, 1])
     tau2 = -g[1] * (y[2] - r[1, 0]) - g[3] * (y[5] - r[1, 1])
@@ -153,8 +172,9 @@ def _rigid_joint2(o, Pb):
     return Pb[P_D22] + Pb[P_J22] if o[O_RIGID_J22] != 0.0 else Pb[P_D22]
 
 
+@law("lam1", "lam2", "kd11", "kd22")
 @njit(cache=True, nogil=True, inline="always")
-def _sli(g, o, Pb, y, r):
+def sli_law(g, o, Pb, y, r):
     """Slotine-Li on the motor variables q = (p11, p22) (8.2): g = [lam1, lam2, kd11, kd22]."""
     e1, de1 = y[0] - r[0, 0], y[3] - r[0, 1]
     e2, de2 = y[2] - r[1, 0], y[5] - r[1, 1]
@@ -168,8 +188,9 @@ def _sli(g, o, Pb, y, r):
     return tau1, tau2, _NAN, _NAN, _NAN, _NAN, s1, s2, _NAN
 
 
+@law("lam1", "lam2", "kp", "kd11", "kd22")
 @njit(cache=True, nogil=True, inline="always")
-def _spb(g, o, Pb, y, r):
+def spb_law(g, o, Pb, y, r):
     """Singular-perturbation based (8.3): g = [lam1, lam2, kp, kd11, kd22]."""
     e1, de1 = y[0] - r[0, 0], y[3] - r[0, 1]
     e2, de2 = y[1] - r[1, 0], y[4] - r[1, 1]
@@ -187,8 +208,9 @@ def _spb(g, o, Pb, y, r):
     return tau1, tau2, _NAN, _NAN, _NAN, _NAN, s1, s2, _NAN
 
 
+@law("lam1", "lam2", "k1", "k2", "kd11", "kd22")
 @njit(cache=True, nogil=True, inline="always")
-def _c1(g, o, Pb, y, r):
+def c1_law(g, o, Pb, y, r):
     """Cascade, Seibert-Suarez (8.5): g = [lam1, lam2, k1, k2, kd11, kd22].
 
     V = 1/2 s1^T D s1 + 1/2 J22 p~22'^2 + 1/2 k1 p~22^2 (cascade of V1 and the motor-error
@@ -221,8 +243,9 @@ def _backstepping(g, kc, Pb, y, r):
     return tau1, tau2, p22d, dp22d, ddp22d, s11, s12, pt, dpt + lb2 * pt + kc * s12, V1
 
 
+@law("lam1", "lam2", "lb2", "lb3", "kd11", "kd22")
 @njit(cache=True, nogil=True, inline="always")
-def _c2(g, o, Pb, y, r):
+def c2_law(g, o, Pb, y, r):
     """Backstepping (8.6), kc = o[O_KC].
 
     V = (kc/k) V1 + p~22^2/2 + e2^2/2 (controller units; kc/k = 1/gain_scale with the default
@@ -234,8 +257,9 @@ def _c2(g, o, Pb, y, r):
     return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, e2
 
 
+@law("lam1", "lam2", "lb2", "lb3", "kd11", "kd22")
 @njit(cache=True, nogil=True, inline="always")
-def _c3(g, o, Pb, y, r):
+def c3_law(g, o, Pb, y, r):
     """Modified backstepping (8.7): C2's law with kc = 1.
 
     V = V1 + k p~22^2/2 + k e2b^2/2, e2b = p~22' + lb2 p~22 + s12.
@@ -246,8 +270,9 @@ def _c3(g, o, Pb, y, r):
     return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, e2b
 
 
+@law("lam1", "lam2", "kd11", "kd22", "kd33")
 @njit(cache=True, nogil=True, inline="always")
-def _c4(g, o, Pb, y, r):
+def c4_law(g, o, Pb, y, r):
     """Passivity / energy shaping (8.8): g = [lam1, lam2, kd11, kd22, kd33].
 
     V = 1/2 s1^T D s1 + 1/2 J22 s22^2 + 1/2 k (e12 - p~22)^2, s22 = p~22' + lam2 p~22.
@@ -262,60 +287,3 @@ def _c4(g, o, Pb, y, r):
     dq = e12 - pt
     V = V1 + 0.5 * J22 * s22 * s22 + 0.5 * k * dq * dq
     return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, s22
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _dispatch(cid, g, o, Pb, y, r):
-    """All NSIG signals of controller ``cid`` (nan for an unknown id)."""
-    if cid == CID_PD:
-        return _pd(g, o, Pb, y, r)
-    if cid == CID_SLI:
-        return _sli(g, o, Pb, y, r)
-    if cid == CID_SPB:
-        return _spb(g, o, Pb, y, r)
-    if cid == CID_C1:
-        return _c1(g, o, Pb, y, r)
-    if cid == CID_C2:
-        return _c2(g, o, Pb, y, r)
-    if cid == CID_C3:
-        return _c3(g, o, Pb, y, r)
-    if cid == CID_C4:
-        return _c4(g, o, Pb, y, r)
-    return _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN
-
-
-_LAW_OF_CID = {CID_PD: _pd, CID_SLI: _sli, CID_SPB: _spb, CID_C1: _c1, CID_C2: _c2, CID_C3: _c3,
-               CID_C4: _c4}
-
-
-def law_of(cid, g, o, Pb, y, r):
-    """(tau1, tau2, V) of controller ``cid``, for compiled callers; see :func:`_law`."""
-    return _law(cid, g, o, Pb, y, r)
-
-
-@overload(law_of, prefer_literal=True, inline="always", jit_options={"cache": True, "nogil": True})
-def _law_of_overload(cid, g, o, Pb, y, r):
-    """A compile-time id compiles only its own law into the caller; a runtime id dispatches.
-
-    The simulation core's lanes kernels have their id as a constant (one kernel per
-    controller): typing only that law cuts a kernel's compile time (SLI: 15 s instead of 38 s).
-    """
-    if isinstance(cid, types.IntegerLiteral) and cid.literal_value in _LAW_OF_CID:
-        law = _LAW_OF_CID[cid.literal_value]
-        return lambda cid, g, o, Pb, y, r: law(g, o, Pb, y, r)[:3]
-    return lambda cid, g, o, Pb, y, r: _law(cid, g, o, Pb, y, r)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _law(cid, g, o, Pb, y, r):
-    """Dispatch to the law of controller ``cid`` (see module docstring): (tau1, tau2, V)."""
-    sig = _dispatch(cid, g, o, Pb, y, r)
-    return sig[0], sig[1], sig[2]
-
-
-@njit(cache=True, nogil=True)
-def _signals(cid, g, o, Pb, y, r, out):
-    """The same law, with every signal of the ``SIG_*`` layout written into ``out``."""
-    sig = _dispatch(cid, g, o, Pb, y, r)
-    for i in range(NSIG):
-        out[i] = sig[i]

@@ -1,9 +1,11 @@
 """Gain specifications: names, units, tuning bounds, log flags and the paper's values.
 
 One :class:`GainSpec` per controller, read from ``configs/controllers.yaml`` (Tables 3-8 of
-the paper). The same object serves validation, the CLI, Optuna and scipy. Gain values are in
-*table units* everywhere outside the compiled core; :meth:`GainSpec.si_factors` converts
-(torque-type gains times ``gain_scale``, capri-model.md section 5).
+the paper) by :func:`spec_from_config`; the registry keeps each controller's
+(:func:`capri_gym.controllers.gain_spec`). The same object serves validation, the CLI,
+Optuna and scipy. Gain values are in *table units* everywhere outside the compiled core;
+:meth:`GainSpec.si_factors` converts (torque-type gains times ``gain_scale``, capri-model.md
+section 5).
 """
 
 from __future__ import annotations
@@ -11,14 +13,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import cache, lru_cache
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from capri_gym.config import check_keys, load_config
 
-__all__ = ["Gain", "GainSpec", "gain_spec", "PAPER_TRAJECTORIES"]
+__all__ = ["Gain", "GainSpec", "spec_from_config", "PAPER_TRAJECTORIES"]
 
 PAPER_TRAJECTORIES = (1, 2, 3)
 """The trajectories with a column in the paper's gain tables."""
@@ -208,10 +210,29 @@ def _build(name: str, entries: Mapping[str, Any]) -> GainSpec:
     return GainSpec(name, tuple(gains), paper, str(entries.get("table", "")))
 
 
-@cache
-def gain_spec(controller: str) -> GainSpec:
-    """The :class:`GainSpec` of a registered controller (``pd`` ... ``c4``)."""
-    cfg = _config()
-    if controller not in cfg:
-        raise ValueError(f"no gain specification for {controller!r}; allowed: {list(cfg)}")
-    return _build(controller, cfg[controller])
+def spec_from_config(controller: str, entries: Mapping[str, Any] | None = None) -> GainSpec:
+    """The :class:`GainSpec` of ``controller`` from its ``configs/controllers.yaml`` entry.
+
+    Parameters
+    ----------
+    controller
+        Controller name.
+    entries
+        An entry in that file's form (``table``, ``gains``, ``paper_from``) instead of the
+        file's own entry ``controller``.
+
+    Raises
+    ------
+    ValueError
+        No such entry (the message lists the file's controllers), or a malformed one.
+    """
+    if entries is None:
+        cfg = _config()
+        if controller not in cfg:
+            raise ValueError(f"no gain specification for {controller!r} in configs/controllers.yaml; "
+                             f"allowed: {list(cfg)}")
+        entries = cfg[controller]
+    if not isinstance(entries, Mapping) or not isinstance(entries.get("gains"), Mapping):
+        raise ValueError(f"the gain specification of {controller!r} must be a mapping with 'gains', "
+                         f"got {entries!r}")
+    return _build(controller, entries)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from capri_gym.config import check_keys, load_config
-from capri_gym.controllers import get_controller
+from capri_gym.controllers import get_controller, reported_controllers
 
 __all__ = ["Run", "TransientConfig", "ReproConfig", "load_repro_config", "plan", "Plan", "FAILED"]
 
@@ -76,7 +76,7 @@ class Run:
 class TransientConfig:
     """The nonzero-initial-state experiment of Figs 21-32 (``experiment.transient``)."""
 
-    controllers: tuple[str, ...] = ("pd", "sli", "spb", "c1", "c3", "c4")
+    controllers: tuple[str, ...] = field(default_factory=reported_controllers)
     trajectory: int = 1
     tolerance: float = 0.02
     figure_T: float = 2.0

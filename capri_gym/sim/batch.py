@@ -180,7 +180,7 @@ def run_batch(
     Parameters
     ----------
     cid
-        Controller id (``capri_gym.controllers.laws.CID_*``).
+        Controller id (:attr:`capri_gym.controllers.Controller.cid`, from the registry).
     gains
         (N, G) or (G,) gain vectors in link-side SI.
     options

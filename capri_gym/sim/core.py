@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from capri_gym.controllers.dispatch import cacheable
 from capri_gym.sim.kernels import (
     A_IUNIT,
     A_POT_ON,
@@ -106,9 +107,10 @@ def _fill_nan(err, cmd, full, record_full, k0):
 
 
 def _make_lanes_kernel(cid: int):
-    """The lanes kernel of controller ``cid`` (its only closure variable)."""
+    """The lanes kernel of controller ``cid`` (its only closure variable); on the disk cache
+    when the law's source is part of the cache key (:func:`capri_gym.controllers.dispatch.cacheable`)."""
 
-    @njit(cache=True, nogil=True)
+    @njit(cache=cacheable(cid), nogil=True)
     def run_lanes(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
                   max_angle, max_speed, err, cmd, full, record_full, status, t_end):
         for i in range(lo, hi):
@@ -134,7 +136,7 @@ def lanes_kernel(cid: int) -> Callable[..., None]:
     chunks of lanes on a thread per core.
 
     There is one kernel per controller, with the id a compile-time constant, so that only that
-    controller's law is typed and compiled into it (:func:`capri_gym.controllers.laws.law_of`).
+    controller's law is typed and compiled into it (:func:`capri_gym.controllers.dispatch.law_of`).
     With a runtime id the compiler evaluated every law's arithmetic and selected the result
     (measured: PD's law cost 71 ns per period instead of 4). Each kernel compiles on first
     use and is cached on disk (its closure holds only the integer id).

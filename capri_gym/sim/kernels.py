@@ -52,7 +52,7 @@ from capri_gym.artefacts.stages import (
 from capri_gym.artefacts.stages import _actuate as actuate
 from capri_gym.artefacts.stages import _command_from_torque as command_from_torque
 from capri_gym.artefacts.stages import _reset_state as reset_state
-from capri_gym.controllers.laws import CID_EXTERNAL, law_of
+from capri_gym.controllers.dispatch import CID_EXTERNAL, law_of
 from capri_gym.model.dynamics import NP
 from capri_gym.model.dynamics import _integrate_period as integrate_period
 from capri_gym.model.dynamics import _rhs as rhs

@@ -11,6 +11,7 @@ import argparse
 from pathlib import Path
 
 from capri_gym.commands.checks import GAINS_FILE_HELP
+from capri_gym.controllers import controller_names
 from capri_gym.trajectories import paper_trajectory
 
 HELP = "evaluate frozen gains (a gains file or the paper's) on trajectories 1, 2, 3 and user ones"
@@ -18,7 +19,7 @@ HELP = "evaluate frozen gains (a gains file or the paper's) on trajectories 1, 2
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``capri transfer``."""
-    parser.add_argument("--controller", required=True, metavar="NAME", help="pd, sli, spb, c1, c2, c3, c4")
+    parser.add_argument("--controller", required=True, metavar="NAME", help=", ".join(controller_names()))
     parser.add_argument("--gains", required=True, metavar="FILE|paper|paper:N",
                         help="a gains JSON file (e.g. a run's best.json), paper (each trajectory's own "
                              "column) or paper:N (trajectory N's column on all); a gains file is "

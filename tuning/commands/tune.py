@@ -15,19 +15,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from capri_gym.controllers import controller_names
+
 if TYPE_CHECKING:
     from tuning.config import TuneConfig
 
 _TYPED: list[str] = []
 """The command line as typed, when started through :func:`main` (the ``tune`` script)."""
 HELP = "tune a controller's gains (Optuna or scipy) and evaluate them on every trajectory"
-CONTROLLERS = ("pd", "sli", "spb", "c1", "c2", "c3", "c4")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``tune``."""
     parser.add_argument("--controller", default=None, metavar="NAME",
-                        help=f"{', '.join(CONTROLLERS)} or all")
+                        help=f"{', '.join(controller_names())} or all")
     parser.add_argument("--traj", default=None, metavar="N",
                         help="trajectory 1, 2, 3 or a user file (default 1); the same as --train N")
     parser.add_argument("--train", nargs="+", default=None, metavar="TRAJ",
@@ -199,9 +200,9 @@ def _more(args: argparse.Namespace) -> int | None:
 def _controllers(name: str) -> tuple[str, ...]:
     key = name.strip().lower()
     if key == "all":
-        return CONTROLLERS
-    if key not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}, all")
+        return controller_names()
+    if key not in controller_names():
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(controller_names())}, all")
     return (key,)
 
 
@@ -220,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         return _resume_dir(args, command)
     if args.controller is None:
-        raise ValueError(f"--controller is required; allowed: {', '.join(CONTROLLERS)}, all")
+        raise ValueError(f"--controller is required; allowed: {', '.join(controller_names())}, all")
     controllers = _controllers(args.controller)
     traj, _ = _train_specs(args)
     cfg = _config(args)
