@@ -13,7 +13,7 @@ beside its code; the registry (:mod:`capri_gym.controllers.registry`) checks the
 ``configs/controllers.yaml`` and gives each law its id. Compiled callers reach a law through
 :func:`capri_gym.controllers.dispatch.law_of`, which compiles only the law of a constant id.
 
-The model-based laws take their accelerations from the model's own ``_link_accel`` with the
+The model-based laws take their accelerations from the model's own ``link_accel`` with the
 belief array; only the 2x2 solve with D for the jerks is written here.
 """
 
@@ -25,7 +25,7 @@ from typing import TypeVar
 
 from numba import njit
 
-from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, _link_accel, cos_sin
+from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, cos_sin, link_accel
 
 # Option array layout.
 O_KC = 0          # C2: stiffness factor kc (N m/rad in controller units)
@@ -96,7 +96,7 @@ def _rigid_sl(d11, d22, hc, hs, v1, v2, qr1a, qr2a, qr1b, qr2b, s1, s2, kd1, kd2
 
 @njit(cache=True, nogil=True, inline="always")
 def _solve_D(d11, d22, hc, b1, b2):
-    """x = D^-1 b for D = [[d11, hc], [hc, d22]] (same arithmetic as ``_link_accel``)."""
+    """x = D^-1 b for D = [[d11, hc], [hc, d22]] (same arithmetic as ``link_accel``)."""
     inv_det = 1.0 / (d11 * d22 - hc * hc)
     return (d22 * b1 - hc * b2) * inv_det, (d11 * b2 - hc * b1) * inv_det
 
@@ -126,7 +126,7 @@ def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
     hc, hs = h * c, h * s
     tau1, Y = _rigid_sl(d11, d22, hc, hs, v11, v12, q11a, q12a, q11b, q12b, s11, s12, kd11, kd22)
     # accelerations by inversion, then the third derivatives of the references
-    a11, a12 = _link_accel(Pb, p11, p12, p22, v11, v12, tau1)
+    a11, a12 = link_accel(Pb, p11, p12, p22, v11, v12, tau1)
     dphi = v12 - v11
     b11, b12 = a11 - r[0, 2], a12 - r[1, 2]          # e11'', e12''
     q11c, q12c = r[0, 3] - lam1 * b11, r[1, 3] - lam2 * b12

@@ -32,6 +32,7 @@ __all__ = [
     "flexible_mode",
     "inverse_dynamics",
     "P_D11", "P_D22", "P_H", "P_J22", "P_K", "P_FRIC", "NP",
+    "link_accel", "cos_sin",
 ]
 
 # Layout of the compiled parameter array P (float64).
@@ -131,8 +132,11 @@ def _cos_sin_overload(x):
 
 # ---- compiled kernels ---------------------------------------------------------------------
 @njit(cache=True, nogil=True, inline="always")
-def _link_accel(P, p11, p12, p22, v11, v12, tau1):
-    """Link accelerations (p11'', p12'') from D a = w (section 2), rad/s^2."""
+def link_accel(P, p11, p12, p22, v11, v12, tau1):
+    """Link accelerations (p11'', p12'') from D a = w (section 2), rad/s^2.
+
+    Compiled, inlined: the model-based control laws call it with their belief array.
+    """
     c, s = cos_sin(p12 - p11)
     hc = P[P_H] * c
     hs = P[P_H] * s
@@ -147,7 +151,7 @@ def _link_accel(P, p11, p12, p22, v11, v12, tau1):
 @njit(cache=True, nogil=True, inline="always")
 def _accel(P, p11, p12, p22, v11, v12, v22, tau1, tau2):
     """Accelerations (p11'', p12'', p22'') for link-side torques, without friction."""
-    a11, a12 = _link_accel(P, p11, p12, p22, v11, v12, tau1)
+    a11, a12 = link_accel(P, p11, p12, p22, v11, v12, tau1)
     a22 = (tau2 + P[P_K] * (p12 - p22)) / P[P_J22]
     return a11, a12, a22
 
