@@ -122,7 +122,8 @@ def _packages() -> set[str]:
 def test_the_walk_sees_known_edges():
     graph = _graph(top_level_only=True)
     assert "capri_gym.sim.core" in graph["capri_gym.sim.batch"]
-    assert "capri_gym.controllers.laws" in graph["capri_gym.sim.kernels"]
+    assert "capri_gym.controllers.dispatch" in graph["capri_gym.sim.kernels"]
+    assert "capri_gym.controllers.registry" in graph["capri_gym.controllers.dispatch"]
     assert "capri_gym.controllers" in graph["tuning.run"]
 
 

@@ -24,7 +24,8 @@ from numba.extending import overload
 from capri_gym.controllers.laws import NSIG
 from capri_gym.controllers.registry import entry_of_id
 
-__all__ = ["CID_EXTERNAL", "law_of", "signals_of", "signals_kernel", "evaluate_law", "evaluate_signals", "cacheable"]
+__all__ = ["CID_EXTERNAL", "law_of", "signals_of", "signals_kernel", "evaluate_law", "evaluate_signals",
+           "cacheable"]
 
 CID_EXTERNAL = -1
 """The id of "no controller": the command is the env's action (:func:`capri_gym.sim.kernels.period`)."""
