@@ -25,7 +25,7 @@ import optuna
 import pytest
 
 from tuning.storage import open_storage, parse_storage
-from tuning.study import _Heartbeat
+from tuning.study.loops import Heartbeat as _Heartbeat
 
 COMPLETE = (optuna.trial.TrialState.COMPLETE,)
 
