@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from capri_gym import bench
+from capri_gym.bench import suite as bench
 
 
 def test_naive_baseline_follows_the_compiled_loop():

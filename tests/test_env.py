@@ -360,7 +360,7 @@ def test_human_mode_runs_headless(monkeypatch):
 
 
 def test_step_benchmark_reports_capri_against_cartpole():
-    from capri_gym.env.bench import env_step_benchmark, format_benchmark
+    from capri_gym.bench.env_step import env_step_benchmark, format_benchmark
 
     result = env_step_benchmark(steps=300, lanes=4)
     for key in ("capri_make_us", "capri_unwrapped_us", "cartpole_make_us", "cartpole_unwrapped_us",

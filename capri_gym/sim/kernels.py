@@ -1,7 +1,7 @@
 """The compiled kernels of one control period, under public names: the one kernel namespace.
 
 Compiled callers outside their own module (the episode loop of :mod:`capri_gym.sim.core`,
-the env's lanes, the artefact chains, ``capri bench``, ``benchmarks/period_profile.py``) take
+the env's lanes, the artefact chains, ``capri bench``, ``capri_gym.bench.period_profile``) take
 the kernels from here. :func:`period` is the control period, composed once; the episode loop
 and the env's step both call it, so the env and the batched evaluator are the same
 computation by construction.

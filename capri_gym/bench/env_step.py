@@ -3,6 +3,7 @@
 :func:`env_step_benchmark` returns the median time of one ``env.step`` (resets excluded) for
 ``capri_gym/CapriArm-v0`` and ``CartPole-v1``, both through ``gymnasium.make`` (with its
 checker wrappers) and unwrapped, and the per-lane step time of the native vector env.
+``python -m capri_gym.bench.env_step [steps] [lanes]`` prints the table.
 """
 
 from __future__ import annotations
@@ -89,3 +90,9 @@ def format_benchmark(result: dict[str, Any]) -> str:
         f"  CapriArm vector env, {result['lanes']} lanes: {result['capri_vector_us']:.1f} us per step, "
         f"{result['capri_vector_per_lane_us']:.2f} us per lane",
     ])
+
+
+if __name__ == "__main__":  # python -m capri_gym.bench.env_step [steps] [lanes]
+    import sys
+
+    print(format_benchmark(env_step_benchmark(*[int(a) for a in sys.argv[1:3]])))

@@ -1,6 +1,6 @@
 """Where a control period's time goes: the core's period built up stage by stage.
 
-Usage: ``python benchmarks/period_profile.py [controller ...] [--profile NAME] [--out FILE]``.
+Usage: ``python -m capri_gym.bench.period_profile [controller ...] [--profile NAME] [--out FILE]``.
 
 A profiler that samples Python frames (py-spy, line_profiler) sees one compiled call per
 batch, so this script measures the compiled period itself. It compiles seven loops over a
@@ -38,7 +38,7 @@ from numba import njit
 from numba.typed import List
 
 from capri_gym.artefacts.config import streams
-from capri_gym.bench import _batch_inputs
+from capri_gym.bench.suite import _batch_inputs
 from capri_gym.provenance import provenance
 from capri_gym.sim import kernels as kn
 from capri_gym.sim.core import NFULL, lanes_kernel
@@ -150,7 +150,7 @@ def main() -> None:
     text = format_markdown(rows)
     print(text)
     if a.out is not None:
-        prov = provenance(command="python benchmarks/period_profile.py " + " ".join(a.controllers),
+        prov = provenance(command="python -m capri_gym.bench.period_profile " + " ".join(a.controllers),
                           trajectory=1, gains="paper:1 (each controller's trajectory-1 table gains)",
                           seed=0, artefacts=a.profile)
         a.out.write_text(f"# Where a control period's time goes\n\n{text}\n```json\n"

@@ -1,6 +1,6 @@
 """Throughput of the two ways to give SB3 N Capri envs: the native adapter and ``DummyVecEnv``.
 
-``python -m capri_gym.rl.bench`` prints steps per second (agent features and zero actions
+``python -m capri_gym.bench.sb3_vec`` prints steps per second (agent features and zero actions
 included, no learning) for :class:`~capri_gym.rl.CapriSB3VecEnv` and for SB3's
 ``DummyVecEnv`` over :class:`~capri_gym.rl.AgentEnv` single envs, each behind ``VecMonitor``.
 """

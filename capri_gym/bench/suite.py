@@ -223,7 +223,7 @@ def _substeps_fidelity(controllers: Sequence[str], trajs: Sequence[int]) -> dict
 def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Measure every row; returns a JSON-ready dict (see module docstring)."""
     import capri_gym  # noqa: F401  (registers the env, configures the numba cache)
-    from capri_gym.env.bench import env_step_benchmark
+    from capri_gym.bench.env_step import env_step_benchmark
 
     T = 2.0 if quick else 20.0
     naive_T = 0.1 if quick else 1.0
@@ -359,7 +359,7 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             lines.append(f"| {name} | not measured | {goal} | - |")
         else:
             lines.append(f"| {name} | {fmt.format(v)} | {goal} | {_verdict(v, t, hib)} |")
-    lines += ["", "Where a control period's time goes, stage by stage: `python benchmarks/period_profile.py` "
-              "(last run: `results/period_profile.md`)."]
+    lines += ["", "Where a control period's time goes, stage by stage: "
+              "`python -m capri_gym.bench.period_profile` (last run: `results/period_profile.md`)."]
     lines += ["", "## Provenance", "", "```json", json.dumps(provenance, indent=2), "```", ""]
     return "\n".join(lines)
