@@ -3,6 +3,8 @@
 * ``capri rl train --algo {sac,td3,ppo} --traj N [--timesteps N] [--residual CONTROLLER
   [--gains FILE|paper|paper:N] [--residual-scale S]] [--artefacts PROFILE] [--seed S] [--out DIR]``
 * ``capri rl eval MODEL [--traj 1 2 3] [--seeds K] [--out DIR]``: the agent's transfer matrix.
+* ``capri rl score MODEL|CONTROLLER [--gains paper|tuned|FILE] [--out FILE]``: the benchmark
+  score (trajectories x seeds x perturbations, :mod:`capri_gym.rl.score`), one leaderboard row.
 * ``capri rl compare RUN ... [--controllers ...] [--out DIR]``: paper gains, tuned gains and
   agents, one row each, on every trajectory (``results/rl/README.md``).
 
@@ -12,6 +14,7 @@ Needs the ``rl`` extra (``pip install -e '.[rl]'``: stable-baselines3 and a CPU 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -46,9 +49,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="timesteps between 20 s evaluations (default timesteps / 4)")
     t.add_argument("--eval-seeds", type=int, default=1, metavar="K",
                    help="seeds per evaluation (default 1; 0: none)")
-    t.add_argument("--cost-cap", default="2.5", metavar="C|none",
+    t.add_argument("--variant", default=None, metavar="ID",
+                   help="a registered env variant, e.g. CapriArm-Ideal-v0: its reward cap, action repeat, "
+                        "scaled observation, artefacts and episode length (then --artefacts, "
+                        "--episode-length and --cost-cap do not apply)")
+    t.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                   help="env keyword argument that differs from the variant's, e.g. action_repeat=1 "
+                        "(repeatable; an ablation)")
+    t.add_argument("--raw-observation", action="store_true",
+                   help="the agent sees the env's observation unscaled (an ablation; "
+                        "with --env obs_scaling=null)")
+    t.add_argument("--normalize-reward", action="store_true",
+                   help="train on rewards divided by a running std of the return (SB3 VecNormalize)")
+    t.add_argument("--wall-budget", type=float, default=None, metavar="S",
+                   help="stop training after S seconds of wall time (evaluations included)")
+    t.add_argument("--cost-cap", default=None, metavar="C|none",
                    help="training reward: cap of each tracking term per step (default 2.5 = a 0.5 rad "
-                        "error; none: the env's reward)")
+                        "error, none with --variant; none: the env's reward)")
     t.add_argument("--net", default="64,64", metavar="H1,H2", help="hidden layers (default 64,64)")
     t.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. learning_rate=1e-3 (repeatable)")
@@ -64,6 +81,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--out", default=None, metavar="DIR",
                    help="write eval.json here (default: the run dir, where `compare` reuses it)")
     e.set_defaults(_rl=_eval)
+
+    s = sub.add_parser("score", help="the benchmark score of an agent or a controller (one leaderboard row)")
+    s.add_argument("policy", metavar="MODEL|CONTROLLER",
+                   help="a run directory of `capri rl train` (or its model.zip), or a controller name")
+    s.add_argument("--gains", default="paper", metavar="paper|tuned|FILE",
+                   help="a controller's gains: the paper's (each trajectory's column), the tuned "
+                        "trajectory-1 gains of results/tuning, or a gains file (default paper)")
+    s.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
+    s.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
+    s.add_argument("--name", default=None, help="the row's label (default: from the policy)")
+    s.add_argument("--out", default="results/rl/leaderboard.json", metavar="FILE",
+                   help="leaderboard JSON to add the row to; the .md beside it is rewritten "
+                        "(default results/rl/leaderboard.json)")
+    s.set_defaults(_rl=_score)
 
     c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
     c.add_argument("runs", nargs="*", metavar="RUN", help="run directories of trained agents")
@@ -112,7 +143,18 @@ def _check_args(args: argparse.Namespace) -> None:
     if getattr(args, "notes", None) and not Path(args.notes).is_file():
         raise UsageError(f"--notes {args.notes!r}: not an existing file")
     if args.out:
-        writable_dir(args.out, "--out")
+        writable_dir(str(Path(args.out).parent) if args.rl_command == "score" else args.out, "--out")
+
+
+def _numbers(options: dict[str, Any]) -> dict[str, Any]:
+    """YAML reads ``5e-4`` as a string (no dot): make such values numbers."""
+    out = {}
+    for key, value in options.items():
+        try:
+            out[key] = float(value) if isinstance(value, str) else value
+        except ValueError:
+            out[key] = value
+    return out
 
 
 def _traj(value: str) -> Any:
@@ -133,14 +175,18 @@ def _train(args: argparse.Namespace) -> int:
     if args.residual is not None:
         residual = Residual.resolve(args.residual, args.gains, paper_trajectory(traj) or 1,
                                     args.residual_scale)
+    cap_arg = args.cost_cap if args.cost_cap is not None else ("none" if args.variant else "2.5")
     try:
-        cost_cap = None if args.cost_cap.strip().lower() == "none" else float(args.cost_cap)
+        cost_cap = None if cap_arg.strip().lower() == "none" else float(cap_arg)
     except ValueError:
         raise UsageError(f"--cost-cap {args.cost_cap!r}: expected a number or 'none'") from None
     config = RLConfig(algo=args.algo, traj=traj, timesteps=args.timesteps, seed=args.seed,
                       artefacts=args.artefacts, residual=residual, episode_length=args.episode_length,
                       n_envs=args.n_envs, eval_every=args.eval_every, eval_seeds=args.eval_seeds,
-                      net_arch=net, cost_cap=cost_cap, hyperparams=parse_options(args.hyper))
+                      net_arch=net, cost_cap=cost_cap, hyperparams=_numbers(parse_options(args.hyper)),
+                      variant=args.variant, env_overrides=_numbers(parse_options(args.env)),
+                      wall_budget_s=args.wall_budget, normalize_reward=args.normalize_reward,
+                      raw_observation=args.raw_observation)
     out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
     train(config, out)
     return 0
@@ -159,7 +205,7 @@ def _eval(args: argparse.Namespace) -> int:
     del env_kwargs["trajectory"], env_kwargs["episode_length"]
     trajs, seeds = [_traj(t) for t in args.traj], list(range(args.seeds))
     t0 = time.perf_counter()
-    matrix = transfer(agent_act(model, config.residual), trajs, seeds, env_kwargs)
+    matrix = transfer(agent_act(model, config.residual, config.raw_observation), trajs, seeds, env_kwargs)
     wall = time.perf_counter() - t0
     print(f"{config.name}: trained {config.timesteps} steps on trajectory {config.traj}; "
           f"seeds {seeds}, artefacts {artefacts}, 20 s episodes")
@@ -181,3 +227,51 @@ def _compare(args: argparse.Namespace) -> int:
             out=Path(args.out) if args.out else None,
             notes=Path(args.notes).read_text() if args.notes else "")
     return 0
+
+
+def _score(args: argparse.Namespace) -> int:
+    from capri_gym.controllers import CIDS
+    from capri_gym.provenance import provenance, write_json
+    from capri_gym.rl import agent_act, load_agent
+    from capri_gym.rl.score import score_controller, score_policy, tuned_gains, write_leaderboard, write_row
+
+    trajs = [_traj(t) for t in args.traj]
+    if args.policy in CIDS:
+        gains: Any = args.gains
+        source = gains
+        if gains == "tuned":
+            found = tuned_gains(args.policy)
+            if found is None:
+                raise UsageError(f"no tuned gains for {args.policy} under results/tuning")
+            gains, source = found
+        label = args.name or f"{args.policy.upper()} {'paper' if args.gains == 'paper' else args.gains} gains"
+        row = {"policy": label, "kind": "controller", "controller": args.policy, "gains": gains,
+               "gains_source": source, "budget": "-"}
+        result = score_controller(args.policy, gains, trajs, range(args.seeds))
+    else:
+        model, config, run_dir = load_agent(args.policy)
+        make_act = agent_act(model, config.residual, config.raw_observation)
+        env_kwargs = config.env_kwargs()
+        del env_kwargs["trajectory"], env_kwargs["episode_length"]
+        summary_file = run_dir / "summary.json"
+        summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
+        label = args.name or f"{config.algo.upper()} on {config.variant or 'CapriArm (unregistered)'}"
+        row = {"policy": label, "kind": "agent", "run": str(run_dir), "config": config.to_dict(),
+               "budget": f"{summary.get('timesteps', '?')} steps, "
+                         f"{summary.get('wall_s', float('nan')):.0f} s"}
+        result = score_policy(make_act, env_kwargs, trajs, range(args.seeds))
+    runs = result.pop("runs")
+    row = {**row, **result, "provenance": provenance(seeds=list(range(args.seeds)))}
+    out = Path(args.out)
+    write_row(out, row)
+    runs_path = out.parent / "scores" / (_slug(row["policy"]) + ".json")
+    write_json(runs_path, {"policy": row["policy"], "runs": runs})
+    md = write_leaderboard(out)
+    print(f"{row['policy']}: score {row['score']:.4g} (failed {row['failed']}/{row['n']}, "
+          f"err2 t1 exact {row['err2_t1_exact']}), {result['eval_wall_s']:.0f} s; "
+          f"wrote {out}, {md}, {runs_path}")
+    return 0
+
+
+def _slug(label: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in label.lower()).strip("-")

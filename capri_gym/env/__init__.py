@@ -1,6 +1,7 @@
 """Gymnasium front ends of the Capri core: the env, its native vector env, ControllerPolicy.
 
-``capri_gym/CapriArm-v0`` is registered as soon as both capri_gym and gymnasium are imported
+The variants of :mod:`capri_gym.env.variants` (``capri_gym/CapriArm-Ideal-v0``, ...,
+``capri_gym/CapriArm-v0``) are registered as soon as both capri_gym and gymnasium are imported
 (:mod:`capri_gym.env.registration`, armed by ``import capri_gym``). The names below load
 their modules on first use (PEP 562), so that importing :mod:`capri_gym.env.registration`
 loads no gymnasium.
@@ -21,11 +22,12 @@ _LAZY = {
     "OBS_NAMES": "capri_gym.env.layout",
     "NOBS": "capri_gym.env.layout",
     "RewardWeights": "capri_gym.env.layout",
+    "VARIANTS": "capri_gym.env.variants",
 }
 
 __all__ = [
     "CapriArmEnv", "CapriArmVectorEnv", "ControllerPolicy", "OBS_FIELDS", "OBS_NAMES", "NOBS",
-    "RewardWeights", "register_envs", "ENV_ID",
+    "RewardWeights", "register_envs", "ENV_ID", "VARIANTS",
 ]
 
 

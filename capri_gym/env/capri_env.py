@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -11,20 +12,56 @@ import numpy as np
 
 from capri_gym.config import check_keys
 from capri_gym.env.lanes import OUT_NAMES, LaneBatch
-from capri_gym.env.layout import NOBS, REF_BOUNDS, observation_bounds
+from capri_gym.env.layout import REF_BOUNDS, observation_bounds
 from capri_gym.env.render import ArmRenderer, HumanViewer
 from capri_gym.env.setup import EnvSetup, env_signature
+from capri_gym.env.task import CONSTRAINT_NAMES, ConstraintLimits
+from capri_gym.metrics import compute_metrics
+from capri_gym.scenario import metric_window
 from capri_gym.sim.core import OK, REASONS
+from capri_gym.trajectories.families import make_family, parse_family_spec
 
-__all__ = ["CapriArmEnv", "RESET_OPTIONS", "run_seed_from"]
+__all__ = ["CapriArmEnv", "RESET_OPTIONS", "run_seed_from", "draw_x0", "create_setup"]
 
 RESET_OPTIONS = ("trajectory", "x0")
 _INFO_KEYS = OUT_NAMES[1:]
+_TERMS = slice(1, 5)  # the reward terms among the lanes' outputs
 
 
 def run_seed_from(np_random: np.random.Generator) -> int:
     """The run seed of an episode reset without a seed: drawn from the env's own generator."""
     return int(np_random.integers(0, 2**63 - 1))
+
+
+def reference_family(trajectory: Any, episode_length: float) -> Any:
+    """The family of a ``"family:<name>"`` trajectory (one member drawn per reset, feasible over
+    the episode), else ``None``."""
+    name = parse_family_spec(trajectory)
+    return make_family(name, duration=float(episode_length)) if name is not None else None
+
+
+def draw_x0(x0: np.ndarray, spread: tuple[float, float] | None, rng: np.random.Generator) -> np.ndarray:
+    """``x0`` plus uniform offsets: angles +-spread[0] (rad), speeds +-spread[1] (rad/s)."""
+    if spread is None:
+        return x0
+    lim = np.repeat(np.asarray(spread, dtype=float), 3)
+    return x0 + rng.uniform(-lim, lim)
+
+
+def constraint_costs(limits: ConstraintLimits, u1: float, u2: float, x: np.ndarray) -> list[float]:
+    """Scalar form of :meth:`ConstraintLimits.costs` for one lane (the single env's hot path)."""
+    cur = max(abs(u1) / limits.current - 1.0, 0.0) + max(abs(u2) / limits.current - 1.0, 0.0)
+    spd = max(abs(x[3]) / limits.speed - 1.0, 0.0) + max(abs(x[5]) / limits.speed - 1.0, 0.0)
+    defl = max(abs(x[2] - x[1]) / limits.deflection - 1.0, 0.0)
+    return [c if math.isfinite(c) else 100.0 for c in (cur, spd, defl)]
+
+
+def create_setup(kwargs: dict[str, Any]) -> tuple[EnvSetup, Any]:
+    """The env's setup and its reference family (``trajectory="family:..."``), if any."""
+    family = reference_family(kwargs.get("trajectory"), kwargs.get("episode_length") or 20.0)
+    if family is not None:
+        kwargs = {**kwargs, "trajectory": family.member(0)}
+    return EnvSetup.create(**kwargs), family
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -102,8 +139,20 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     lets through). On a diverging step the errors are clipped to the angle bounds of the
     observation, so that every reward is finite. Defaults: w_e11 = w_e12 = 1, w_input = 1e-3,
     w_termination = 1e4 (the failure level of err2). Every term is in ``info``
-    (``reward_e11``, ``reward_e12``, ``reward_input``, ``reward_termination``) with the errors
-    ``e11``, ``e12`` (true angles) and ``e12m`` (measured p12).
+    (``reward_e11``, ``reward_e12``, ``reward_input``, ``reward_termination``, uncapped: the
+    paper's criterion) with the errors ``e11``, ``e12`` (true angles) and ``e12m`` (measured p12).
+
+    With ``cost_cap = c`` (the registered variants: 10, an error of 1 rad) each tracking term
+    is capped at c per period, and the divergence penalty becomes w_termination + n_periods
+    (2 c + 2 w_input): more than any episode that does not diverge can cost, so a diverging
+    policy's return is below every non-diverging policy's (:mod:`capri_gym.env.task`). With
+    ``action_repeat = N`` a step holds the action for N periods and its reward and reward
+    terms are sums over them (``e11``, ``e12``, ``e12m`` those of the last sample).
+
+    Constraint monitor, every step: ``cost_current`` (commands beyond the software limit),
+    ``cost_speed`` (p11', p22' beyond the tachometers' 6.98 rad/s), ``cost_deflection``
+    (|p22 - p12| beyond 0.1 rad), each the relative excess summed over the step's periods,
+    and their sum ``cost`` (0 when every constraint holds).
 
     ## Starting State
 
@@ -132,7 +181,10 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
 
     * ``scenario``: a :class:`capri_gym.Scenario` to start from (default ``Scenario()``);
       each argument below that is given replaces its field.
-    * ``trajectory``: 1, 2, 3, a user definition file or mapping, or a Reference (default 1).
+    * ``trajectory``: 1, 2, 3, a user definition file or mapping, a Reference (default 1), or
+      ``"family:sines"`` / ``"family:steps"``: a new member of that family
+      (:mod:`capri_gym.trajectories.families`) drawn from the env's generator at every reset.
+
     * ``artefacts``: artefact profile name (``ideal``, ``paper`` (default), ``realistic``, one
       stage alone, ...), file, mapping or ``ArtefactConfig``; ``artefact_overrides``:
       ``{"stage.param": value}``.
@@ -144,7 +196,24 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     * ``x0``: initial state (6 values, rad and rad/s).
     * ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``; ``render_fps`` (50): human
       mode shows one frame every 1 / (render_fps Ts) steps.
-    * ``record_traces``: keep the error and command traces for the end-of-episode metrics.
+    * ``record_traces``: keep the error and command traces for the end-of-episode metrics
+      (also :meth:`episode_metrics`, e.g. after a shorter ``TimeLimit``).
+    * ``cost_cap``: cap of each tracking term per period (``None``: uncapped, default).
+    * ``action_repeat``: control periods per step (default 1; the controller period stays
+      ``control_period``).
+    * ``obs_scaling``: ``None`` (the 18 entries above) or ``"fixed"``: each entry divided by a
+      fixed physical scale (angles 1 rad, speeds 10 rad/s, reference orders 1, 10, 1e2, 1e3,
+      1e4), then the measured errors p11m - p11d, p12m - p12d (/0.1 rad), v11m - p11d',
+      v12m - p12d' (/1 rad/s) and the deflection p22m - p12m (/0.1 rad): 23 entries clipped
+      to +-100 (:data:`capri_gym.env.task.SCALED_NAMES`).
+    * ``x0_spread``: (rad, rad/s): each reset adds uniform offsets within +-spread to the
+      angles and speeds of ``x0`` (drawn from the env's generator, so ``reset(seed=s)``
+      repeats them).
+
+    Registered variants (:mod:`capri_gym.env.variants`): ``capri_gym/CapriArm-Ideal-v0``,
+    ``-Rig-v0``, ``-Random-v0``, ``-Transfer-v0`` (capped cost, 5 ms actions, scaled
+    observation, 2 s episodes) and ``capri_gym/CapriArm-v0`` (the defaults above).
+
 
     Reset options: ``{"trajectory": spec, "x0": state}``; both stay in force for the
     following resets.
@@ -152,21 +221,25 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: initial version (sensor and actuator artefacts of capri-artefacts.md, 18-entry
-      observation).
+      observation); the options ``cost_cap``, ``action_repeat``, ``obs_scaling`` and
+      ``x0_spread`` and the constraint costs were added without changing the defaults.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
 
     def __init__(self, **kwargs: Any):
-        self.setup = EnvSetup.create(**kwargs)
+        self.setup, self.family = create_setup(kwargs)
+        self.task, self.x0_spread = self.setup.task, self.setup.x0_spread
+        self._penalty = self.task.termination_penalty(self.setup.weights, self.setup.sim.n_steps)
         render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, {self.metadata['render_modes']}")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": render_fps}
         self.steps_per_frame = max(1, round(1.0 / (render_fps * self.setup.sim.Ts)))
-        high = observation_bounds(self.setup.sim.max_angle, self.setup.sim.max_speed)
-        self.observation_space = gym.spaces.Box(-high, high, (NOBS,), np.float32)
+        high = self.task.observation_bounds(observation_bounds(self.setup.sim.max_angle,
+                                                               self.setup.sim.max_speed))
+        self.observation_space = gym.spaces.Box(-high, high, (self.task.n_obs,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.lanes = LaneBatch(1, self.setup, self.setup.record_traces)
         self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
@@ -181,12 +254,16 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode; ``options``: ``trajectory``, ``x0`` (see the class docstring)."""
         super().reset(seed=seed)
         apply_reset_options(self, options)
+        if self.family is not None and not (options and "trajectory" in options):
+            self.trajectory = self.family.sample(self.np_random, 1)[0]
+            self.lanes.set_reference(self.trajectory.sample(self.setup.sim.T, self.setup.sim.Ts))
         run_seed = int(seed) if seed is not None else run_seed_from(self.np_random)
-        self.lanes.reset(np.array([0]), np.array([run_seed]), self._x0[None])
+        x0 = draw_x0(self._x0, self.x0_spread, self.np_random)
+        self.lanes.reset(np.array([0]), np.array([run_seed]), x0[None])
         self._done = False
         if self.render_mode == "human":
             self.render()
-        return self.lanes.OBS[0].copy(), {"run_seed": run_seed, "t": 0.0}
+        return self._obs(), {"run_seed": run_seed, "t": 0.0}
 
     def step(self, action: Any):
         """One control period under ``action`` (current commands in units of 2.4 A)."""
@@ -197,19 +274,17 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
             lanes.U[0] = action  # fast path; float64 kept exact, float32 widened exactly
         else:
             lanes.U[0] = check_action(action, (2,))
-        lanes.step()
-        out = lanes.OUT[0].tolist()
+        reward, info = self._periods()
         k, _, status, _ = lanes.IDX[0].tolist()
         terminated = status != OK
         truncated = not terminated and k == lanes.n_steps
-        info: dict[str, Any] = dict(zip(_INFO_KEYS, out[1:]))
         info["t"] = k * self._Ts
         if terminated or truncated:
             self._done = True
             info.update(self._episode_end(status, k))
         if self.render_mode == "human" and (k % self.steps_per_frame == 0 or self._done):
             self.render()
-        return lanes.OBS[0].copy(), out[0], terminated, truncated, info
+        return self._obs(), reward, terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """The current frame (``rgb_array``), or show it in a window (``human``)."""
@@ -233,6 +308,14 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The section-5 metrics of the episode so far (window: the second half of the time run
+        if shorter than the episode), e.g. after a ``TimeLimit`` cut the episode short."""
+        k, status = int(self.lanes.IDX[0, 0]), int(self.lanes.IDX[0, 2])
+        if not self.lanes.record_traces or k == 0:
+            raise RuntimeError("episode_metrics() needs record_traces=True and at least one step")
+        return self._episode_end(status, k, cut=k < self.lanes.n_steps and status == OK)["metrics"]
 
     # ---- exact signals, for ControllerPolicy and tests ---------------------------------
     @property
@@ -261,10 +344,49 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.lanes.A[0]
 
     # ---- helpers ------------------------------------------------------------------------
-    def _episode_end(self, status: int, k: int) -> dict[str, Any]:
+    def _obs(self) -> np.ndarray:
+        obs = self.lanes.OBS[0]
+        return obs.copy() if self.task.obs_scaling is None else self.task.observe(obs[None])[0]
+
+    def _periods(self) -> tuple[float, dict[str, Any]]:
+        """Run the step's control periods under the action in ``U``; reward and info.
+
+        One period (no cap): the lanes' reward and terms as they are. Otherwise the capped
+        rewards (:class:`TaskOptions`) and the terms summed over the periods run.
+        """
+        lanes, task = self.lanes, self.task
+        u1, u2 = lanes.U[0].tolist()
+        lanes.step()
+        out = lanes.OUT[0].tolist()
+        costs = constraint_costs(task.limits, u1, u2, lanes.X[0])
+        if task.plain:
+            info: dict[str, Any] = dict(zip(_INFO_KEYS, out[1:]))
+            reward = out[0]
+        else:
+            reward = float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+            terms = out[_TERMS]
+            for _ in range(task.action_repeat - 1):
+                if lanes.IDX[0, 3] == 0:
+                    break
+                lanes.step()
+                reward += float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+                more = lanes.OUT[0].tolist()
+                terms = [a + b for a, b in zip(terms, more[_TERMS])]
+                costs = [a + b for a, b in zip(costs, constraint_costs(task.limits, u1, u2, lanes.X[0]))]
+                out = more
+            info = dict(zip(_INFO_KEYS, [*terms, *out[_TERMS.stop:]]))
+        info.update(zip(CONSTRAINT_NAMES, costs))
+        info["cost"] = sum(costs)
+        return reward, info
+
+    def _episode_end(self, status: int, k: int, cut: bool = False) -> dict[str, Any]:
+        """Status, reason, end time and metrics (window of the time actually run if ``cut`` short)."""
         end: dict[str, Any] = {"status": status, "reason": REASONS[status], "t_end": k * self.setup.sim.Ts}
         if self.lanes.record_traces:
-            m = self.setup.metrics(self.lanes.err[0], self.lanes.cmd[0], status, end["t_end"])
+            err, cmd = self.lanes.err[0], self.lanes.cmd[0]
+            m = (compute_metrics(err, cmd, status, end["t_end"], self._Ts, metric_window(end["t_end"]),
+                                 i_max=self.setup.current_limits) if cut
+                 else self.setup.metrics(err, cmd, status, end["t_end"]))
             end["metrics"] = {name: v.item() for name, v in m.items()}
         return end
 

@@ -1,4 +1,7 @@
-"""Registration of ``capri_gym/CapriArm-v0`` with Gymnasium, without importing gymnasium early.
+"""Registration of the env variants with Gymnasium, without importing gymnasium early.
+
+The variants are :data:`capri_gym.env.variants.VARIANTS` (``capri_gym/CapriArm-Ideal-v0``,
+..., ``capri_gym/CapriArm-v0``).
 
 ``import capri_gym`` must not load gymnasium (``import capri_gym.model`` stays light), yet
 ``gymnasium.make("capri_gym/CapriArm-v0")`` must work after ``import capri_gym`` whichever of
@@ -16,22 +19,16 @@ from collections.abc import Sequence
 from importlib.machinery import ModuleSpec
 from types import ModuleType
 
+from capri_gym.env.variants import register_variants
+
 __all__ = ["ENV_ID", "register_envs", "register_when_gymnasium_is_imported"]
 
 ENV_ID = "capri_gym/CapriArm-v0"
 
 
 def register_envs() -> None:
-    """Register ``capri_gym/CapriArm-v0`` with Gymnasium (idempotent)."""
-    import gymnasium
-
-    if ENV_ID in gymnasium.registry:
-        return
-    gymnasium.register(
-        id=ENV_ID,
-        entry_point="capri_gym.env.capri_env:CapriArmEnv",
-        vector_entry_point="capri_gym.env.vector:CapriArmVectorEnv",
-    )
+    """Register the variants of :mod:`capri_gym.env.variants` with Gymnasium (idempotent)."""
+    register_variants()
 
 
 class _AfterGymnasium(importlib.abc.MetaPathFinder):

@@ -12,8 +12,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from capri_gym.artefacts import ArtefactConfig
 from capri_gym.env.layout import RewardWeights
+from capri_gym.env.task import TaskOptions
 from capri_gym.model import PlantParams
 from capri_gym.scenario import Scenario
 
@@ -39,6 +42,10 @@ class EnvSetup(Scenario):
         Rendering (``None``, ``"rgb_array"``, ``"human"``; frames per second of human mode).
     record_traces
         Keep the error and command traces for the end-of-episode metrics.
+    task
+        Reward cap, action repeat and observation scaling (:class:`capri_gym.env.task.TaskOptions`).
+    x0_spread
+        Uniform offsets of the initial angles and speeds per reset (rad, rad/s), or ``None``.
     (inherited)
         ``plant``, ``belief``, ``artefacts``, ``sim``, ``trajectory``, ``x0``, ``window``.
     """
@@ -47,6 +54,8 @@ class EnvSetup(Scenario):
     render_mode: str | None = None
     render_fps: int = 50
     record_traces: bool = True
+    task: TaskOptions = field(default_factory=TaskOptions)
+    x0_spread: tuple[float, float] | None = None
 
     @classmethod
     def create(
@@ -67,6 +76,10 @@ class EnvSetup(Scenario):
         render_mode: str | None = None,
         render_fps: int = 50,
         record_traces: bool = True,
+        cost_cap: float | None = None,
+        action_repeat: int = 1,
+        obs_scaling: str | None = None,
+        x0_spread: tuple[float, float] | None = None,
     ) -> EnvSetup:
         """Validate the env's keyword arguments (see :class:`capri_gym.env.CapriArmEnv`).
 
@@ -84,12 +97,23 @@ class EnvSetup(Scenario):
             raise ValueError(f"render_fps must be a positive integer, got {render_fps!r}")
         values = {name: getattr(base, name) for name in Scenario.__dataclass_fields__}
         return cls(**values, weights=RewardWeights.from_any(reward_weights), render_mode=render_mode,
-                   render_fps=render_fps, record_traces=bool(record_traces))
+                   render_fps=render_fps, record_traces=bool(record_traces),
+                   task=TaskOptions(cost_cap, action_repeat, obs_scaling), x0_spread=_spread(x0_spread))
 
     @property
     def scenario(self) -> Scenario:
         """The scenario part, as a plain :class:`Scenario`."""
         return Scenario(**{name: getattr(self, name) for name in Scenario.__dataclass_fields__})
+
+
+def _spread(spread: Any) -> tuple[float, float] | None:
+    """``None`` or two finite values >= 0 (rad, rad/s)."""
+    if spread is None:
+        return None
+    a = np.asarray(spread, dtype=float)
+    if a.shape != (2,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"x0_spread must be None or (angle rad, speed rad/s) >= 0, got {spread!r}")
+    return float(a[0]), float(a[1])
 
 
 def env_signature(init: Callable[..., None], *leading: str) -> inspect.Signature:

@@ -21,12 +21,15 @@ from gymnasium.vector.utils import batch_space
 from capri_gym.env.capri_env import (
     apply_reset_options,
     check_action,
+    create_setup,
+    draw_x0,
     run_seed_from,
 )
 from capri_gym.env.lanes import OUT_NAMES, LaneBatch
-from capri_gym.env.layout import NOBS, observation_bounds
+from capri_gym.env.layout import observation_bounds
 from capri_gym.env.render import ArmRenderer
-from capri_gym.env.setup import EnvSetup, env_signature
+from capri_gym.env.setup import env_signature
+from capri_gym.env.task import CONSTRAINT_NAMES
 from capri_gym.sim.core import OK, REASONS
 
 __all__ = ["CapriArmVectorEnv"]
@@ -42,6 +45,8 @@ class CapriArmVectorEnv(VectorEnv):
     **kwargs
         The arguments of :class:`capri_gym.env.CapriArmEnv` (``render_mode`` only
         ``"rgb_array"``: a tuple of one frame per lane).
+    max_episode_steps
+        What ``gymnasium.make_vec`` passes from the spec: at least the episode's own steps.
 
     Notes
     -----
@@ -49,23 +54,31 @@ class CapriArmVectorEnv(VectorEnv):
     float32 observations (N, 18), rewards (N,), terminations, truncations and the batched
     infos. ``reset(seed=s | [s_0, ...], options={"trajectory": ..., "x0": ...})`` applies the
     options to every lane (and to their later autoresets); ``options["reset_mask"]`` resets a
-    subset of lanes.
+    subset of lanes. The lanes share one reference: with ``trajectory="family:..."`` a full
+    ``reset()`` draws a new member for all of them, autoresets keep it.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
                 "render_fps": 50}
 
-    def __init__(self, num_envs: int, **kwargs: Any):
+    def __init__(self, num_envs: int, max_episode_steps: int | None = None, **kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.setup = EnvSetup.create(**kwargs)
+        self.setup, self.family = create_setup(kwargs)
+        self.task, self.x0_spread = self.setup.task, self.setup.x0_spread
+        self._penalty = self.task.termination_penalty(self.setup.weights, self.setup.sim.n_steps)
+        steps = -(-self.setup.sim.n_steps // self.task.action_repeat)
+        if max_episode_steps is not None and max_episode_steps < steps:
+            raise ValueError(f"max_episode_steps={max_episode_steps} would cut the lanes' {steps}-step "
+                             f"episodes short; set episode_length instead")
         render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, 'rgb_array'")
         self.num_envs, self.render_mode = int(num_envs), render_mode
         self.metadata = {**self.metadata, "render_fps": int(render_fps)}
-        high = observation_bounds(self.setup.sim.max_angle, self.setup.sim.max_speed)
-        self.single_observation_space = gym.spaces.Box(-high, high, (NOBS,), np.float32)
+        high = self.task.observation_bounds(observation_bounds(self.setup.sim.max_angle,
+                                                               self.setup.sim.max_speed))
+        self.single_observation_space = gym.spaces.Box(-high, high, (self.task.n_obs,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -88,9 +101,12 @@ class CapriArmVectorEnv(VectorEnv):
         for i in lanes:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
+        if self.family is not None and mask is None and "trajectory" not in options:
+            self.trajectory = self.family.sample(self._rngs[0], 1)[0]  # shared by the lanes
+            self.lanes.set_reference(self.trajectory.sample(self.setup.sim.T, self.setup.sim.Ts))
         self._started = True
         infos = self._reset_lanes(lanes, seeds)
-        return self.lanes.OBS.copy(), infos
+        return self.task.observe(self.lanes.OBS), infos
 
     def step(self, actions: Any):
         """One control period of every lane (lanes that ended at the last step are reset)."""
@@ -101,14 +117,15 @@ class CapriArmVectorEnv(VectorEnv):
         restart = np.flatnonzero(self._needs_reset)
         stepped = ~self._needs_reset
         lanes.U[:] = U
-        lanes.step()  # lanes to restart are inactive: the kernel skips them
-        rewards = np.where(stepped, lanes.OUT[:, 0], 0.0)
+        rewards, out, costs = self._periods(stepped)  # lanes to restart are inactive: skipped
         k, status = lanes.IDX[:, 0], lanes.IDX[:, 2]
         terminated = stepped & (status != OK)
         truncated = stepped & ~terminated & (k == self.setup.sim.n_steps)
         infos: dict[str, Any] = {}
         for j, name in enumerate(OUT_NAMES[1:], start=1):
-            infos[name], infos[f"_{name}"] = np.where(stepped, lanes.OUT[:, j], 0.0), stepped.copy()
+            infos[name], infos[f"_{name}"] = np.where(stepped, out[:, j], 0.0), stepped.copy()
+        for j, name in enumerate((*CONSTRAINT_NAMES, "cost")):
+            infos[name], infos[f"_{name}"] = np.where(stepped, costs[:, j], 0.0), stepped.copy()
         infos["t"], infos["_t"] = np.where(stepped, k * self.setup.sim.Ts, 0.0), stepped.copy()
         ended = np.flatnonzero(terminated | truncated)
         if ended.size:
@@ -116,7 +133,7 @@ class CapriArmVectorEnv(VectorEnv):
         if restart.size:
             self._merge(infos, self._reset_lanes(restart, [None] * self.num_envs))
         self._needs_reset = terminated | truncated
-        return lanes.OBS.copy(), rewards, terminated, truncated, infos
+        return self.task.observe(lanes.OBS), rewards, terminated, truncated, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One frame per lane (``rgb_array``)."""
@@ -131,6 +148,31 @@ class CapriArmVectorEnv(VectorEnv):
                      for i in range(self.num_envs))
 
     # ---- helpers ------------------------------------------------------------------------
+    def _periods(self, stepped: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Run the step's periods: rewards (N,), outputs (N, 8) (terms summed), costs (N, 4)."""
+        lanes, task = self.lanes, self.task
+        U = lanes.U.copy()
+        lanes.step()
+        if task.plain:
+            rewards, out = np.where(stepped, lanes.OUT[:, 0], 0.0), lanes.OUT
+            costs = task.limits.costs(U, lanes.X)
+        else:
+            rewards = np.zeros(self.num_envs)
+            out, costs = np.zeros_like(lanes.OUT), np.zeros((self.num_envs, 3))
+            ran = stepped.copy()
+            for rep in range(task.action_repeat):
+                if rep:
+                    ran = lanes.active.copy()
+                    if not ran.any():
+                        break
+                    lanes.step()
+                r = task.period_reward(lanes.OUT, lanes.status != OK, self._penalty)
+                rewards += np.where(ran, r, 0.0)
+                out[ran, 1:5] += lanes.OUT[ran, 1:5]
+                out[ran, 5:] = lanes.OUT[ran, 5:]
+                costs += np.where(ran[:, None], task.limits.costs(U, lanes.X), 0.0)
+        return rewards, out, np.concatenate([costs, costs.sum(axis=1, keepdims=True)], axis=1)
+
     def _mask(self, mask: Any) -> np.ndarray:
         mask = np.asarray(mask)
         if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
@@ -151,7 +193,10 @@ class CapriArmVectorEnv(VectorEnv):
     def _reset_lanes(self, lanes: np.ndarray, seeds: list[int | None]) -> dict[str, Any]:
         run_seeds = np.array([seeds[i] if seeds[i] is not None else run_seed_from(self._rngs[i])
                               for i in lanes], dtype=np.int64)
-        self.lanes.reset(lanes, run_seeds, np.broadcast_to(self._x0, (len(lanes), 6)))
+        x0 = np.broadcast_to(self._x0, (len(lanes), 6))
+        if self.x0_spread is not None:
+            x0 = np.stack([draw_x0(self._x0, self.x0_spread, self._rngs[i]) for i in lanes])
+        self.lanes.reset(lanes, run_seeds, x0)
         self._needs_reset[lanes] = False
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[lanes] = True
@@ -192,4 +237,4 @@ class CapriArmVectorEnv(VectorEnv):
 
 
 CapriArmVectorEnv.__init__.__signature__ = env_signature(  # type: ignore[attr-defined]
-    CapriArmVectorEnv.__init__, "num_envs")
+    CapriArmVectorEnv.__init__, "num_envs", "max_episode_steps")

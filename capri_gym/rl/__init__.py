@@ -2,10 +2,15 @@
 
 The env, for an RL user
 -----------------------
-``gymnasium.make("capri_gym/CapriArm-v0", trajectory=1, artefacts="paper")`` (registered on
-``import capri_gym``; the full spec is the docstring of :class:`capri_gym.env.CapriArmEnv`).
+``gymnasium.make("capri_gym/CapriArm-Ideal-v0")``: the first rung of the ladder of
+:mod:`capri_gym.env.variants` (capped cost, 5 ms actions, scaled observation, 2 s episodes;
+registered on ``import capri_gym``, or ``gymnasium.make("capri_gym:capri_gym/CapriArm-Ideal-v0")``
+without the import). ``capri_gym/CapriArm-v0`` is the env as first published, described
+below; the full spec is the docstring of :class:`capri_gym.env.CapriArmEnv`. The benchmark
+score and leaderboard: :mod:`capri_gym.rl.score`, ``capri rl score``.
 
-* **Control period** 1 ms: one ``step`` holds the action for 1 ms (RK4, 10 substeps).
+* **Control period** 1 ms: one ``step`` holds the action for 1 ms (RK4 with 2 substeps of
+  0.5 ms, 6 with friction); the registered RL variants hold it for 5 ms (``action_repeat=5``).
 * **Action** ``Box(-1, 1, (2,), float32)``: motor current commands Ic1, Ic2 in units of
   2.4 A (1 = the software limit, 7.5 N m link side); values beyond +-1 are clipped by the
   current limit (and count in the saturation metric).

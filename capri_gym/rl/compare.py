@@ -98,7 +98,8 @@ def _agent_row(run: str | Path, trajs: Sequence[Any], seeds: Sequence[int], arte
               f"{summary.get('wall_s', float('nan')):.0f} s")
     matrix, wall = _cached_eval(run_dir, trajs, seeds, artefacts)
     if matrix is None:
-        matrix, wall = _evaluate(agent_act(model, config.residual), trajs, seeds, artefacts)
+        act = agent_act(model, config.residual, config.raw_observation)
+        matrix, wall = _evaluate(act, trajs, seeds, artefacts)
     return {"policy": f"{config.algo.upper()} {kind}", "kind": "agent", "run": str(run_dir),
             "budget": budget, "train": summary, "config": config.to_dict(), "matrix": matrix,
             "eval_wall_s": wall}

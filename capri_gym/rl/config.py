@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from capri_gym.config import check_keys
+from capri_gym.env.variants import variant
 from capri_gym.rl.interface import Residual
 
 __all__ = ["RLConfig", "ALGOS", "ALGO_DEFAULTS", "EVAL_EPISODE_S"]
@@ -70,7 +71,27 @@ class RLConfig:
         (:func:`capri_gym.rl.interface.capped_reward`; 2.5 = a 0.5 rad error), ``None``: the
         env's reward. Evaluations report the env's metrics either way.
     hyperparams
-        SB3 arguments that differ from :data:`ALGO_DEFAULTS`.
+        SB3 arguments that differ from :data:`ALGO_DEFAULTS` (``log_std_init`` goes to the
+        policy's constructor).
+    variant
+        A registered env variant (``CapriArm-Ideal-v0``, ...; :mod:`capri_gym.env.variants`):
+        its keyword arguments (reward cap, action repeat, scaled observation, artefacts,
+        episode length) replace ``artefacts``, ``episode_length`` and ``reward_weights``;
+        ``cost_cap`` must then be ``None`` (the env caps its own cost). ``None``: the
+        unregistered set-up above.
+    env_overrides
+        Keyword arguments of the env that differ from the variant's (an ablation, e.g.
+        ``{"action_repeat": 1}``).
+    wall_budget_s
+        Stop training after this many seconds of wall time (periodic evaluations included),
+        or ``None``: train for ``timesteps``.
+    normalize_reward
+        Divide training rewards by a running estimate of the discounted return's standard
+        deviation (SB3's ``VecNormalize(norm_obs=False)``); the policy needs no statistics
+        afterwards (its observations are not normalised).
+    raw_observation
+        The agent sees the env's observation unchanged instead of the scaled features (an
+        ablation of the scaling, with ``env_overrides={"obs_scaling": None}``).
     """
 
     algo: str = "sac"
@@ -87,6 +108,11 @@ class RLConfig:
     reward_weights: Mapping[str, float] | None = None
     cost_cap: float | None = 2.5
     hyperparams: Mapping[str, Any] = field(default_factory=dict)
+    variant: str | None = None
+    env_overrides: Mapping[str, Any] = field(default_factory=dict)
+    wall_budget_s: float | None = None
+    normalize_reward: bool = False
+    raw_observation: bool = False
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -105,6 +131,14 @@ class RLConfig:
             raise ValueError(f"cost_cap must be a positive number or None, got {self.cost_cap!r}")
         check_keys(self.hyperparams, tuple(ALGO_DEFAULTS[self.algo]) + _EXTRA_KEYS[self.algo],
                    f"{self.algo} hyperparameter(s)")
+        if self.variant is not None:
+            object.__setattr__(self, "variant", variant(self.variant).id)
+            if self.cost_cap is not None:
+                raise ValueError(f"cost_cap must be None with a variant ({self.variant} caps its own "
+                                 f"cost), got {self.cost_cap!r}")
+            object.__setattr__(self, "episode_length", float(self.env_kwargs()["episode_length"]))
+        elif self.env_overrides:
+            raise ValueError("env_overrides need a variant")
         if self.n_envs == 0:
             object.__setattr__(self, "n_envs", 8 if self.algo == "ppo" else 1)
         if self.eval_every == 0:
@@ -115,6 +149,9 @@ class RLConfig:
     def name(self) -> str:
         """Short run name: ``sac-traj1-s0`` or ``sac-res-c4-traj1-s0``."""
         res = f"-res-{self.residual.controller}" if self.residual is not None else ""
+        if self.variant is not None:
+            name = self.variant.split("/")[-1].removeprefix("CapriArm-").removesuffix("-v0").lower()
+            return f"{self.algo}{res}-{name}-traj{self.traj}-s{self.seed}"
         return f"{self.algo}{res}-traj{self.traj}-s{self.seed}"
 
     def algo_kwargs(self) -> dict[str, Any]:
@@ -126,6 +163,11 @@ class RLConfig:
 
     def env_kwargs(self, episode_length: float | None = None) -> dict[str, Any]:
         """Keyword arguments of the env (training episodes unless ``episode_length`` is given)."""
+        if self.variant is not None:
+            kw = {**dict(variant(self.variant).kwargs), **dict(self.env_overrides), "trajectory": self.traj}
+            if episode_length is not None:
+                kw["episode_length"] = episode_length
+            return kw
         kw: dict[str, Any] = {"trajectory": self.traj, "artefacts": self.artefacts,
                               "episode_length": self.episode_length if episode_length is None
                               else episode_length}
@@ -139,13 +181,14 @@ class RLConfig:
         d["residual"] = self.residual.to_dict() if self.residual is not None else None
         d["net_arch"] = list(self.net_arch)
         d["hyperparams"], d["resolved_hyperparams"] = dict(self.hyperparams), self.algo_kwargs()
+        d["env_overrides"], d["resolved_env"] = dict(self.env_overrides), self.env_kwargs()
         return d
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RLConfig:
         """Read :meth:`to_dict` back; unknown keys are errors."""
         names = [f.name for f in dataclasses.fields(cls)]
-        check_keys(data, (*names, "resolved_hyperparams"), "RL config key(s)")
+        check_keys(data, (*names, "resolved_hyperparams", "resolved_env"), "RL config key(s)")
         kw = {k: v for k, v in data.items() if k in names}
         res = kw.get("residual")
         if isinstance(res, Mapping):
@@ -158,9 +201,9 @@ class RLConfig:
 
 
 _EXTRA_KEYS: dict[str, tuple[str, ...]] = {
-    "sac": ("ent_coef", "target_entropy", "use_sde"),
+    "sac": ("ent_coef", "target_entropy", "use_sde", "log_std_init"),
     "td3": ("policy_delay", "target_policy_noise", "target_noise_clip", "tau"),
-    "ppo": ("vf_coef", "max_grad_norm", "target_kl", "use_sde", "normalize_advantage"),
+    "ppo": ("vf_coef", "max_grad_norm", "target_kl", "use_sde", "normalize_advantage", "log_std_init"),
 }
 
 

@@ -50,8 +50,9 @@ def episode_metrics(make_act: ActFactory, traj: Any, seeds: Sequence[int],
     Returns
     -------
     list of dict
-        Per seed: every metric of ``METRIC_NAMES``, ``return`` (sum of rewards), ``reason``
-        and ``seed``.
+        Per seed: every metric of ``METRIC_NAMES``, ``return`` (sum of rewards), ``reason``,
+        ``seed`` and ``violation_frac`` (fraction of the steps with a constraint violation,
+        ``info["cost"] > 0``).
     """
     kwargs = {**dict(env_kwargs or {}), "trajectory": traj, "episode_length": episode_length}
     venv = CapriArmVectorEnv(len(seeds), **kwargs)
@@ -59,14 +60,18 @@ def episode_metrics(make_act: ActFactory, traj: Any, seeds: Sequence[int],
     obs, _ = venv.reset(seed=[int(s) for s in seeds])
     n = len(seeds)
     ret, done = np.zeros(n), np.zeros(n, dtype=bool)
+    steps, violated = np.zeros(n), np.zeros(n)
     out: list[dict[str, Any]] = [{} for _ in range(n)]
     while not done.all():
         obs, reward, terminated, truncated, infos = venv.step(act(obs))
         ret += np.where(done, 0.0, reward)
+        steps += ~done
+        violated += ~done & (infos["cost"] > 0.0)
         ended = (terminated | truncated) & ~done
         for i in np.flatnonzero(ended):
             m = {k: infos["metrics"][k][i].item() for k in METRIC_NAMES}
-            out[i] = {**m, "return": float(ret[i]), "reason": infos["reason"][i], "seed": int(seeds[i])}
+            out[i] = {**m, "return": float(ret[i]), "reason": infos["reason"][i], "seed": int(seeds[i]),
+                      "violation_frac": float(violated[i] / steps[i])}
         done |= ended
     return out
 
@@ -110,12 +115,12 @@ def deterministic_actions(model: Any) -> Callable[[np.ndarray], np.ndarray]:
     return act
 
 
-def agent_act(model: Any, residual: Residual | None) -> ActFactory:
+def agent_act(model: Any, residual: Residual | None, raw: bool = False) -> ActFactory:
     """Factory for an SB3 model (deterministic actions) under its feature/residual interface."""
     actions = deterministic_actions(model)
 
     def make(venv: CapriArmVectorEnv) -> Callable[[np.ndarray], np.ndarray]:
-        interface = AgentInterface(venv, residual)
+        interface = AgentInterface(venv, residual, raw)
         return lambda obs: interface.command(actions(interface.observe(obs)))
     return make
 

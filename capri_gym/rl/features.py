@@ -1,38 +1,30 @@
 """What an agent sees: the env's observation scaled to order one, plus tracking-error features.
 
 The raw observation (:data:`capri_gym.env.OBS_FIELDS`) mixes radians with reference
-derivatives up to 1e5 rad/s^4; an MLP needs inputs of order one. :func:`agent_features`
-divides every entry by a fixed scale (no running statistics: the same observation gives the
-same features in training, evaluation and a saved model) and appends the measured tracking
-errors, which a policy would otherwise have to learn to subtract, and the spring deflection.
-Residual agents also see the wrapped controller's command. All functions take batches
-(N, 18) and serve the single-env wrapper and the SB3 vector adapter alike.
+derivatives up to 1e5 rad/s^4; an MLP needs inputs of order one. The env's own
+``obs_scaling="fixed"`` (:func:`capri_gym.env.task.scale_observation`) divides every entry by
+a fixed scale (no running statistics: the same observation gives the same features in
+training, evaluation and a saved model) and appends the measured tracking errors, which a
+policy would otherwise have to learn to subtract, and the spring deflection. Agents on an
+unscaled env get the same features from :func:`agent_features`; residual agents also see the
+wrapped controller's command. All functions take batches (N, 18) and serve the single-env
+wrapper and the SB3 vector adapter alike.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from capri_gym.env.layout import NOBS, OBS_NAMES, OBS_REF, OBS_Y
+from capri_gym.env.task import ERROR_FEATURES, OBS_SCALE, SCALED_BOUND, SCALED_NAMES, scale_observation
 
-__all__ = ["OBS_SCALE", "FEATURE_NAMES", "FEATURE_BOUND", "feature_names", "n_features",
+__all__ = ["OBS_SCALE", "FEATURE_NAMES", "FEATURE_BOUND", "ERROR_FEATURES", "feature_names", "n_features",
            "agent_features"]
 
-_REF_SCALES = (1.0, 10.0, 1e2, 1e3, 1e4)  # rad, rad/s, ... rad/s^4 (steady paper peaks 0.8 .. 5e3)
-OBS_SCALE = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0, *_REF_SCALES, *_REF_SCALES, 1.0, 1.0])
-"""Divisor of each raw observation entry (rad, rad/s, reference orders, 2.4 A)."""
-
-_ERR_SCALE = np.array([0.1, 0.1, 1.0, 1.0, 0.1])  # rad, rad, rad/s, rad/s, rad
-ERROR_FEATURES = ("e11m", "e12m", "e11m'", "e12m'", "defl")
-"""Appended features: p11m - p11d, p12m - p12d (/0.1 rad), v11m - p11d', v12m - p12d'
-(/1 rad/s), spring deflection p22m - p12m (/0.1 rad)."""
-FEATURE_NAMES = (*OBS_NAMES, *ERROR_FEATURES)
+FEATURE_NAMES = SCALED_NAMES
 BASE_FEATURES = ("u1_base", "u2_base")
 """Residual agents only: the controller's command at t_k clipped to [-1, 1] (2.4 A)."""
-FEATURE_BOUND = 100.0
+FEATURE_BOUND = SCALED_BOUND
 """Features are clipped to +-FEATURE_BOUND (reached only by a diverging run)."""
-
-assert OBS_SCALE.shape == (NOBS,)
 
 
 def feature_names(residual: bool) -> tuple[str, ...]:
@@ -45,34 +37,22 @@ def n_features(residual: bool) -> int:
     return len(feature_names(residual))
 
 
-def _feature_map() -> np.ndarray:
-    """(NOBS, 23) matrix M with features = obs @ M: the scaled entries and the errors."""
-    m = np.zeros((NOBS, len(FEATURE_NAMES)))
-    m[np.arange(NOBS), np.arange(NOBS)] = 1.0 / OBS_SCALE
-    pairs = ((OBS_Y, OBS_REF), (OBS_Y + 1, OBS_REF + 5), (OBS_Y + 3, OBS_REF + 1), (OBS_Y + 4, OBS_REF + 6),
-             (OBS_Y + 2, OBS_Y + 1))  # (minuend, subtrahend) of each error feature
-    for j, ((a, b), scale) in enumerate(zip(pairs, _ERR_SCALE)):
-        m[a, NOBS + j] += 1.0 / scale
-        m[b, NOBS + j] -= 1.0 / scale
-    return m
-
-
-_MAP = _feature_map()
-
-
-def agent_features(obs: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
-    """Features (N, F) float32 of raw observations ``obs`` (N, 18).
+def agent_features(obs: np.ndarray, base: np.ndarray | None = None, scaled: bool = False) -> np.ndarray:
+    """Features (N, F) float32 of observations ``obs``.
 
     Parameters
     ----------
     obs
-        Raw env observations (float32, the documented layout).
+        Raw env observations (N, 18) (float32, the documented layout), or, with ``scaled``,
+        the (N, 23) observations of an env with ``obs_scaling="fixed"``.
     base
         (N, 2) commands of the wrapped controller (units of 2.4 A) for a residual agent
         (non-finite values, from a diverged state, become 0).
+    scaled
+        ``obs`` is already scaled.
     """
-    feats = np.asarray(obs, dtype=np.float64) @ _MAP
+    feats = np.asarray(obs, dtype=np.float32) if scaled else scale_observation(obs)
     if base is not None:
         b = np.minimum(np.maximum(base, -1.0), 1.0)
-        feats = np.concatenate([feats, np.where(np.isnan(b), 0.0, b)], axis=1)
-    return np.minimum(np.maximum(feats, -FEATURE_BOUND), FEATURE_BOUND).astype(np.float32)
+        feats = np.concatenate([feats, np.where(np.isnan(b), 0.0, b).astype(np.float32)], axis=1)
+    return feats

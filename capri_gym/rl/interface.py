@@ -82,6 +82,8 @@ class AgentInterface:
         A Capri env, single or vector (wrappers allowed).
     residual
         The controller under a residual agent, or ``None`` for a plain agent.
+    raw
+        Give the agent the env's observation unchanged (an ablation of the scaling).
 
     Notes
     -----
@@ -89,20 +91,30 @@ class AgentInterface:
     command at the new sample), then :meth:`command` with the agent's actions.
     """
 
-    def __init__(self, env: Any, residual: Residual | None = None):
-        self.residual = residual
+    def __init__(self, env: Any, residual: Residual | None = None, raw: bool = False):
+        self.residual, self.raw = residual, raw
         self.policy = (ControllerPolicy(residual.controller, dict(residual.gains), env=env)
                        if residual is not None else None)
-        nf = n_features(residual is not None)
-        self.observation_space = gym.spaces.Box(-FEATURE_BOUND, FEATURE_BOUND, (nf,), np.float32)
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        self.scaled = base.task.obs_scaling == "fixed"  # the env gives the features itself
+        if raw:  # an ablation: the env's observation as it is
+            if residual is not None:
+                raise ValueError("raw observations are for plain agents only (residual given)")
+            self.observation_space = base.single_observation_space if hasattr(
+                base, "single_observation_space") else base.observation_space
+        else:
+            nf = n_features(residual is not None)
+            self.observation_space = gym.spaces.Box(-FEATURE_BOUND, FEATURE_BOUND, (nf,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._base: np.ndarray | None = None
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
-        """(N, F) features of raw observations (N, 18); stores the controller's command."""
+        """(N, F) features of the env's observations; stores the controller's command."""
+        if self.raw:
+            return np.asarray(obs, dtype=np.float32).copy()
         if self.policy is not None:
             self._base = self.policy.predict(obs)[0]
-        return agent_features(obs, self._base)
+        return agent_features(obs, self._base, self.scaled)
 
     def command(self, actions: np.ndarray) -> np.ndarray:
         """(N, 2) float64 env actions for agent actions (N, 2) (units of 2.4 A)."""

@@ -35,7 +35,7 @@ from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
-from stable_baselines3.common.vec_env import VecMonitor
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
 from capri_gym.provenance import provenance, write_json
 from capri_gym.rl.config import RLConfig
@@ -99,9 +99,14 @@ class SeededNormalNoise(ActionNoise):
         """Noise is white: nothing to reset."""
 
 
-def make_vec_env(config: RLConfig) -> VecMonitor:
-    """The training env: ``n_envs`` native lanes behind SB3's API, with episode statistics."""
-    return VecMonitor(CapriSB3VecEnv(config.n_envs, config.env_kwargs(), config.residual, config.cost_cap))
+def make_vec_env(config: RLConfig) -> VecMonitor | VecNormalize:
+    """The training env: ``n_envs`` native lanes behind SB3's API, with episode statistics
+    (of the env's rewards), rewards normalised if ``config.normalize_reward``."""
+    env = VecMonitor(CapriSB3VecEnv(config.n_envs, config.env_kwargs(), config.residual, config.cost_cap,
+                                    config.raw_observation))
+    if config.normalize_reward:
+        return VecNormalize(env, norm_obs=False, norm_reward=True, gamma=config.algo_kwargs()["gamma"])
+    return env
 
 
 def make_model(config: RLConfig, env: Any) -> BaseAlgorithm:
@@ -112,10 +117,13 @@ def make_model(config: RLConfig, env: Any) -> BaseAlgorithm:
     it is the wrapped controller exactly.
     """
     kw = config.algo_kwargs()
+    policy_kwargs: dict[str, Any] = {"net_arch": list(config.net_arch)}
+    if "log_std_init" in kw:
+        policy_kwargs["log_std_init"] = float(kw.pop("log_std_init"))
     if config.algo == "td3":
         kw["action_noise"] = SeededNormalNoise(kw.pop("action_noise_sigma"), 2, config.seed)
     model = algo_class(config.algo)("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
-                                    policy_kwargs={"net_arch": list(config.net_arch)}, **kw)
+                                    policy_kwargs=policy_kwargs, **kw)
     if config.residual is not None:
         zero_actor_output(model)
     return model
@@ -143,6 +151,7 @@ class _Recorder(BaseCallback):
         self.episodes: list[dict[str, Any]] = []
         self.evals: list[dict[str, Any]] = []
         self._next_eval = 0
+        self.t0 = time.perf_counter()
 
     def _on_step(self) -> bool:
         for info in self.locals["infos"]:
@@ -154,9 +163,11 @@ class _Recorder(BaseCallback):
                                       "reason": info.get("reason")})
         if self.num_timesteps >= self._next_eval:
             self.evaluate()
-        return True
+        budget = self.config.wall_budget_s
+        return budget is None or time.perf_counter() - self.t0 < budget
 
     def _on_training_start(self) -> None:
+        self.t0 = time.perf_counter()
         self.evaluate()
 
     def evaluate(self) -> None:
@@ -165,8 +176,8 @@ class _Recorder(BaseCallback):
         self._next_eval = self.num_timesteps + cfg.eval_every
         if cfg.eval_seeds == 0:
             return
-        runs = episode_metrics(agent_act(self.model, cfg.residual), cfg.traj, range(cfg.eval_seeds),
-                               cfg.env_kwargs())
+        act = agent_act(self.model, cfg.residual, cfg.raw_observation)
+        runs = episode_metrics(act, cfg.traj, range(cfg.eval_seeds), cfg.env_kwargs())
         s = summarise(runs)
         row = {"timesteps": self.num_timesteps, **{k: s.get(k) for k in EVAL_COLUMNS[1:]}}
         if s["failed"]:  # the failed runs' own values, so the curve shows how far off they are
@@ -198,8 +209,10 @@ def train(config: RLConfig, out: str | Path, argv: Sequence[str] | None = None,
     model = make_model(config, env)
     recorder = _Recorder(config, log)
     load0, t0 = os.getloadavg()[0], time.perf_counter()
+    env_kw = config.env_kwargs()
     log(f"training {config.name}: {config.timesteps} steps, {config.n_envs} lane(s) of "
-        f"{config.episode_length:g} s, artefacts {config.artefacts}")
+        f"{config.episode_length:g} s, artefacts {env_kw['artefacts']}"
+        + (f", wall budget {config.wall_budget_s:g} s" if config.wall_budget_s else ""))
     model.learn(total_timesteps=config.timesteps, callback=recorder)
     wall = time.perf_counter() - t0
     if config.eval_seeds and recorder.evals[-1]["timesteps"] != model.num_timesteps:

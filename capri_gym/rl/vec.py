@@ -43,13 +43,15 @@ class CapriSB3VecEnv(VecEnv):
     cost_cap
         Cap of each tracking term of the reward (:func:`~capri_gym.rl.interface.capped_reward`),
         or ``None`` for the env's reward.
+    raw
+        The agent sees the env's observation unchanged (no feature scaling; an ablation).
     """
 
     def __init__(self, num_envs: int, env_kwargs: Mapping[str, Any] | None = None,
-                 residual: Residual | None = None, cost_cap: float | None = None):
+                 residual: Residual | None = None, cost_cap: float | None = None, raw: bool = False):
         self.cost_cap = cost_cap
         self.venv = CapriArmVectorEnv(num_envs, **dict(env_kwargs or {}))
-        self.interface = AgentInterface(self.venv, residual)
+        self.interface = AgentInterface(self.venv, residual, raw)
         self._actions: np.ndarray | None = None
         super().__init__(num_envs, self.interface.observation_space, self.interface.action_space)
 
