@@ -127,11 +127,11 @@ def _check_args(args: argparse.Namespace) -> None:
     """What can be checked without the rl extra: counts, trajectories and output folders."""
     from capri_gym.trajectories import make_reference
 
-    for flag in ("timesteps", "seeds", "eval_seeds"):
+    for flag in ("timesteps", "seeds"):
         value = getattr(args, flag, None)
         if value is not None and value < 1:
             raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 1")
-    for flag in ("n_envs", "eval_every"):
+    for flag in ("n_envs", "eval_every", "eval_seeds"):  # eval_seeds 0: no periodic evaluation
         value = getattr(args, flag, None)
         if value is not None and value < 0:
             raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 0 (0: default)")
