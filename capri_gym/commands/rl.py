@@ -230,13 +230,12 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _score(args: argparse.Namespace) -> int:
-    from capri_gym.controllers import CIDS
     from capri_gym.provenance import provenance, write_json
     from capri_gym.rl import agent_act, load_agent
     from capri_gym.rl.score import score_controller, score_policy, tuned_gains, write_leaderboard, write_row
 
     trajs = [_traj(t) for t in args.traj]
-    if args.policy in CIDS:
+    if args.policy in controller_names():
         gains: Any = args.gains
         source = gains
         if gains == "tuned":
