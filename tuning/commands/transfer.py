@@ -8,11 +8,9 @@ the gains are frozen, e.g. ``--gains results/sli/traj1/<run>/best.json`` or ``--
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from capri_gym.commands.checks import GAINS_FILE_HELP
 from capri_gym.controllers import controller_names
-from capri_gym.trajectories import paper_trajectory
 
 HELP = "evaluate frozen gains (a gains file or the paper's) on trajectories 1, 2, 3 and user ones"
 
@@ -36,50 +34,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the matrix; write it with ``--out``."""
-    from capri_gym.artefacts import get_profile
+    """Print the matrix (:func:`tuning.session.frozen_transfer`); write it with ``--out``."""
     from capri_gym.commands.checks import writable_dir
-    from capri_gym.controllers import get_controller
-    from capri_gym.provenance import provenance, write_json
+    from capri_gym.provenance import write_json
     from tuning import report
-    from tuning.config import load_tune_config
-    from tuning.objective import Objective
-    from tuning.run import make_setting, resolve_traj
-    from tuning.transfer import transfer_matrix
+    from tuning.session import frozen_transfer
 
-    cfg = load_tune_config(args.config)
-    changes = {k: getattr(args, k) for k in ("seeds", "artefacts", "T") if getattr(args, k) is not None}
-    cfg = cfg.replace(**changes)
-    get_profile(cfg.artefacts)
-    ctrl = get_controller(args.controller)
-    trajs = [resolve_traj(t) for t in (args.traj or cfg.transfer_trajectories)]
     out = writable_dir(args.out, "--out") if args.out else None
-    per_traj = {}
-    if args.gains == "paper":
-        if not all(paper_trajectory(t) is not None for t in trajs):
-            raise ValueError("--gains paper needs trajectories 1-3 (the paper's columns); for a user "
-                             "trajectory use --gains paper:1")
-        gain_sets = {}
-        per_traj = {t: {"paper": ctrl.gains("paper", t)} for t in trajs}
-    else:
-        try:
-            gains = ctrl.gains(args.gains, 1)  # the same check as simulate's
-        except ValueError as exc:
-            raise ValueError(f"--gains {args.gains!r}: {exc}; allowed: a gains file of controller "
-                             f"{ctrl.name}, paper or paper:N") from None
-        gain_sets = {Path(args.gains).name if Path(args.gains).suffix else args.gains: gains}
-    setting = make_setting(ctrl.name, trajs[0], cfg)
-    objective = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
-    matrix = transfer_matrix(setting, gain_sets, trajs, objective, per_traj)
-    print(f"{ctrl.name}: gains {args.gains} on {len(trajs)} trajectories, seeds {list(cfg.seed_list)}, "
-          f"artefacts {cfg.artefacts}, T = {cfg.T:g} s")
-    print(report.text_table(report.transfer_table(matrix)))
-    for line in report.transfer_legend(matrix):
+    settings = {k: getattr(args, k) for k in ("seeds", "artefacts", "T")}
+    result = frozen_transfer(args.controller, args.gains, args.traj, settings, args.config)
+    cfg = result.config
+    print(f"{result.controller}: gains {args.gains} on {len(result.trajectories)} trajectories, seeds "
+          f"{list(cfg.seed_list)}, artefacts {cfg.artefacts}, T = {cfg.T:g} s")
+    print(report.text_table(report.transfer_table(result.matrix)))
+    for line in report.transfer_legend(result.matrix):
         print(f"  {line}")
     if out is not None:
-        path = write_json(out / "transfer.json", {
-            "controller": ctrl.name, "gains": args.gains, "seeds": list(cfg.seed_list), "matrix": matrix,
-            "config": cfg.to_dict(), "provenance": provenance(seeds=list(cfg.seed_list))})
+        path = write_json(out / "transfer.json", result.to_dict())
         print(f"wrote {path} (the matrix above with the gains of every cell, the settings and provenance)")
     else:
         print("nothing written (--out DIR writes transfer.json)")

@@ -9,16 +9,15 @@ its study. See :mod:`tuning.run` for the run directory.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from capri_gym.controllers import controller_names
 
 if TYPE_CHECKING:
-    from tuning.config import TuneConfig
+    from tuning.session import TuneOptions
 
 _TYPED: list[str] = []
 """The command line as typed, when started through :func:`main` (the ``tune`` script)."""
@@ -88,85 +87,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-_CLI_KEYS = {"sampler": "sampler", "trials": "trials", "time_budget": "time_budget", "seeds": "seeds",
-             "artefacts": "artefacts", "retune": "retune", "workers": "workers", "storage": "storage",
-             "T": "T", "batch_size": "batch_size", "sampler_seed": "sampler_seed", "members": "members",
-             "family_seed": "family_seed", "train_aggregation": "train_aggregation", "robust": "robust"}
+def options(args: argparse.Namespace) -> TuneOptions:
+    """The parsed command line as :class:`tuning.session.TuneOptions`."""
+    from tuning.session import OPTION_KEYS, TuneOptions
 
-
-def _config(args: argparse.Namespace, saved: dict[str, Any] | None = None) -> TuneConfig:
-    """The settings: ``configs/tuning.yaml`` (or ``--config``, or a resumed run's saved
-    settings) with the command-line options on top."""
-    from tuning.config import RUNTIME_KEYS, TuneConfig, load_tune_config
-    from tuning.space import parse_bound
-
-    if saved is not None:
-        cfg = TuneConfig().replace(**{k: v for k, v in saved.items() if k not in RUNTIME_KEYS})
-        allowed = set(RUNTIME_KEYS)
-    else:
-        cfg = load_tune_config(args.config)
-        allowed = set(_CLI_KEYS.values())
-    changes: dict[str, Any] = {}
-    for attr, key in _CLI_KEYS.items():
-        value = getattr(args, attr)
-        if value is not None:
-            if key not in allowed:
-                raise ValueError(f"--{attr.replace('_', '-')} cannot change a resumed run's settings; "
-                                 "allowed with --resume RUN_DIR: --trials, --time-budget, --workers, "
-                                 "--storage")
-            changes[key] = value
-    if args.time_budget is not None:
-        changes["time_budget"] = args.time_budget
-    elif args.trials is not None:
-        changes["time_budget"] = None
-    if saved is None:
-        if args.bound:
-            bounds = {k: dict(v) for k, v in cfg.bounds.items()}
-            for item in args.bound:
-                name, rng = parse_bound(item)
-                for c in _controllers(args.controller):
-                    bounds.setdefault(c, {})[name] = list(rng)
-            changes["bounds"] = bounds
-        if args.transfer is not None:
-            changes["transfer_trajectories"] = tuple(args.transfer)
-        if args.no_stage1:
-            changes["stage1"] = False
-        changes.update(_transfer_changes(args, cfg))
-    changes["progress"] = not args.no_progress
-    changes["plots"] = not args.no_plots
-    return cfg.replace(**changes)
-
-
-def _train_specs(args: argparse.Namespace) -> tuple[Any, list[Any]]:
-    """(trajectory of a plain run, training items of a transfer study or [])."""
-    from capri_gym.trajectories.families import parse_family_spec
-    from tuning.run import resolve_traj
-
-    if args.traj is not None and args.train is not None:
-        raise ValueError("--traj N is --train N: give one of them")
-    items = args.train or [args.traj or "1"]
-    resolved = [f"family:{parse_family_spec(i)}" if parse_family_spec(i) else resolve_traj(i) for i in items]
-    if len(resolved) == 1 and not str(resolved[0]).startswith("family:"):
-        return resolved[0], []
-    return resolved[0], resolved
-
-
-def _transfer_changes(args: argparse.Namespace, cfg: TuneConfig) -> dict[str, Any]:
-    from tuning.trainset import parse_objectives
-
-    changes: dict[str, Any] = {}
-    _, train = _train_specs(args)
-    if train:
-        changes["train"] = tuple(train)
-    if args.test is not None:
-        changes["test"] = tuple(args.test)
-    if args.robust_draws is not None:
-        changes["robust_config"] = {**cfg.robust_config, "draws": args.robust_draws}
-    if args.objectives is not None:
-        changes["objectives"] = parse_objectives(args.objectives)
-    if args.constraint is not None:
-        changes["constraints"] = tuple(args.constraint)
-    return changes
+    settings = {k: getattr(args, k) for k in OPTION_KEYS if getattr(args, k) is not None}
+    return TuneOptions(settings=settings, traj=args.traj, train=args.train, test=args.test,
+                       robust_draws=args.robust_draws, objectives=args.objectives,
+                       constraints=args.constraint, config=args.config, bounds=tuple(args.bound),
+                       transfer=args.transfer, more=args.more, stage1=not args.no_stage1,
+                       progress=not args.no_progress, plots=not args.no_plots)
 
 
 def _command(args: argparse.Namespace) -> list[str]:
@@ -191,97 +121,26 @@ def _command(args: argparse.Namespace) -> list[str]:
     return out
 
 
-def _more(args: argparse.Namespace) -> int | None:
-    if args.more is not None and args.more < 0:
-        raise ValueError(f"--more {args.more}: expected N >= 0 trials to add")
-    return args.more
-
-
-def _controllers(name: str) -> tuple[str, ...]:
-    key = name.strip().lower()
-    if key == "all":
-        return controller_names()
-    if key not in controller_names():
-        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(controller_names())}, all")
-    return (key,)
-
-
 def run(args: argparse.Namespace) -> int:
-    """Tune, write the run directories, print the summary table."""
+    """Tune (:mod:`tuning.session`), print each run's summary table."""
     import optuna
 
     from capri_gym.commands.checks import writable_dir
-    from tuning.run import resolve_traj, tune
-    from tuning.setrun import tune_set
-    from tuning.summary import print_run_summary, write_all_summary, write_run_summary
+    from tuning.session import check_more, resume_run, tune_controllers
+    from tuning.summary import print_run_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     command = _command(args)
-    _more(args)
+    check_more(args.more)
     if args.resume:
-        return _resume_dir(args, command)
-    if args.controller is None:
-        raise ValueError(f"--controller is required; allowed: {', '.join(controller_names())}, all")
-    controllers = _controllers(args.controller)
-    traj, _ = _train_specs(args)
-    cfg = _config(args)
-    for t in cfg.transfer_trajectories:  # before any run starts
-        if not str(t).startswith("family:"):
-            resolve_traj(t)
-    for name in controllers:  # validate every controller's bounds before the first run starts
-        _check_bounds(name, traj if not cfg.extended or not cfg.train else 1, cfg)
-    writable_dir(args.out, "--out")
-    results = {}
-    runner = tune_set if cfg.extended else tune
-    for name in controllers:
-        results[name] = runner(name, traj, cfg, Path(args.out), command, resume=args.resume == "",
-                               more=_more(args))
-        print_run_summary(results[name])
-        write_run_summary(results[name], command)
-    if len(controllers) > 1:
-        path = write_all_summary(results, traj, cfg, Path(args.out), command)
-        print(f"\nsummary of every controller: {path}")
-    return 0
-
-
-def _check_bounds(name: str, traj: Any, cfg: Any) -> None:
-    from capri_gym.controllers import get_controller
-    from tuning.run import paper_gains
-    from tuning.space import SearchSpace
-
-    ctrl = get_controller(name)
-    label, paper = paper_gains(ctrl, traj)
-    space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(name))
-    space.check_contains(paper, f"the paper's gain ({label})")
-
-
-def _resume_dir(args: argparse.Namespace, command: Sequence[str]) -> int:
-    from tuning.run import tune
-    from tuning.setrun import tune_set
-    from tuning.summary import print_run_summary, write_run_summary
-
-    run_dir = Path(args.resume)
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise ValueError(f"--resume {str(run_dir)!r}: not a run directory (no config.json); allowed: "
-                         f"a directory <out>/<controller>/traj<N>/<run-id> written by tune")
-    saved = json.loads(path.read_text())
-    name = saved["controller"]
-    if args.controller is not None and args.controller.strip().lower() != name:
-        raise ValueError(f"--resume {str(run_dir)!r} is a run of controller {name!r}, "
-                         f"not {args.controller!r}")
-    cfg = _config(args, saved["tune"])
-    extra = [(o, g) for o, g in saved.get("extra_initial", [])]
-    if cfg.extended:
-        result = tune_set(name, saved["train"][0], cfg, run_dir.parent.parent.parent, command, resume=True,
-                          more=_more(args))
-    else:
-        result = tune(name, saved["trajectory"], cfg, run_dir.parent.parent.parent, command, extra,
-                      resume=True, more=_more(args))
-    if result.run_dir.resolve() != run_dir.resolve():
-        raise ValueError(f"--resume {str(run_dir)!r}: its settings give run {result.run_dir}")
-    print_run_summary(result)
-    write_run_summary(result, command)
+        print_run_summary(resume_run(Path(args.resume), options(args), command, args.controller))
+        return 0
+    _, summary = tune_controllers(args.controller, options(args), Path(args.out), command,
+                                  resume=args.resume == "",
+                                  check_out=lambda out: writable_dir(out, "--out"),
+                                  on_result=print_run_summary)
+    if summary is not None:
+        print(f"\nsummary of every controller: {summary}")
     return 0
 
 
