@@ -136,7 +136,7 @@ def test_resume_run_dir_of_a_multi_objective_transfer_run(tmp_path):
     assert main(args) == 0
     run = _run(tmp_path)
     assert run.parent.name == "train-1+2"
-    assert main(["tune", "--resume", str(run), "--trials", "2", "--no-progress"]) == 0
+    assert main(["tune", "--resume", str(run), "--trials", "4", "--no-progress"]) == 0  # the total
     study = _study(run)
     assert len(study.get_trials(states=COMPLETE)) == 4 and len(study.directions) == 2
     assert len(list(tmp_path.glob("pd/*/*/config.json"))) == 1
