@@ -51,7 +51,7 @@ import numpy as np
 from capri_gym import __version__
 from capri_gym.config import check_keys
 from capri_gym.controllers import get_controller
-from capri_gym.controllers.base import CONTROLLER_NAMES, OPTIONS
+from capri_gym.controllers.base import CONTROLLER_NAMES, OPTIONS, option_users
 from capri_gym.metrics import FAIL_ERR2
 from capri_gym.provenance import to_jsonable
 from capri_gym.reproduce.config import load_repro_config
@@ -495,7 +495,7 @@ class Evaluator:
         out = {}
         for r in self.spec.registers:
             head, _, opt = r.field.partition(".")
-            if head == "controller" and r.name in regs and controller in OPTIONS.get(opt, ()):
+            if head == "controller" and r.name in regs and controller in option_users().get(opt, ()):
                 out[opt] = regs[r.name]
         return out
 
@@ -505,7 +505,7 @@ class Evaluator:
         if head == "trajectory":
             return opt in builtin_defaults(traj)
         if head == "controller":
-            return any(c in OPTIONS.get(opt, ()) for c in self.spec.controllers)
+            return any(c in option_users().get(opt, ()) for c in self.spec.controllers)
         return True
 
     # ---- cells ----
