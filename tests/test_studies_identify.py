@@ -90,7 +90,8 @@ def test_quick_variant_end_to_end_and_resume(tmp_path: Path) -> None:
     assert rows["trivial"]["fit"] == 0.0  # the trivial predictor is the paper on the fit cells
     assert len(r["trials"]) == 10 and len(r["folds"]) == 2
     n_combos = len(r["registers"]["combos"])
-    assert n_combos == 3 * 2**5  # M5 x (M6, M8, M9, M13, M14); M11, M12 do not touch these cells
+    assert n_combos == 3 * 2 * 2  # M5 x M9 x M14; M11 (trajectory 3 only) does not touch these cells
+    assert r["registers"]["heldout_registers"] == ["M11_traj3_filter"]
     # the fitted profile loads, and is not a default
     prof = get_profile(out / "fitted_profile.yaml")
     assert prof.friction is not None and get_profile("paper") == paper_before

@@ -20,8 +20,8 @@ identify:
     default: {artefacts: paper}
   seeds: [0, 1, 2]            # noise seeds of the fit
   check_seeds: [10, 11, 12]   # a second set: the loss noise at the best point
-  fit: {trajectory: 1, trials: 480, sampler: tpe, seed: 0}
-  cv: {trials: 140}           # folds fitted on trajectory 2 and on trajectory 3
+  fit: {trajectory: 1, trials: 400, sampler: tpe, seed: 0}
+  cv: {trials: 120}           # folds fitted on trajectory 2 and on trajectory 3
   validate: [2, 3]
   # Mean squared log10(simulated / paper): err2 weight 1, err1 0.25; a cell the paper prints
   # as x (C2) must fail (weight 1); a failure where the paper is finite counts as 3 decades.
@@ -105,6 +105,14 @@ identify:
         A9: the paper says the period could have been 0.5 ms, so a computation delay of up to one
         1 ms period is possible; sampled on a 0.25 ms grid (the RK4 substep must divide it).
   registers:
+    M3_M4_variant:
+      field: plant
+      values: [chain25, two_rotors, chain50a, chain50b]
+      why: "inertia variant (true plant and belief): identical chains 1:25 (default), 7e-6 as rotor 2, 1:50 as rho1 = 1/5 or rho2 = 1/20"
+    M7_saturation:
+      field: artefacts.saturation
+      values: [[7.5, 7.5], null, [15.0, 15.0], [7.5, 4.75]]
+      why: "link-side torque limits (N m): 2.4 A x Kt (default), none, 15/15, 7.5/4.75"
     M5_gain_scale:
       field: controller.gain_scale
       values: [0.25, 1.0, 0.5]
@@ -121,6 +129,10 @@ identify:
       field: trajectory.a
       values: [14.0, 1.4]
       why: "ramp rate a = 14 1/s as printed (default) or 1.4"
+    M10_square:
+      field: trajectory.square
+      values: [symmetric, offset]
+      why: "trajectory 3's square wave +-0.8 rad (default) or 0..0.8 rad (trajectory 3 only)"
     M11_traj3_filter:
       field: trajectory.n
       values: [5, 1]
@@ -146,3 +158,8 @@ identify:
     cv: {trials: 4}
     slices: {points: 3}
     ensemble: {tolerance: 0.05, max_points: 3, noise_factor: 2.0}
+    registers:
+      M5_gain_scale: {field: controller.gain_scale, values: [0.25, 1.0, 0.5]}
+      M9_a: {field: trajectory.a, values: [14.0, 1.4]}
+      M14_c4_base: {field: controller.c4_base, values: [p12d, p12]}
+      M11_traj3_filter: {field: trajectory.n, values: [5, 1]}

@@ -429,6 +429,7 @@ class Evaluator:
         self.spec = spec
         self.cache = cache
         self.memo: dict[str, dict[str, Any]] = {}
+        self._scenarios: dict[str, tuple[Scenario, dict[str, Any]]] = {}
         self.computed = 0
         self.fail_fraction = load_repro_config().fail_fraction
         if cache is not None and (cache / "evals.jsonl").is_file():
@@ -476,7 +477,7 @@ class Evaluator:
         base: Mapping[str, Any] | None = None,
     ) -> Scenario:
         """The scenario of the model on trajectory ``traj`` (knobs and registers applied)."""
-        ov = self.overrides(knobs, base)
+        base = dict(self.spec.base if base is None else base)
         topts = builtin_defaults(traj)
         chosen = {}
         for r in self.spec.registers:
@@ -484,7 +485,8 @@ class Evaluator:
             if head == "trajectory" and opt in topts and r.name in regs:
                 chosen[opt] = regs[r.name]
             elif head not in ("trajectory", "controller") and r.name in regs:
-                ov[r.field] = regs[r.name]
+                base[r.field] = regs[r.name]  # before the knobs: a plant variant is also the belief
+        ov = self.overrides(knobs, base)
         ov["trajectory"] = make_reference(traj, **chosen) if chosen else traj
         sim = {f"sim.{k}": v for k, v in self.spec.sim.items()}
         s = Scenario().replace(**copy.deepcopy(ov))
@@ -523,21 +525,45 @@ class Evaluator:
         seeds = tuple(self.spec.seeds if seeds is None else seeds)
         for col in columns:
             traj, gains = (int(x) for x in col.split("/"))
-            s = self.scenario(knobs, regs, traj, base)
+            s, desc = self._scenario(knobs, regs, traj, base)
             rnd = any(s.artefacts.random_stages) or s.artefacts.mismatch is not None
             use = seeds if rnd else (0,)
             for c in controllers or self.spec.controllers:
-                out[(c, col)] = self._cell(s, c, regs, "paper" if gains == traj else f"paper:{gains}", use)
+                g = "paper" if gains == traj else f"paper:{gains}"
+                out[(c, col)] = self._cell(s, desc, c, regs, g, use)
         return out
 
+    def _scenario(
+        self, knobs: Mapping[str, float], regs: Mapping[str, Any], traj: int, base: Mapping[str, Any] | None
+    ) -> tuple[Scenario, dict[str, Any]]:
+        """The scenario and its description, memoised (the register product repeats them)."""
+        scen_regs = {
+            r.name: regs.get(r.name) for r in self.spec.registers if not r.field.startswith("controller.")
+        }
+        key = _digest({"k": dict(knobs), "r": scen_regs, "t": traj, "b": base})
+        hit = self._scenarios.pop(key, None)
+        if hit is None:
+            s = self.scenario(knobs, regs, traj, base)
+            hit = (s, s.describe())
+        self._scenarios[key] = hit  # most recent last
+        while len(self._scenarios) > 64:
+            self._scenarios.pop(next(iter(self._scenarios)))
+        return hit
+
     def _cell(
-        self, s: Scenario, c: str, regs: Mapping[str, Any], gains: str, seeds: Sequence[int]
+        self,
+        s: Scenario,
+        desc: dict[str, Any],
+        c: str,
+        regs: Mapping[str, Any],
+        gains: str,
+        seeds: Sequence[int],
     ) -> dict[str, Any]:
         opts = self.controller_options(regs, c)
         key = _digest(
             {
                 "v": __version__,
-                "scenario": s.describe(),
+                "scenario": desc,
                 "controller": c,
                 "options": opts,
                 "gains": gains,

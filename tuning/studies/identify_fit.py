@@ -20,6 +20,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from capri_gym.reproduce.config import load_repro_config
 from capri_gym.reproduce.findings import scorecard
 from capri_gym.reproduce.summary import COLUMNS
@@ -195,7 +197,7 @@ def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, 
     views = {name: ev.view({}, regs0, COLUMNS, base=ov) for name, ov in spec.rows.items()}
     views["fitted"] = ev.view(best["values"], regs0, COLUMNS)
     views["trivial"] = trivial_view(target, traj)
-    ens = near[: int(spec.ensemble["max_points"])]
+    ens = _spread(near, int(spec.ensemble["max_points"]))
     ens_views = [ev.view(t["values"], regs0, [*fcols, *hcols]) for t in ens]
     validation = _validation(spec, target, views, ens_views, fcols, hcols)
     cards = _scorecards(target, views)
@@ -224,6 +226,15 @@ def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, 
         "evaluations": ev.computed,
         "wall_s": time.perf_counter() - t0,
     }
+
+
+def _spread(near: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """Up to ``n`` members of the ensemble evenly spaced in loss rank (the best included), so
+    that the held-out spread is not that of the sampler's densest cluster only."""
+    if len(near) <= n:
+        return list(near)
+    idx = sorted({int(round(i)) for i in np.linspace(0, len(near) - 1, n)})
+    return [near[i] for i in idx]
 
 
 def _plain(view: View) -> list[dict[str, Any]]:
@@ -283,10 +294,11 @@ def _scorecards(target: View, views: Mapping[str, View]) -> dict[str, Any]:
     """The findings scorecard (without the transient finding) on the target and every row."""
     th = load_repro_config().scorecard
     ref = {f.key: v.status for f, v in scorecard(target, {}, th) if f.key != "transients"}
+    judged = [k for k, v in ref.items() if v != "n/a"]  # the paper's tables can decide these
     out: dict[str, Any] = {"target": ref, "rows": {}}
     for name, view in views.items():
         st = {f.key: v.status for f, v in scorecard(view, {}, th) if f.key != "transients"}
-        out["rows"][name] = {"status": st, "agree": sum(st[k] == ref[k] for k in ref), "of": len(ref)}
+        out["rows"][name] = {"status": st, "agree": sum(st[k] == ref[k] for k in judged), "of": len(judged)}
     return out
 
 

@@ -21,6 +21,7 @@ The report folder (default ``results/studies/identify/``, ``identify-quick`` wit
 from __future__ import annotations
 
 import csv
+import json
 import math
 import shlex
 import time
@@ -30,7 +31,7 @@ from typing import Any
 
 import yaml
 
-from capri_gym.provenance import provenance, write_json
+from capri_gym.provenance import git_commit, provenance, write_json
 from capri_gym.reproduce.findings import LABEL
 from capri_gym.reproduce.tables import markdown_table
 from tuning.studies.identify import Evaluator, IdentifySpec, parse_identify
@@ -68,8 +69,52 @@ def run_identify(
     t0 = time.perf_counter()
     res = identify(spec, out, progress)
     wall = time.perf_counter() - t0
+    _log_run(out / ".cache", res["evaluations"], wall)
     write_report(spec, res, out, list(command), wall)
     return IdentifyRun(spec, out, res, wall)
+
+
+def _log_run(cache: Path, evaluations: int, wall_s: float) -> None:
+    """Append this invocation to ``<cache>/runs.jsonl`` (the wall time of the computing runs)."""
+    import datetime
+
+    cache.mkdir(parents=True, exist_ok=True)
+    line = {
+        "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "evaluations": evaluations,
+        "wall_s": round(wall_s, 1),
+        "git": git_commit(),
+    }
+    with (cache / "runs.jsonl").open("a") as fh:
+        fh.write(json.dumps(line) + "\n")
+
+
+def _runs(cache: Path) -> list[dict[str, Any]]:
+    path = cache / "runs.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+
+
+def _wall(out: Path, wall_s: float, evaluations: int, host: str) -> str:
+    runs = [r for r in _runs(out / ".cache") if r.get("evaluations")]
+    text = f"Wall time on this machine ({host}, 2 CPUs shared with other jobs): "
+    if runs:
+        total = sum(r["wall_s"] for r in runs)
+        text += (
+            f"{total:.0f} s ({total / 60:.1f} min) for the {sum(r['evaluations'] for r in runs)} "
+            "controller-column evaluations, by "
+            + "; ".join(
+                f"{r['evaluations']} evaluations in {r['wall_s']:.0f} s at {r['time_utc']} (commit "
+                f"{str((r.get('git') or {}).get('commit'))[:10]})"
+                for r in runs
+            )
+            + ". "
+        )
+    return text + (
+        f"This report was written by an invocation of {wall_s:.0f} s ({evaluations} new "
+        "evaluations; the others were read from `.cache/`)."
+    )
 
 
 # ---- numbers to text ----------------------------------------------------------------------------
@@ -135,8 +180,8 @@ def answer(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
     ]
     und = sorted({c["register"] for c in r["registers"]["choices"] if not c["on_fit"]})
     parts.append(
-        "Register choices the paper's trajectory-" + str(t) + " numbers reject (best loss over every "
-        "combination with that choice above the threshold): "
+        "Register choices the paper's trajectory-" + str(t) + " numbers reject at the fitted knob values "
+        "(the best loss over every combination holding the choice stays above the threshold): "
         + (", ".join(rej) or "none")
         + (
             f"; not decidable on trajectory {t} (they do not touch its cells): {', '.join(und)}"
@@ -145,6 +190,9 @@ def answer(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
         )
         + "."
     )
+    flagged = [f"{x['knob']} ({x['best_at_bound']})" for x in r["verdicts"] if x["best_at_bound"]]
+    if flagged:
+        parts.append("Best value at a bound of its range (flagged): " + ", ".join(flagged) + ".")
     return " ".join(parts)
 
 
@@ -154,6 +202,7 @@ def _figures(spec: IdentifySpec, r: Mapping[str, Any], figures: Path) -> list[Pa
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     figures.mkdir(parents=True, exist_ok=True)
     for old in figures.glob("*.png"):
@@ -174,6 +223,7 @@ def _figures(spec: IdentifySpec, r: Mapping[str, Any], figures: Path) -> list[Pa
         ax.axvspan(lo, hi, color="C2", alpha=0.15)
         if k.log:
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(f"{k.name} ({k.unit})")
         ax.set_ylabel("loss (decades^2)")
         ax.set_title(f"{k.name}: {verdicts[k.name]['verdict']}", fontsize=9)
@@ -500,7 +550,13 @@ def _readme(
         f"cells: each "
         "value's held-out loss (one register changed from the defaults) is given. Deciding cells: the three "
         "terms that "
-        "change most from the defaults (the default's value -> this choice's, paper value).",
+        "change most from the defaults (the default's value -> this choice's, paper value). A cell "
+        "is simulated once per distinct scenario, controller and options (the evaluation cache), so the "
+        "product costs far fewer runs than combinations.",
+        "",
+        "Not in the enumeration: the register items the code does not make configurable (M1, M2, M15-M20: "
+        "one reading each in the specification) and M21 (trajectory 2 as printed): the register names no "
+        "alternative trajectory 2, and its configurable readings are M8 and M9, which are enumerated.",
         "",
         markdown_table(
             [
@@ -586,10 +642,8 @@ def _readme(
         f"{git.get('commit')}{' (dirty work tree)' if git.get('dirty') else ''}; "
         f"study file `configs/studies/{spec.name}.yaml` (as run in `results.json`), seeds "
         f"{list(spec.seeds)} and "
-        f"{list(spec.check_seeds)}, sampler seed {spec.sampler_seed}. Wall time on this machine "
-        f"({prov['host']}, "
-        f"shared CPUs): {wall_s:.0f} s ({wall_s / 60:.1f} min) for {r['evaluations']} new controller-column "
-        "evaluations (cached ones are read from `.cache/`).",
+        f"{list(spec.check_seeds)}, sampler seed {spec.sampler_seed}. "
+        + _wall(out, wall_s, r["evaluations"], prov["host"]),
         "",
         "Data: `results.json`, `cells.csv`, `trials.csv`, `slices.csv`, `registers.csv`, `provenance.json`.",
         "",
