@@ -18,12 +18,16 @@ def _snapshot(run: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(run.iterdir()) if p.is_file()}
 
 
-@pytest.fixture()
-def run(tmp_path: Path) -> tuple[list[str], Path]:
+@pytest.fixture(params=["traj1", "train-1+2"])
+def run(tmp_path: Path, request: pytest.FixtureRequest) -> tuple[list[str], Path]:
+    """A finished run on one trajectory (tuning.run) or on a training set (tuning.setrun)."""
     args = [*TINY, "--out", str(tmp_path)]
+    if request.param == "train-1+2":
+        i = args.index("--traj")
+        args[i:i + 2] = ["--train", "1", "2"]
     assert main(args) == 0
     gc.collect()  # close the run's SQLite connections before the study file is tampered with
-    (run_dir,) = (tmp_path / "pd" / "traj1").iterdir()
+    (run_dir,) = (tmp_path / "pd" / request.param).iterdir()
     return args, run_dir
 
 

@@ -254,10 +254,7 @@ def tune(
         raise ValueError(f"--resume: no run to resume at {run_dir}; allowed: an existing run "
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
-    check_study_file(storage_spec)  # before anything is written
-    study_file = storage_spec.path
-    if study_file is not None and (not study_file.exists() or study_file.stat().st_size == 0):
-        check_nothing_lost(0, run_dir, study_file)  # before Optuna writes its tables into it
+    check_run_storage(storage_spec, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
     log(stage1_line(ctrl.name, stage1_info, paper_label))
@@ -272,28 +269,14 @@ def tune(
     job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
               cfg.grace_period, cfg.max_retry)
-    storage = job.open()
-    check_nothing_lost(_n_stored(storage, study_name), run_dir, study_file)
+    storage = open_run_storage(job, run_dir)
     write_command(run_dir, command)
     with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
         prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
     write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
     write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                        command=list(command)))
-    n_stored = n_complete(storage, study_name)
-    budget, plan = plan_budget(cfg, more, n_stored)
-    log(f"{ctrl.name} on {traj_label(traj)}: run {run_dir}: {plan}")
-    if budget is not None and _numba_cache.is_cold():
-        log(COMPILE_NOTICE)
-    try:
-        added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
-                                                   desc=f"tune {ctrl.name} {traj_label(traj)}")
-    except KeyboardInterrupt:
-        n = n_complete(storage, study_name)
-        raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
-    study = optuna.load_study(study_name=study_name, storage=storage)
-    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
+    added, study = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {traj_label(traj)}", log)
     best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
     for line in bound_warnings(best):
         log(line)
@@ -339,6 +322,78 @@ def n_complete(storage: optuna.storages.BaseStorage, study_name: str) -> int:
     study_id = storage.get_study_id_from_name(study_name)
     trials = storage.get_all_trials(study_id, deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     return len(trials)
+
+
+def check_run_storage(storage_spec: StorageSpec, run_dir: Path) -> None:
+    """Checks of a run's study storage before anything is written: a damaged study file is
+    refused, and so is a missing or empty one beside a run directory that reports trials.
+
+    Raises
+    ------
+    ValueError
+        Naming the study file and what is wrong with it.
+    """
+    check_study_file(storage_spec)
+    study_file = storage_spec.path
+    if study_file is not None and (not study_file.exists() or study_file.stat().st_size == 0):
+        check_nothing_lost(0, run_dir, study_file)  # before Optuna writes its tables into it
+
+
+def open_run_storage(job: Job, run_dir: Path) -> optuna.storages.BaseStorage:
+    """``job``'s storage, opened; refused when its study holds no trials but ``run_dir``
+    reports some (an emptied or replaced study)."""
+    storage = job.open()
+    check_nothing_lost(_n_stored(storage, job.study_name), run_dir, job.storage.path)
+    return storage
+
+
+def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, more: int | None,
+               run_dir: Path, what: str, log: Any = print) -> tuple[int, optuna.Study]:
+    """Run what the budget asks for (:func:`plan_budget`), saying so first.
+
+    Parameters
+    ----------
+    job
+        The study job (objective, space, storage, sampler).
+    storage
+        Its opened storage.
+    cfg
+        The settings (trials or time budget, workers, progress).
+    more
+        ``--more N``: trials to add to those stored.
+    run_dir
+        The run directory (named in the messages).
+    what
+        What is tuned, e.g. ``"sli on traj1"``.
+    log
+        Where the lines go.
+
+    Returns
+    -------
+    (added, study)
+        Trials added now, and the study (with at least one completed trial).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On Ctrl-C, saying how many trials are saved and how to go on.
+    ValueError
+        The study has no completed trial to report on.
+    """
+    budget, plan = plan_budget(cfg, more, n_complete(storage, job.study_name))
+    log(f"{what}: run {run_dir}: {plan}")
+    if budget is not None and _numba_cache.is_cold():
+        log(COMPILE_NOTICE)
+    try:
+        added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
+                                                   desc=f"tune {what}")
+    except KeyboardInterrupt:
+        n = n_complete(storage, job.study_name)
+        raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
+    study = optuna.load_study(study_name=job.study_name, storage=storage)
+    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
+    return added, study
 
 
 def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:

@@ -42,18 +42,19 @@ from tuning.evaluator import Setting
 from tuning.objective import Objective
 from tuning.run import (
     RunResult,
+    check_run_storage,
     make_setting,
-    n_complete,
+    open_run_storage,
     paper_gains,
-    plan_budget,
     resolve_traj,
+    run_budget,
     stage1_gains,
     storage_for,
     write_command,
 )
 from tuning.space import SearchSpace
 from tuning.storage import exclusive
-from tuning.study import Job, prepare_study, run_study
+from tuning.study import Job, prepare_study
 from tuning.trainset import (
     RobustConfig,
     SetObjective,
@@ -260,6 +261,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
                          f"(run the same command without --resume to start it)")
     objective = build_objective(base, items, cfg, paper)
     storage_spec = storage_for(cfg, run_dir)
+    check_run_storage(storage_spec, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_command(run_dir, command)
     stage1, stage1_info = stage1_gains(ctrl, cfg, space)
@@ -267,7 +269,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
     job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
               cfg.grace_period, cfg.max_retry, constrained=bool(cfg.constraints))
-    storage = job.open()
+    storage = open_run_storage(job, run_dir)
     with exclusive(storage_spec):
         prepare_study(storage, study_name, space, [*stage1, (paper_label, paper)], len(objective.metrics))
     write_json(run_dir / "config.json", {
@@ -280,17 +282,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         "initial": [o for o, _ in stage1] + [paper_label], "extra_initial": []})
     write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                        command=list(command)))
-    budget, plan = plan_budget(cfg, more, n_complete(storage, study_name))
-    log(f"{ctrl.name} on {label}: run {run_dir}: {plan}")
-    try:
-        added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
-                                                   desc=f"tune {ctrl.name} {label}")
-    except KeyboardInterrupt:
-        n = n_complete(storage, study_name)
-        raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
-    study = optuna.load_study(study_name=study_name, storage=storage)
-    if not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
+    added, study = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {label}", log)
     best = _write_best(run_dir, study, space, objective, ctrl, cfg, label, items, (paper_label, paper),
                        run_id)
     report.write_trials_csv(study, space.names, run_dir / "trials.csv")
