@@ -13,8 +13,7 @@ from hypothesis import strategies as st
 
 from capri_gym import ControllerPolicy
 from capri_gym.env import VARIANTS, CapriArmEnv, CapriArmVectorEnv
-from capri_gym.env.capri_env import constraint_costs
-from capri_gym.env.task import SCALED_NAMES, ConstraintLimits, TaskOptions, scale_observation
+from capri_gym.env.task import CONSTRAINT_NAMES, SCALED_NAMES, TaskOptions, scale_observation
 from capri_gym.env.variants import variant
 from capri_gym.metrics import FAIL_ERR2
 from capri_gym.rl.score import controller_runs, episode_score, score_runs
@@ -147,14 +146,27 @@ def test_fixed_scaling_is_the_agents_features_and_documented():
     assert env.observation_space.shape == (len(SCALED_NAMES),) and env.observation_space.contains(o)
 
 
-def test_constraint_costs_scalar_and_batched_forms_agree():
+def test_constraint_costs_compiled_and_numpy_forms_agree():
+    """The env's compiled monitor (every step's info) equals ConstraintLimits.costs bit for bit."""
+    env = CapriArmEnv(episode_length=0.5)
+    lim = env.setup.task.limits
     rng = np.random.default_rng(0)
-    lim = ConstraintLimits()
+    env.reset(seed=0)
+    seen = []
+    for _ in range(500):
+        u = rng.uniform(-2, 2, 2)
+        _, _, te, tr, info = env.step(u)
+        expect = lim.costs(u[None], env.state[None])[0]
+        np.testing.assert_array_equal([info[n] for n in CONSTRAINT_NAMES], expect)
+        assert info["cost"] == pytest.approx(expect.sum(), rel=1e-15)
+        seen.append(expect)
+        if te or tr:
+            break
+    seen = np.array(seen)
+    assert (seen >= 0).all() and (seen > 0).any() and (seen == 0).any()
     u, x = rng.uniform(-2, 2, (50, 2)), rng.uniform(-10, 10, (50, 6)) * [1, 0.05, 0.05, 1, 1, 1]
     batched = lim.costs(u, x)
-    for i in range(50):
-        np.testing.assert_allclose(constraint_costs(lim, u[i, 0], u[i, 1], x[i]), batched[i], rtol=1e-12)
-    assert (batched >= 0).all() and (batched > 0).any() and (batched == 0).any()
+    assert (batched >= 0).all() and (batched[:, 2] > 0).any() and (batched[:, 1] == 0).any()
 
 
 def test_task_options_reject_bad_values_with_a_named_error():

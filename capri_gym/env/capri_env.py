@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -15,7 +14,7 @@ from capri_gym.env.lanes import OUT_NAMES, LaneBatch
 from capri_gym.env.layout import REF_BOUNDS, observation_bounds
 from capri_gym.env.render import ArmRenderer, HumanViewer
 from capri_gym.env.setup import EnvSetup, env_signature
-from capri_gym.env.task import CONSTRAINT_NAMES, ConstraintLimits
+from capri_gym.env.task import CONSTRAINT_NAMES
 from capri_gym.metrics import compute_metrics
 from capri_gym.scenario import metric_window
 from capri_gym.sim.core import OK, REASONS
@@ -25,6 +24,7 @@ __all__ = ["CapriArmEnv", "RESET_OPTIONS", "run_seed_from", "draw_x0", "create_s
 
 RESET_OPTIONS = ("trajectory", "x0")
 _INFO_KEYS = OUT_NAMES[1:]
+_STEP_KEYS = (*_INFO_KEYS, *CONSTRAINT_NAMES)  # info of a step: the lanes' outputs, then the monitor
 _TERMS = slice(1, 5)  # the reward terms among the lanes' outputs
 
 
@@ -46,14 +46,6 @@ def draw_x0(x0: np.ndarray, spread: tuple[float, float] | None, rng: np.random.G
         return x0
     lim = np.repeat(np.asarray(spread, dtype=float), 3)
     return x0 + rng.uniform(-lim, lim)
-
-
-def constraint_costs(limits: ConstraintLimits, u1: float, u2: float, x: np.ndarray) -> list[float]:
-    """Scalar form of :meth:`ConstraintLimits.costs` for one lane (the single env's hot path)."""
-    cur = max(abs(u1) / limits.current - 1.0, 0.0) + max(abs(u2) / limits.current - 1.0, 0.0)
-    spd = max(abs(x[3]) / limits.speed - 1.0, 0.0) + max(abs(x[5]) / limits.speed - 1.0, 0.0)
-    defl = max(abs(x[2] - x[1]) / limits.deflection - 1.0, 0.0)
-    return [c if math.isfinite(c) else 100.0 for c in (cur, spd, defl)]
 
 
 def create_setup(kwargs: dict[str, Any]) -> tuple[EnvSetup, Any]:
@@ -231,6 +223,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self.setup, self.family = create_setup(kwargs)
         self.task, self.x0_spread = self.setup.task, self.setup.x0_spread
         self._penalty = self.task.termination_penalty(self.setup.weights, self.setup.sim.n_steps)
+        self._plain, self._raw_obs = self.task.plain, self.task.obs_scaling is None
         render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}; allowed: None, {self.metadata['render_modes']}")
@@ -346,7 +339,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     # ---- helpers ------------------------------------------------------------------------
     def _obs(self) -> np.ndarray:
         obs = self.lanes.OBS[0]
-        return obs.copy() if self.task.obs_scaling is None else self.task.observe(obs[None])[0]
+        return obs.copy() if self._raw_obs else self.task.observe(obs[None])[0]
 
     def _periods(self) -> tuple[float, dict[str, Any]]:
         """Run the step's control periods under the action in ``U``; reward and info.
@@ -355,28 +348,26 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         rewards (:class:`TaskOptions`) and the terms summed over the periods run.
         """
         lanes, task = self.lanes, self.task
-        u1, u2 = lanes.U[0].tolist()
         lanes.step()
         out = lanes.OUT[0].tolist()
-        costs = constraint_costs(task.limits, u1, u2, lanes.X[0])
-        if task.plain:
-            info: dict[str, Any] = dict(zip(_INFO_KEYS, out[1:]))
-            reward = out[0]
-        else:
-            reward = float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
-            terms = out[_TERMS]
-            for _ in range(task.action_repeat - 1):
-                if lanes.IDX[0, 3] == 0:
-                    break
-                lanes.step()
-                reward += float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
-                more = lanes.OUT[0].tolist()
-                terms = [a + b for a, b in zip(terms, more[_TERMS])]
-                costs = [a + b for a, b in zip(costs, constraint_costs(task.limits, u1, u2, lanes.X[0]))]
-                out = more
-            info = dict(zip(_INFO_KEYS, [*terms, *out[_TERMS.stop:]]))
-        info.update(zip(CONSTRAINT_NAMES, costs))
-        info["cost"] = sum(costs)
+        costs = lanes.COST[0].tolist()
+        if self._plain:
+            info: dict[str, Any] = dict(zip(_STEP_KEYS, out[1:] + costs))
+            info["cost"] = costs[0] + costs[1] + costs[2]
+            return out[0], info
+        reward = float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+        terms = out[_TERMS]
+        for _ in range(task.action_repeat - 1):
+            if lanes.IDX[0, 3] == 0:
+                break
+            lanes.step()
+            reward += float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+            more = lanes.OUT[0].tolist()
+            terms = [a + b for a, b in zip(terms, more[_TERMS])]
+            costs = [a + b for a, b in zip(costs, lanes.COST[0].tolist())]
+            out = more
+        info = dict(zip(_STEP_KEYS, [*terms, *out[_TERMS.stop:], *costs]))
+        info["cost"] = costs[0] + costs[1] + costs[2]
         return reward, info
 
     def _episode_end(self, status: int, k: int, cut: bool = False) -> dict[str, Any]:

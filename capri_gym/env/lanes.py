@@ -8,7 +8,9 @@ the same section-4 streams and the same routine as the core's
 
 Array layouts (lane i = row i): ``IDX[i]`` = [k, noise row, status, active]; ``OUT[i]`` =
 [reward, tracking e11 term, tracking e12 term, input term, termination term, e11, e12, e12m];
-``CFG`` = the constants ``C_*``.
+``COST[i]`` = the constraint monitor's violations of the period just run (current, link speed,
+deflection: :class:`capri_gym.env.task.ConstraintLimits`, computed here for every lane, from its
+action and state columns); ``K`` = the constants ``K_*``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from numba import njit
 from capri_gym.artefacts.config import streams
 from capri_gym.env.layout import NOBS, OBS_PREV, OBS_REF, OBS_Y, observation_bounds
 from capri_gym.env.setup import EnvSetup
+from capri_gym.env.task import SCALED_BOUND
 from capri_gym.metrics import PAPER_ERR_UNIT
 from capri_gym.sim.kernels import (
     A_IUNIT,
@@ -58,7 +61,9 @@ NL = L_OUT + NOUT
 # Constants array K: settings, then the observation bounds.
 K_SUBSTEPS, K_TS, K_MAXANG, K_MAXSPD, K_W11, K_W12, K_WU, K_WTERM, K_RECORD = range(9)
 K_HIGH = 9
-NK = K_HIGH + NOBS
+K_LIMITS = K_HIGH + NOBS  # current (2.4 A units), link speed (rad/s), deflection (rad)
+NK = K_LIMITS + 3
+NCOST = 3
 # Trace columns (row k): e11, e12, e12m at t_k; Ic1, Ic2 of period k (A, before saturation).
 NTR = 5
 BAD_ACTION = -1
@@ -120,9 +125,21 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
             _record_errors(L, i, TR, 0)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _excess(v, limit):
+    """max(|v| / limit - 1, 0): the violation of ``limit``, relative to it."""
+    return max(abs(v) / limit - 1.0, 0.0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _finite_cost(c):
+    return c if math.isfinite(c) else SCALED_BOUND  # a diverged lane's violation, as the numpy form
+
+
 @njit(cache=True, nogil=True)
-def _step_lanes(L, IDX, XI, ref, K, OBS, TR):
-    """One control period of every active lane under its action columns (units of A_IUNIT).
+def _step_lanes(L, IDX, XI, ref, K, OBS, TR, COST):
+    """One control period of every active lane under its action columns (units of A_IUNIT),
+    then the constraint violations of every lane (its action and state columns) into COST.
 
     Returns BAD_ACTION (and changes nothing) if an active lane's action is not finite.
     """
@@ -171,6 +188,11 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR):
         L[i, o + O_REW] = r11 + r12 + ru + rt
         if code != OK or k == ref.shape[0] - 1:
             IDX[i, I_ACTIVE] = 0
+    cur, spd, defl = K[K_LIMITS], K[K_LIMITS + 1], K[K_LIMITS + 2]
+    for i in range(n):
+        COST[i, 0] = _finite_cost(_excess(L[i, L_U], cur) + _excess(L[i, L_U + 1], cur))
+        COST[i, 1] = _finite_cost(_excess(L[i, L_X + 3], spd) + _excess(L[i, L_X + 5], spd))
+        COST[i, 2] = _finite_cost(_excess(L[i, L_X + 2] - L[i, L_X + 1], defl))
     return OK
 
 
@@ -193,6 +215,8 @@ class LaneBatch:
     P, A, S, X, Y, U, OUT
         (N, .) views of the lane array: true plant, artefacts, stage state, true state x(t_k),
         measurement y(t_k), action, outputs (``OUT_NAMES``).
+    COST
+        (N, 3) constraint violations of the last step (``task.CONSTRAINT_NAMES``), of every lane.
     OBS
         (N, NOBS) float32 observations.
     """
@@ -208,6 +232,7 @@ class LaneBatch:
         self.XI = np.zeros((n_lanes, chunk, NXI))
         self.IDX = np.zeros((n_lanes, 4), dtype=np.int64)
         self.OBS = np.zeros((n_lanes, NOBS), dtype=np.float32)
+        self.COST = np.zeros((n_lanes, NCOST))
         self.record_traces = record_traces
         self.TR = np.full((n_lanes, n + 1, NTR) if record_traces else (1, 1, NTR), np.nan)
         w = setup.weights
@@ -215,6 +240,7 @@ class LaneBatch:
             [sim.substeps, sim.Ts, sim.max_angle, sim.max_speed, w.e11, w.e12, w.input,
              w.termination, float(record_traces)],
             observation_bounds(sim.max_angle, sim.max_speed).astype(float),
+            [setup.task.limits.current, setup.task.limits.speed, setup.task.limits.deflection],
         ])
         self.ref = np.require(setup.samples, requirements=["C", "W"])
         self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
@@ -257,7 +283,8 @@ class LaneBatch:
                 self._draw(i)
                 self.IDX[i, I_POS] = 0
             self._max_pos = int(self.IDX[:, I_POS].max())
-        if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR) == BAD_ACTION:
+        if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR,
+                       self.COST) == BAD_ACTION:
             bad = self.U[~np.isfinite(self.U).all(axis=1)]
             raise ValueError(f"actions must be finite (current commands in units of 2.4 A), "
                              f"got {bad.tolist()}")

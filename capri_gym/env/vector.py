@@ -151,11 +151,10 @@ class CapriArmVectorEnv(VectorEnv):
     def _periods(self, stepped: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run the step's periods: rewards (N,), outputs (N, 8) (terms summed), costs (N, 4)."""
         lanes, task = self.lanes, self.task
-        U = lanes.U.copy()
         lanes.step()
         if task.plain:
             rewards, out = np.where(stepped, lanes.OUT[:, 0], 0.0), lanes.OUT
-            costs = task.limits.costs(U, lanes.X)
+            costs = lanes.COST
         else:
             rewards = np.zeros(self.num_envs)
             out, costs = np.zeros_like(lanes.OUT), np.zeros((self.num_envs, 3))
@@ -170,7 +169,7 @@ class CapriArmVectorEnv(VectorEnv):
                 rewards += np.where(ran, r, 0.0)
                 out[ran, 1:5] += lanes.OUT[ran, 1:5]
                 out[ran, 5:] = lanes.OUT[ran, 5:]
-                costs += np.where(ran[:, None], task.limits.costs(U, lanes.X), 0.0)
+                costs += np.where(ran[:, None], lanes.COST, 0.0)
         return rewards, out, np.concatenate([costs, costs.sum(axis=1, keepdims=True)], axis=1)
 
     def _mask(self, mask: Any) -> np.ndarray:
