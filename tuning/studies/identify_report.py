@@ -443,7 +443,7 @@ def _readme(
     sc_rows.append(
         [
             "agreement with the paper's own verdicts",
-            f"{len(keys)}/{len(keys)}",
+            "{0}/{0} (n/a not counted)".format(next(iter(sc["rows"].values()))["of"]),
             *[f"{sc['rows'][n]['agree']}/{sc['rows'][n]['of']}" for n in sc["rows"]],
         ]
     )
