@@ -280,3 +280,16 @@ def test_random_variant_draws_reference_plant_and_start_per_reset_reproducibly()
     for a, b in zip(draws[0], draws[1]):
         assert not np.array_equal(a, b)
     assert base.trajectory.name.startswith("sines")
+
+
+def test_learning_curve_labels_the_agent_step_with_its_duration(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from capri_gym.rl.plots import learning_curve
+
+    labels = []
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **k: labels.append(fig.axes[1].get_xlabel()))
+    episodes = [{"timesteps": 10, "return": -5.0}, {"timesteps": 20, "return": -2.0}]
+    evals = [{"timesteps": 20, "err1": 1.0, "err2": 2.0}]
+    learning_curve(episodes, evals, tmp_path / "c.png", step_ms=5.0)
+    assert labels == ["agent steps (5 ms each)"]

@@ -10,7 +10,8 @@ __all__ = ["learning_curve"]
 
 
 def learning_curve(episodes: Sequence[Mapping[str, Any]], evals: Sequence[Mapping[str, Any]],
-                   path: str | Path, title: str = "", reference: Mapping[str, float] | None = None) -> Path:
+                   path: str | Path, title: str = "", reference: Mapping[str, float] | None = None,
+                   step_ms: float = 1.0) -> Path:
     """Training-episode returns (top) and 20 s evaluation err1, err2 (bottom, log) vs timesteps.
 
     Parameters
@@ -23,6 +24,8 @@ def learning_curve(episodes: Sequence[Mapping[str, Any]], evals: Sequence[Mappin
         Figure title.
     reference
         Optional horizontal lines, e.g. ``{"C4 paper gains err2": 9.2}``.
+    step_ms
+        Duration of one agent step (ms): the control period times the action repeat.
     """
     import matplotlib
 
@@ -46,7 +49,7 @@ def learning_curve(episodes: Sequence[Mapping[str, Any]], evals: Sequence[Mappin
         ax2.annotate(label, (0, value), fontsize=7, color="gray", va="bottom")
     ax2.set_yscale("log")
     ax2.set_ylabel("1e-4 rad^2 s")
-    ax2.set_xlabel("timesteps (1 ms each)")
+    ax2.set_xlabel(f"agent steps ({step_ms:g} ms each)")
     ax2.legend(fontsize=8)
     ax2.grid(alpha=0.3, which="both")
     fig.suptitle(title)

@@ -222,7 +222,8 @@ def train(config: RLConfig, out: str | Path, argv: Sequence[str] | None = None,
     _write_csv(out / "evals.csv", EVAL_COLUMNS, recorder.evals)
     from capri_gym.rl.plots import learning_curve
 
-    learning_curve(recorder.episodes, recorder.evals, out / "curve.png", title=config.name)
+    step_ms = env_kw.get("action_repeat", 1) * (env_kw.get("control_period") or 1e-3) * 1e3
+    learning_curve(recorder.episodes, recorder.evals, out / "curve.png", title=config.name, step_ms=step_ms)
     summary = {"name": config.name, "timesteps": int(model.num_timesteps), "wall_s": wall,
                "steps_per_s": model.num_timesteps / wall, "episodes": len(recorder.episodes),
                "loadavg_start": load0, "loadavg_end": os.getloadavg()[0], "cpus": os.cpu_count(),
