@@ -59,11 +59,31 @@ def test_action_repeat_n_is_n_periods_of_the_same_action_with_rewards_summed():
             total += r1
         obs5, r5, te5, tr5, info5 = slow.step(a)
         np.testing.assert_array_equal(obs5, obs1)
-        assert r5 == pytest.approx(total, rel=1e-12, abs=1e-12)
+        assert r5 == total  # the same periods' rewards, added in the same order
         assert (te5, tr5) == (te1, tr1) and info5["t"] == info1["t"]
         if te5 or tr5:
             break
     assert tr5 and info5["metrics"] == info1["metrics"]  # the paper criterion, unchanged
+
+
+def test_compiled_capped_reward_equals_the_numpy_form_up_to_divergence():
+    """LaneBatch.REW (what the envs pay) equals TaskOptions.period_reward bit for bit, the
+    diverging period's penalty included."""
+    env = CapriArmEnv(episode_length=2.0, artefacts="paper", cost_cap=2.0)
+    task, lanes = env.task, env.lanes
+    penalty = task.termination_penalty(env.setup.weights, env.setup.sim.n_steps)
+    env.reset(seed=0)
+    rng = np.random.default_rng(3)
+    capped = 0
+    for k in range(2000):
+        a = rng.uniform(0.5, 1.0, 2) if k > 200 else rng.uniform(-1, 1, 2)  # then drive it off
+        _, r, te, tr, _ = env.step(a)
+        expect = task.period_reward(lanes.OUT[:1], lanes.status[:1] != 0, penalty)[0]
+        assert r == expect
+        capped += lanes.OUT[0, 1] < -2.0 or lanes.OUT[0, 2] < -2.0
+        if te or tr:
+            break
+    assert te and r < -penalty / 2 and capped  # it diverged, and the cap was reached before
 
 
 def test_the_cap_changes_rewards_only_not_the_traces():

@@ -222,7 +222,6 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(self, **kwargs: Any):
         self.setup, self.family = create_setup(kwargs)
         self.task, self.x0_spread = self.setup.task, self.setup.x0_spread
-        self._penalty = self.task.termination_penalty(self.setup.weights, self.setup.sim.n_steps)
         self._plain, self._raw_obs = self.task.plain, self.task.obs_scaling is None
         render_mode, render_fps = self.setup.render_mode, self.setup.render_fps
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -355,13 +354,13 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
             info: dict[str, Any] = dict(zip(_STEP_KEYS, out[1:] + costs))
             info["cost"] = costs[0] + costs[1] + costs[2]
             return out[0], info
-        reward = float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+        reward = float(lanes.REW[0])
         terms = out[_TERMS]
         for _ in range(task.action_repeat - 1):
             if lanes.IDX[0, 3] == 0:
                 break
             lanes.step()
-            reward += float(task.period_reward(lanes.OUT[:1], lanes.IDX[:1, 2] != OK, self._penalty)[0])
+            reward += float(lanes.REW[0])
             more = lanes.OUT[0].tolist()
             terms = [a + b for a, b in zip(terms, more[_TERMS])]
             costs = [a + b for a, b in zip(costs, lanes.COST[0].tolist())]

@@ -8,9 +8,12 @@ the same section-4 streams and the same routine as the core's
 
 Array layouts (lane i = row i): ``IDX[i]`` = [k, noise row, status, active]; ``OUT[i]`` =
 [reward, tracking e11 term, tracking e12 term, input term, termination term, e11, e12, e12m];
-``COST[i]`` = the constraint monitor's violations of the period just run (current, link speed,
-deflection: :class:`capri_gym.env.task.ConstraintLimits`, computed here for every lane, from its
-action and state columns); ``K`` = the constants ``K_*``.
+``REW[i]`` = the task's reward of the period just run (the lanes' own reward, or with the
+tracking terms capped at ``K_CAP`` and a diverging period costing ``K_PENALTY``:
+:meth:`capri_gym.env.task.TaskOptions.period_reward`); ``COST[i]`` = the constraint
+monitor's violations of the period just run (current, link speed, deflection:
+:class:`capri_gym.env.task.ConstraintLimits`, computed here for every lane, from its action and
+state columns); ``K`` = the constants ``K_*``.
 """
 
 from __future__ import annotations
@@ -62,7 +65,9 @@ NL = L_OUT + NOUT
 K_SUBSTEPS, K_TS, K_MAXANG, K_MAXSPD, K_W11, K_W12, K_WU, K_WTERM, K_RECORD = range(9)
 K_HIGH = 9
 K_LIMITS = K_HIGH + NOBS  # current (2.4 A units), link speed (rad/s), deflection (rad)
-NK = K_LIMITS + 3
+K_CAP = K_LIMITS + 3  # cap of each tracking term per period (inf: uncapped, the lanes' reward)
+K_PENALTY = K_CAP + 1  # reward of a diverging period under a cap (minus this)
+NK = K_PENALTY + 1
 NCOST = 3
 # Trace columns (row k): e11, e12, e12m at t_k; Ic1, Ic2 of period k (A, before saturation).
 NTR = 5
@@ -137,7 +142,7 @@ def _finite_cost(c):
 
 
 @njit(cache=True, nogil=True)
-def _step_lanes(L, IDX, XI, ref, K, OBS, TR, COST):
+def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST):
     """One control period of every active lane under its action columns (units of A_IUNIT),
     then the constraint violations of every lane (its action and state columns) into COST.
 
@@ -186,6 +191,11 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR, COST):
         rt = -K[K_WTERM] if code != OK else 0.0
         L[i, o + O_R11], L[i, o + O_R12], L[i, o + O_RU], L[i, o + O_RT] = r11, r12, ru, rt
         L[i, o + O_REW] = r11 + r12 + ru + rt
+        if K[K_CAP] == math.inf:
+            REW[i] = L[i, o + O_REW]
+        else:
+            cap = K[K_CAP]
+            REW[i] = max(r11, -cap) + max(r12, -cap) + ru - (K[K_PENALTY] if code != OK else 0.0)
         if code != OK or k == ref.shape[0] - 1:
             IDX[i, I_ACTIVE] = 0
     cur, spd, defl = K[K_LIMITS], K[K_LIMITS + 1], K[K_LIMITS + 2]
@@ -215,6 +225,8 @@ class LaneBatch:
     P, A, S, X, Y, U, OUT
         (N, .) views of the lane array: true plant, artefacts, stage state, true state x(t_k),
         measurement y(t_k), action, outputs (``OUT_NAMES``).
+    REW
+        (N,) the task's reward of the last period (``K_CAP``, ``K_PENALTY``), of the lanes stepped.
     COST
         (N, 3) constraint violations of the last step (``task.CONSTRAINT_NAMES``), of every lane.
     OBS
@@ -232,15 +244,18 @@ class LaneBatch:
         self.XI = np.zeros((n_lanes, chunk, NXI))
         self.IDX = np.zeros((n_lanes, 4), dtype=np.int64)
         self.OBS = np.zeros((n_lanes, NOBS), dtype=np.float32)
+        self.REW = np.zeros(n_lanes)
         self.COST = np.zeros((n_lanes, NCOST))
         self.record_traces = record_traces
         self.TR = np.full((n_lanes, n + 1, NTR) if record_traces else (1, 1, NTR), np.nan)
-        w = setup.weights
+        w, task = setup.weights, setup.task
         self.K = np.concatenate([
             [sim.substeps, sim.Ts, sim.max_angle, sim.max_speed, w.e11, w.e12, w.input,
              w.termination, float(record_traces)],
             observation_bounds(sim.max_angle, sim.max_speed).astype(float),
             [setup.task.limits.current, setup.task.limits.speed, setup.task.limits.deflection],
+            [math.inf if task.cost_cap is None else task.cost_cap,
+             task.termination_penalty(w, sim.n_steps)],
         ])
         self.ref = np.require(setup.samples, requirements=["C", "W"])
         self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
@@ -283,7 +298,7 @@ class LaneBatch:
                 self._draw(i)
                 self.IDX[i, I_POS] = 0
             self._max_pos = int(self.IDX[:, I_POS].max())
-        if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR,
+        if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, self.REW,
                        self.COST) == BAD_ACTION:
             bad = self.U[~np.isfinite(self.U).all(axis=1)]
             raise ValueError(f"actions must be finite (current commands in units of 2.4 A), "

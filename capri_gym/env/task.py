@@ -173,6 +173,8 @@ class TaskOptions:
 
         ``out`` holds [reward, e11 term, e12 term, input term, termination term, ...] (the
         terms are <= 0); the tracking terms are capped and the divergence penalty replaced.
+        The envs read the compiled form of this, ``LaneBatch.REW``; this NumPy form is its
+        reference (tests).
         """
         if self.cost_cap is None:
             return out[:, 0].copy()

@@ -66,7 +66,6 @@ class CapriArmVectorEnv(VectorEnv):
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.setup, self.family = create_setup(kwargs)
         self.task, self.x0_spread = self.setup.task, self.setup.x0_spread
-        self._penalty = self.task.termination_penalty(self.setup.weights, self.setup.sim.n_steps)
         steps = -(-self.setup.sim.n_steps // self.task.action_repeat)
         if max_episode_steps is not None and max_episode_steps < steps:
             raise ValueError(f"max_episode_steps={max_episode_steps} would cut the lanes' {steps}-step "
@@ -165,8 +164,7 @@ class CapriArmVectorEnv(VectorEnv):
                     if not ran.any():
                         break
                     lanes.step()
-                r = task.period_reward(lanes.OUT, lanes.status != OK, self._penalty)
-                rewards += np.where(ran, r, 0.0)
+                rewards += np.where(ran, lanes.REW, 0.0)
                 out[ran, 1:5] += lanes.OUT[ran, 1:5]
                 out[ran, 5:] = lanes.OUT[ran, 5:]
                 costs += np.where(ran[:, None], lanes.COST, 0.0)
