@@ -114,8 +114,8 @@ def test_vector_env_with_rl_options_matches_the_single_env_lane_by_lane():
         for i, e in enumerate(envs):
             o, ri, tei, tri, info = e.step(a[i])
             np.testing.assert_array_equal(o, obs[i])
-            assert ri == pytest.approx(r[i], rel=1e-12)
-            assert info["cost"] == pytest.approx(infos["cost"][i], rel=1e-12)
+            assert ri == r[i]  # the same periods' rewards, summed in the same order
+            assert info["cost"] == infos["cost"][i]
         if tr.all():
             break
     assert tr.all()
@@ -178,7 +178,7 @@ def test_constraint_costs_compiled_and_numpy_forms_agree():
         _, _, te, tr, info = env.step(u)
         expect = lim.costs(u[None], env.state[None])[0]
         np.testing.assert_array_equal([info[n] for n in CONSTRAINT_NAMES], expect)
-        assert info["cost"] == pytest.approx(expect.sum(), rel=1e-15)
+        assert info["cost"] == expect.sum()
         seen.append(expect)
         if te or tr:
             break
