@@ -57,6 +57,7 @@ __all__ = [
     "check_points",
     "point_scenario",
     "ENGINE_VERSION",
+    "log_run",
     "run_log",
 ]
 
@@ -534,17 +535,17 @@ def run_study_cells(
 def _log_run(cache: Path, stats: RunStats) -> None:
     """Append this invocation to ``<cache>/runs.jsonl`` (the wall time of the runs that
     computed the cells, for the report)."""
+    log_run(cache, cells=stats.total, computed=stats.computed, cached=stats.cached,
+            wall_s=round(stats.wall_s, 1))
+
+
+def log_run(cache: Path, **fields: Any) -> None:
+    """Append one line to ``<cache>/runs.jsonl``: the UTC time, ``fields``, the git commit."""
     import datetime
 
     cache.mkdir(parents=True, exist_ok=True)
-    line = {
-        "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "cells": stats.total,
-        "computed": stats.computed,
-        "cached": stats.cached,
-        "wall_s": round(stats.wall_s, 1),
-        "git": git_commit(),
-    }
+    line = {"time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            **fields, "git": git_commit()}
     with (cache / "runs.jsonl").open("a") as fh:
         fh.write(json.dumps(line) + "\n")
 

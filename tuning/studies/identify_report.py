@@ -21,7 +21,6 @@ The report folder (default ``results/studies/identify/``, ``identify-quick`` wit
 from __future__ import annotations
 
 import csv
-import json
 import math
 import shlex
 import time
@@ -31,9 +30,10 @@ from typing import Any
 
 import yaml
 
-from capri_gym.provenance import git_commit, provenance, write_json
+from capri_gym.provenance import provenance, write_json
 from capri_gym.reproduce.findings import LABEL
 from capri_gym.reproduce.tables import markdown_table
+from tuning.studies.engine import log_run, run_log
 from tuning.studies.identify import Evaluator, IdentifySpec, parse_identify
 from tuning.studies.identify_fit import identify
 
@@ -69,35 +69,13 @@ def run_identify(
     t0 = time.perf_counter()
     res = identify(spec, out, progress)
     wall = time.perf_counter() - t0
-    _log_run(out / ".cache", res["evaluations"], wall)
+    log_run(out / ".cache", evaluations=res["evaluations"], wall_s=round(wall, 1))
     write_report(spec, res, out, list(command), wall)
     return IdentifyRun(spec, out, res, wall)
 
 
-def _log_run(cache: Path, evaluations: int, wall_s: float) -> None:
-    """Append this invocation to ``<cache>/runs.jsonl`` (the wall time of the computing runs)."""
-    import datetime
-
-    cache.mkdir(parents=True, exist_ok=True)
-    line = {
-        "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "evaluations": evaluations,
-        "wall_s": round(wall_s, 1),
-        "git": git_commit(),
-    }
-    with (cache / "runs.jsonl").open("a") as fh:
-        fh.write(json.dumps(line) + "\n")
-
-
-def _runs(cache: Path) -> list[dict[str, Any]]:
-    path = cache / "runs.jsonl"
-    if not path.is_file():
-        return []
-    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
-
-
 def _wall(out: Path, wall_s: float, evaluations: int, host: str) -> str:
-    runs = [r for r in _runs(out / ".cache") if r.get("evaluations")]
+    runs = [r for r in run_log(out / ".cache") if r.get("evaluations")]
     text = f"Wall time on this machine ({host}, 2 CPUs shared with other jobs): "
     if runs:
         total = sum(r["wall_s"] for r in runs)
