@@ -104,36 +104,59 @@ def _quantise(u, step, levels, bounded):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _tach_channel(A, S, c, v, xi0, xi1, xi2, Ts):
-    """One tachometer channel c (0: p11', 1: p22'), link-side speed v (rad/s) -> reading."""
+def tach_channel(A, sat, run, since, v, xi0, xi1, xi2, Ts):
+    """One tachometer channel, pure: link-side speed v (rad/s) -> (reading, sat, run, since).
+
+    ``sat``, ``run``, ``since`` are the channel's memory (saturated at the last sample, length
+    of the saturated run, samples since the burst began or -1); the updated memory is returned.
+    Straight-line apart from selects, so that the lane kernels vectorise it.
+    """
     G = A[A_TACH_G]
     U = A[A_TACH_U]
     u = G * v * (1.0 + A[A_TACH_R] * xi0) + A[A_TACH_SA] * xi1
     if A[A_TACH_CLIP] == 0.0:
-        return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], False) / G
-    sat = abs(u) >= U
-    o = 3 * c
-    if S[S_SAT + o] != 0.0 and not sat and S[S_RUN + o] >= A[A_BURST_NMIN]:
-        S[S_SINCE + o] = 0.0
-    elif S[S_SINCE + o] >= 0.0:
-        S[S_SINCE + o] += 1.0
-    S[S_RUN + o] = S[S_RUN + o] + 1.0 if sat else 0.0
-    S[S_SAT + o] = 1.0 if sat else 0.0
-    n = S[S_SINCE + o]
-    if 0.0 <= n < A[A_BURST_NLEN]:
-        u += A[A_BURST_A] * math.exp(-n * Ts / A[A_BURST_TAU]) * xi2
+        return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], False) / G, sat, run, since
+    is_sat = abs(u) >= U
+    if sat != 0.0 and not is_sat and run >= A[A_BURST_NMIN]:
+        since = 0.0
+    elif since >= 0.0:
+        since += 1.0
+    run = run + 1.0 if is_sat else 0.0
+    sat = 1.0 if is_sat else 0.0
+    if 0.0 <= since < A[A_BURST_NLEN]:
+        u += A[A_BURST_A] * math.exp(-since * Ts / A[A_BURST_TAU]) * xi2
     u = min(max(u, -U), U)
-    return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], True) / G
+    return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], True) / G, sat, run, since
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _measure(A, S, x, xi_pot, t0, t1, t2, t3, t4, t5, Ts):
-    """Measured vector y = [p11m, p12m, p22m, v11m, v12m, v22m] of the true state x.
+def measure_stage(A, s, x, xi, Ts):
+    """Measured vector y of the true state x, pure: (y, s') from the stage memory s.
 
-    Steps 2-5 of section 3: encoders, potentiometer (noise xi_pot), p12' estimate,
-    tachometers (block t0..t5 = [p11' channel, p22' channel] x [ripple, additive, burst]).
+    Steps 2-5 of section 3: encoders, potentiometer (noise ``xi[0]``), p12' estimate,
+    tachometers (``xi[1:7]`` = [p11' channel, p22' channel] x [ripple, additive, burst]).
+
+    Parameters
+    ----------
+    A
+        Artefact array (or tuple) of the ``A_*`` layout.
+    s
+        The stage memory, an ``NS``-tuple of the ``S_*`` layout.
+    x
+        True state 6-tuple (rad, rad/s).
+    xi
+        The period's noise block, a 7-tuple (or a row of ``NXI`` values).
+    Ts
+        Control period (s).
+
+    Returns
+    -------
+    tuple
+        (y, s'): y = (p11m, p12m, p22m, v11m, v12m, v22m) (rad, rad/s) and the updated
+        memory (the computation-delay entries pass through).
     """
     p11, p12, p22, v11, v12, v22 = x
+    p12m_prev, v12m, has_prev = s[S_P12M_PREV], s[S_V12M], s[S_HAS_PREV]
     if A[A_ENC_ON] != 0.0:
         st = A[A_ENC_STEP]
         p11m = st * math.floor(p11 / st + 0.5)
@@ -143,25 +166,49 @@ def _measure(A, S, x, xi_pot, t0, t1, t2, t3, t4, t5, Ts):
     if A[A_POT_ON] != 0.0:
         G = A[A_POT_G]
         ang = p12 if A[A_POT_ABS] != 0.0 else p12 - p11
-        phim = _quantise(G * (ang + A[A_POT_SIGMA] * xi_pot), A[A_POT_STEP],
+        phim = _quantise(G * (ang + A[A_POT_SIGMA] * xi[0]), A[A_POT_STEP],
                          A[A_POT_LEVELS], True) / G
         p12m = phim if A[A_POT_ABS] != 0.0 else p11m + phim
     else:
         p12m = p12
     if A[A_VEL_ON] != 0.0:
-        d = (p12m - S[S_P12M_PREV]) / Ts if S[S_HAS_PREV] != 0.0 else 0.0
-        S[S_V12M] = S[S_V12M] + A[A_VEL_ALPHA] * (d - S[S_V12M])
-        S[S_P12M_PREV] = p12m
-        S[S_HAS_PREV] = 1.0
-        v12m = S[S_V12M]
+        d = (p12m - p12m_prev) / Ts if has_prev != 0.0 else 0.0
+        v12m = v12m + A[A_VEL_ALPHA] * (d - v12m)
+        p12m_prev = p12m
+        has_prev = 1.0
+        v12_out = v12m
     else:
-        v12m = v12
+        v12_out = v12
+    sat0, run0, since0 = s[S_SAT], s[S_RUN], s[S_SINCE]
+    sat1, run1, since1 = s[S_SAT + 3], s[S_RUN + 3], s[S_SINCE + 3]
     if A[A_TACH_ON] != 0.0:
-        v11m = _tach_channel(A, S, 0, v11, t0, t1, t2, Ts)
-        v22m = _tach_channel(A, S, 1, v22, t3, t4, t5, Ts)
+        v11m, sat0, run0, since0 = tach_channel(A, sat0, run0, since0, v11, xi[1], xi[2], xi[3], Ts)
+        v22m, sat1, run1, since1 = tach_channel(A, sat1, run1, since1, v22, xi[4], xi[5], xi[6], Ts)
     else:
         v11m, v22m = v11, v22
-    return p11m, p12m, p22m, v11m, v12m, v22m
+    s_new = (p12m_prev, v12m, has_prev, sat0, run0, since0, sat1, run1, since1,
+             s[S_TAU_PREV1], s[S_TAU_PREV2])
+    return (p11m, p12m, p22m, v11m, v12_out, v22m), s_new
+
+
+@njit(cache=True, nogil=True, inline="always")
+def load_state(S):
+    """The stage memory array S as an ``NS``-tuple (for the pure stages)."""
+    return (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def store_state(S, s):
+    """Write the ``NS``-tuple s into the stage memory array S."""
+    S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10] = s
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _measure(A, S, x, xi_pot, t0, t1, t2, t3, t4, t5, Ts):
+    """:func:`measure_stage` on the stage memory array S (updated in place); returns y."""
+    y, s = measure_stage(A, load_state(S), x, (xi_pot, t0, t1, t2, t3, t4, t5), Ts)
+    store_state(S, s)
+    return y
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -25,7 +25,7 @@ from typing import TypeVar
 
 from numba import njit
 
-from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, cos_sin, link_accel
+from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, cos_sin_of, link_accel
 
 # Option array layout.
 O_KC = 0          # C2: stiffness factor kc (N m/rad in controller units)
@@ -122,7 +122,7 @@ def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
     q11a, q11b, s11 = _sl_signals(lam1, e11, de11, r[0, 1], r[0, 2])
     q12a, q12b, s12 = _sl_signals(lam2, e12, de12, r[1, 1], r[1, 2])
     phi = p12 - p11
-    c, s = cos_sin(phi)
+    c, s = cos_sin_of(Pb, phi)
     hc, hs = h * c, h * s
     tau1, Y = _rigid_sl(d11, d22, hc, hs, v11, v12, q11a, q12a, q11b, q12b, s11, s12, kd11, kd22)
     # accelerations by inversion, then the third derivatives of the references
@@ -182,7 +182,7 @@ def sli_law(g, o, Pb, y, r):
     q2a, q2b, s2 = _sl_signals(g[1], e2, de2, r[1, 1], r[1, 2])
     psi = y[2] - y[0]
     h = Pb[P_H]
-    c, s = cos_sin(psi)
+    c, s = cos_sin_of(Pb, psi)
     tau1, tau2 = _rigid_sl(Pb[P_D11], _rigid_joint2(o, Pb), h * c, h * s,
                            y[3], y[5], q1a, q2a, q1b, q2b, s1, s2, g[2], g[3])
     return tau1, tau2, _NAN, _NAN, _NAN, _NAN, s1, s2, _NAN
@@ -198,7 +198,7 @@ def spb_law(g, o, Pb, y, r):
     q2a, q2b, s2 = _sl_signals(g[1], e2, de2, r[1, 1], r[1, 2])
     phi = y[1] - y[0]
     h = Pb[P_H]
-    c, s = cos_sin(phi)
+    c, s = cos_sin_of(Pb, phi)
     tau1, tau2 = _rigid_sl(Pb[P_D11], _rigid_joint2(o, Pb), h * c, h * s,
                            y[3], y[4], q1a, q2a, q1b, q2b, s1, s2, g[3], g[4])
     if o[O_SPB_POS] != 0.0:

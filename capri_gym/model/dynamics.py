@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from llvmlite import ir as llvm_ir
@@ -32,7 +33,7 @@ __all__ = [
     "flexible_mode",
     "inverse_dynamics",
     "P_D11", "P_D22", "P_H", "P_J22", "P_K", "P_FRIC", "NP",
-    "link_accel", "cos_sin",
+    "link_accel", "cos_sin", "cos_sin_of", "LanePlant", "FastLanePlant",
 ]
 
 # Layout of the compiled parameter array P (float64).
@@ -130,6 +131,89 @@ def _cos_sin_overload(x):
     return lambda x: (math.cos(x), math.sin(x))
 
 
+class LanePlant(NamedTuple):
+    """A plant array as a tuple of floats (the ``P_*`` layout): how the lane kernels pass a
+    lane's true or belief plant, so that no array is made per lane and per period.
+
+    Its type also picks the trig of the model (:func:`cos_sin_of`): ``LanePlant`` the exact
+    libm values, :class:`FastLanePlant` the vector polynomial.
+    """
+
+    d11: float
+    d22: float
+    h: float
+    J22: float
+    k: float
+    fric: float
+    b1: float
+    fc1: float
+    vs1: float
+    b2: float
+    fc2: float
+    vs2: float
+
+
+class FastLanePlant(NamedTuple):
+    """:class:`LanePlant` of the ``fast`` trig mode (same fields)."""
+
+    d11: float
+    d22: float
+    h: float
+    J22: float
+    k: float
+    fric: float
+    b1: float
+    fc1: float
+    vs1: float
+    b2: float
+    fc2: float
+    vs2: float
+
+
+assert LanePlant._fields[P_VS2] == "vs2" and len(LanePlant._fields) == NP
+
+
+@intrinsic
+def _llvm_sincos(typingctx, x):
+    """LLVM's ``llvm.sincos`` intrinsic: (cos x, sin x).
+
+    On a scalar it is the C library's ``sincos`` call; in a loop the vectoriser widens it to
+    ``llvm.sincos.v4f64``, which the code generator scalarises into the same calls: the values
+    are the libm ones bit for bit, and the arithmetic around them is vector code.
+    """
+    sig = types.UniTuple(types.float64, 2)(types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = llvm_ir.DoubleType()
+        fnty = llvm_ir.FunctionType(llvm_ir.LiteralStructType([d, d]), [d])
+        fn = builder.module.declare_intrinsic("llvm.sincos", [d], fnty)
+        both = builder.call(fn, [args[0]])
+        return context.make_tuple(builder, signature.return_type,
+                                  [builder.extract_value(both, 1), builder.extract_value(both, 0)])
+
+    return sig, codegen
+
+
+def cos_sin_of(P, x: float) -> tuple[float, float]:
+    """(cos x, sin x) in the trig mode of the plant P's type.
+
+    A plant array (the scalar core) and a :class:`LanePlant` give the libm values (``sincos``);
+    a :class:`FastLanePlant` gives the vectorisable polynomial of
+    :func:`capri_gym.model.trig.cos_sin_poly`.
+    """
+    return math.cos(x), math.sin(x)
+
+
+@overload(cos_sin_of, inline="always", jit_options={"cache": True, "nogil": True})
+def _cos_sin_of_overload(P, x):
+    if isinstance(P, types.NamedUniTuple) and P.instance_class is FastLanePlant:
+        from capri_gym.model.trig import cos_sin_poly
+        return lambda P, x: cos_sin_poly(x)
+    if isinstance(P, types.NamedUniTuple) and P.instance_class is LanePlant:
+        return lambda P, x: _llvm_sincos(x)
+    return lambda P, x: cos_sin(x)
+
+
 # ---- compiled kernels ---------------------------------------------------------------------
 @njit(cache=True, nogil=True, inline="always")
 def link_accel(P, p11, p12, p22, v11, v12, tau1):
@@ -137,7 +221,7 @@ def link_accel(P, p11, p12, p22, v11, v12, tau1):
 
     Compiled, inlined: the model-based control laws call it with their belief array.
     """
-    c, s = cos_sin(p12 - p11)
+    c, s = cos_sin_of(P, p12 - p11)
     hc = P[P_H] * c
     hs = P[P_H] * s
     w1 = tau1 + hs * v12 * v12
@@ -187,18 +271,55 @@ def _rk4(P, x, tau1, tau2, dt):
     return x0 + d6 * s0, x1 + d6 * s1, x2 + d6 * s2, x3 + d6 * s3, x4 + d6 * s4, x5 + d6 * s5
 
 
-@njit(cache=True, nogil=True, inline="always")
 def _integrate_period(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
     """Integrate one control period Ts with ``substeps`` RK4 steps (zero-order hold).
 
     Substeps j < n_delay use the previous applied torque (computation delay), the others
-    the new one (one call site of :func:`_rk4`, for the compile time).
+    the new one. With runtime ``substeps`` it is a loop with one call site of :func:`_rk4`
+    (for the compile time); where ``substeps`` and ``n_delay`` are compile-time constants (the
+    lane kernels) the substeps are written out, which the loop vectoriser needs. The
+    arithmetic is the same either way.
     """
     dt = Ts / substeps
     for j in range(substeps):
         t1, t2 = (tau_prev1, tau_prev2) if j < n_delay else (tau1, tau2)
         x = _rk4(P, x, t1, t2, dt)
     return x
+
+
+_WRITTEN_OUT: dict[tuple[int, int], object] = {}
+
+
+def _written_out(substeps: int, n_delay: int):
+    """:func:`_integrate_period` with its substeps written out (generated once per pair)."""
+    key = (substeps, n_delay)
+    if key not in _WRITTEN_OUT:
+        lines = ["def integrate(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):",
+                 "    dt = Ts / substeps"]
+        for j in range(substeps):
+            torques = "tau_prev1, tau_prev2" if j < n_delay else "tau1, tau2"
+            lines.append(f"    x = _rk4(P, x, {torques}, dt)")
+        lines.append("    return x")
+        scope: dict = {"_rk4": _rk4}
+        exec("\n".join(lines), scope)  # noqa: S102 - generated from two integers
+        _WRITTEN_OUT[key] = scope["integrate"]
+    return _WRITTEN_OUT[key]
+
+
+@overload(_integrate_period, prefer_literal=True, inline="always",
+          jit_options={"cache": True, "nogil": True})
+def _integrate_period_overload(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
+    if isinstance(substeps, types.IntegerLiteral) and isinstance(n_delay, types.IntegerLiteral):
+        return _written_out(substeps.literal_value, n_delay.literal_value)
+
+    def loop(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
+        dt = Ts / substeps
+        for j in range(substeps):
+            t1, t2 = (tau_prev1, tau_prev2) if j < n_delay else (tau1, tau2)
+            x = _rk4(P, x, t1, t2, dt)
+        return x
+
+    return loop
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -48,17 +48,20 @@ from capri_gym.artefacts.stages import (
     S_TAU_PREV2,
     _measure,
     draw_noise,
+    load_state,
+    store_state,
 )
 from capri_gym.artefacts.stages import _actuate as actuate
 from capri_gym.artefacts.stages import _command_from_torque as command_from_torque
 from capri_gym.artefacts.stages import _reset_state as reset_state
+from capri_gym.artefacts.stages import measure_stage as _measure_stage
 from capri_gym.controllers.dispatch import CID_EXTERNAL, law_of
 from capri_gym.model.dynamics import NP
 from capri_gym.model.dynamics import _integrate_period as integrate_period
 from capri_gym.model.dynamics import _rhs as rhs
 
 __all__ = [
-    "period", "measure", "measure_once", "advance", "check", "draw_noise", "reset_state",
+    "period", "period_pure", "measure", "measure_once", "advance", "check", "draw_noise", "reset_state",
     "actuate", "command_from_torque", "integrate_period", "rhs", "law_of", "CID_EXTERNAL",
     "OK", "NONFINITE_STATE", "ANGLE_BOUND", "SPEED_BOUND", "NONFINITE_COMMAND", "REASONS",
     "STATE_COLS", "MEAS_COLS", "A_IUNIT", "A_POT_ON", "A_TACH_ON", "NA", "NS", "NXI", "NP",
@@ -82,17 +85,12 @@ MEAS_COLS = tuple(f"{c}m" for c in STATE_COLS)
 
 @njit(cache=True, nogil=True, inline="always")
 def check(x, max_angle, max_speed):
-    """Divergence status of a state 6-tuple (``OK`` = fine)."""
-    for i in range(6):
-        if not math.isfinite(x[i]):
-            return NONFINITE_STATE
-    for i in range(3):
-        if abs(x[i]) > max_angle:
-            return ANGLE_BOUND
-    for i in range(3, 6):
-        if abs(x[i]) > max_speed:
-            return SPEED_BOUND
-    return OK
+    """Divergence status of a state 6-tuple (``OK`` = fine), branch-free (selects only)."""
+    finite = (math.isfinite(x[0]) & math.isfinite(x[1]) & math.isfinite(x[2])
+              & math.isfinite(x[3]) & math.isfinite(x[4]) & math.isfinite(x[5]))
+    angle = (abs(x[0]) > max_angle) | (abs(x[1]) > max_angle) | (abs(x[2]) > max_angle)
+    speed = (abs(x[3]) > max_speed) | (abs(x[4]) > max_speed) | (abs(x[5]) > max_speed)
+    return NONFINITE_STATE if not finite else (ANGLE_BOUND if angle else (SPEED_BOUND if speed else OK))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -142,8 +140,13 @@ def _command_overload(cid, g, o, Pb, A, y, r, u1, u2):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def period(cid, g, o, Pb, P, A, S, x, y, r, u1, u2, XI, row, substeps, Ts, max_angle, max_speed):
-    """One control period from t_k to t_(k+1) (see the module docstring).
+def period_pure(cid, g, o, Pb, P, A, s, x, y, r, u1, u2, xi, substeps, n_delay, Ts, max_angle,
+                max_speed):
+    """One control period from t_k to t_(k+1), pure and straight-line: the one period.
+
+    Every stage is computed and the outcome selected (see the module docstring), so that the
+    lane kernels (:mod:`capri_gym.sim.tiles`) vectorise it across lanes; :func:`period` is the
+    same computation on a stage-memory array.
 
     Parameters
     ----------
@@ -151,33 +154,60 @@ def period(cid, g, o, Pb, P, A, S, x, y, r, u1, u2, XI, row, substeps, Ts, max_a
         Controller id (a compile-time constant in every caller), or ``CID_EXTERNAL``: the
         command is the action (u1, u2) and ``g``, ``o``, ``Pb`` are not read.
     g, o, Pb
-        Gains (link-side SI), options and belief plant array of the law.
-    P, A, S
-        True plant array, artefact array and the lane's stage state (updated).
+        Gains (link-side SI), options and belief plant (array or
+        :class:`capri_gym.model.dynamics.LanePlant`) of the law.
+    P, A
+        True plant and artefact array (arrays or tuples of their layouts).
+    s
+        The lane's stage memory, an ``NS``-tuple.
     x, y
         State and measurement 6-tuples at t_k.
     r
         (2, 5) reference block at t_k.
     u1, u2
         The action (units of ``A[A_IUNIT]``) when ``cid == CID_EXTERNAL``.
-    XI, row
-        ``XI[row]`` is the noise block of the measurement at t_(k+1).
-    substeps, Ts, max_angle, max_speed
-        RK4 steps per period, period (s), divergence bounds (rad, rad/s).
+    xi
+        The noise block of the measurement at t_(k+1) (7 values).
+    substeps, n_delay
+        RK4 steps per period and delayed substeps (compile-time constants in the lane kernels).
+    Ts, max_angle, max_speed
+        Period (s), divergence bounds (rad, rad/s).
 
     Returns
     -------
     tuple
-        (status, x, y, u1, u2, tau1, tau2, ta1, ta2, V): status of x_(k+1); state and
-        measurement at t_(k+1) (those of t_k for ``NONFINITE_COMMAND`` and
-        ``NONFINITE_STATE``); the command (units of ``A[A_IUNIT]``); the law's torques
-        (N m), the applied torques (N m) and the law's V (nan where undefined).
+        (status, x, y, s, u1, u2, tau1, tau2, ta1, ta2, V): status of x_(k+1); state,
+        measurement and stage memory at t_(k+1) (x, y of t_k for ``NONFINITE_COMMAND`` and
+        ``NONFINITE_STATE``, s of t_k for ``NONFINITE_COMMAND``); the command (units of
+        ``A[A_IUNIT]``); the law's torques (N m), the applied torques (N m, nan for a
+        non-finite command) and the law's V (nan where undefined).
     """
     c1, c2, tau1, tau2, V, finite = _command(cid, g, o, Pb, A, y, r, u1, u2)
-    if not finite:
-        return NONFINITE_COMMAND, x, y, c1, c2, tau1, tau2, math.nan, math.nan, V
-    xn, ta1, ta2 = advance(P, A, S, x, c1, c2, substeps, Ts)
+    ta1, ta2 = actuate(A, c1, c2)
+    xn = integrate_period(P, x, s[S_TAU_PREV1], s[S_TAU_PREV2], ta1, ta2, n_delay, substeps, Ts)
     code = check(xn, max_angle, max_speed)
+    yn, sm = _measure_stage(A, s, xn, xi, Ts)
+    if not finite:
+        return NONFINITE_COMMAND, x, y, s, c1, c2, tau1, tau2, math.nan, math.nan, V
     if code == NONFINITE_STATE:
-        return code, x, y, c1, c2, tau1, tau2, ta1, ta2, V
-    return code, xn, measure(A, S, xn, XI, row, Ts), c1, c2, tau1, tau2, ta1, ta2, V
+        kept = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], ta1, ta2)
+        return code, x, y, kept, c1, c2, tau1, tau2, ta1, ta2, V
+    moved = (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7], sm[8], ta1, ta2)
+    return code, xn, yn, moved, c1, c2, tau1, tau2, ta1, ta2, V
+
+
+@njit(cache=True, nogil=True, inline="always")
+def period(cid, g, o, Pb, P, A, S, x, y, r, u1, u2, XI, row, substeps, Ts, max_angle, max_speed):
+    """:func:`period_pure` on the stage-memory array S (updated in place), noise ``XI[row]``.
+
+    Returns
+    -------
+    tuple
+        (status, x, y, u1, u2, tau1, tau2, ta1, ta2, V) as :func:`period_pure`, without s.
+    """
+    xi = (XI[row, 0], XI[row, 1], XI[row, 2], XI[row, 3], XI[row, 4], XI[row, 5], XI[row, 6])
+    code, x, y, s, c1, c2, tau1, tau2, ta1, ta2, V = period_pure(
+        cid, g, o, Pb, P, A, load_state(S), x, y, r, u1, u2, xi, substeps, int(A[A_DELAY]), Ts,
+        max_angle, max_speed)
+    store_state(S, s)
+    return code, x, y, c1, c2, tau1, tau2, ta1, ta2, V

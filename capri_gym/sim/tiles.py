@@ -1,0 +1,457 @@
+"""The lane-vector core: the one control period run across a tile of lanes as SIMD code.
+
+:func:`run_tiles` runs the same closed loop as :func:`capri_gym.sim.batch.run_batch`, with the
+same period (:func:`capri_gym.sim.kernels.period_pure`), but lane-major instead of
+period-major: per thread a tile of ``TILE`` lanes, and for each control period one loop over
+the tile's lanes whose body is the whole period written as straight-line code. LLVM's loop
+vectoriser turns that loop into vector code (4 lanes per AVX2 instruction); branches on lane
+data are selects, a lane that diverged is parked (computed, not stored) and a tile stops when
+all its lanes have.
+
+Layouts (structure of arrays, the lane index last):
+
+- the read-only block: true plants and beliefs ``(NP, N)``, gains ``(G, N)``, initial states
+  ``(6, N)``; the artefact array, options and reference are the same for every lane of a call;
+- the read-write block of a tile, ``W (NW, TILE)``: state, measurement, stage memory, whether
+  the lane runs, its status code and end step;
+- the noise of a tile, ``(CHUNK, NXI, TILE)``: ``CHUNK`` periods drawn at a time with the one
+  noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
+  of one tile that share a seed draw once and share the numbers (the tuner's common random
+  numbers: the same bits as drawing per lane);
+- traces, time-major: errors ``(n+1, 3, N)``, commands ``(n, 2, N)``, full trace
+  ``(n+1, NFULL, N)`` when asked.
+
+Compile-time constants of a kernel (:class:`TileSpec`): the controller, its number of gains,
+the RK4 substeps and the delayed substeps, the on/off flags of every artefact stage, motor
+friction, the trig mode and whether the full trace is kept. Their values are closure
+variables, so each combination is its own kernel, cached on disk.
+
+Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` per lane, the
+arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
+polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, types
+from numba.core.errors import TypingError
+from numba.extending import overload
+
+from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH
+from capri_gym.artefacts.config import streams as streams_of
+from capri_gym.artefacts.stages import (
+    A_DAC_ON,
+    A_DELAY,
+    A_ENC_ON,
+    A_IUNIT,
+    A_POT_ABS,
+    A_POT_ON,
+    A_TACH_CLIP,
+    A_TACH_ON,
+    A_VEL_ON,
+    NA,
+    NS,
+    NXI,
+    draw_noise,
+    measure_stage,
+)
+from capri_gym.controllers.dispatch import cacheable
+from capri_gym.controllers.laws import NO
+from capri_gym.model.dynamics import NP, P_FRIC, FastLanePlant, LanePlant
+from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
+from capri_gym.sim.kernels import period_pure
+
+__all__ = ["TILE", "CHUNK", "TRIG_MODES", "TileSpec", "tile_kernel", "run_tiles", "lane_tuple"]
+
+TILE = 16
+"""Lanes per tile (a multiple of 8): the lane loop's trip count, a compile-time constant."""
+CHUNK = 64
+"""Periods of noise drawn per tile at a time."""
+TRIG_MODES = ("exact", "fast")
+
+# rows of the read-write block W of a tile
+W_X, W_Y, W_S = 0, 6, 12
+W_LIVE = W_S + NS
+W_CODE = W_LIVE + 1
+W_KEND = W_LIVE + 2
+NW = W_LIVE + 3
+
+_FLAG_FIELDS = (A_DAC_ON, A_ENC_ON, A_POT_ON, A_POT_ABS, A_VEL_ON, A_TACH_ON, A_TACH_CLIP)
+"""The artefact fields that switch a stage on or off: compile-time constants of a kernel."""
+assert NA == 30 and A_DELAY == 29 and NP == 12 and NS == 11 and NXI == 7  # the written-out loads below
+
+
+# ---- a lane's column as a tuple -------------------------------------------------------------
+def lane_tuple(arr, j, n):
+    """(arr[0, j], ..., arr[n-1, j]): column j of a structure-of-arrays block as an n-tuple.
+
+    Compiled, ``n`` must be a compile-time constant; the loads are then written out (no loop,
+    no array view), which the loop vectoriser needs.
+    """
+    return tuple(arr[c, j] for c in range(n))
+
+
+_TUPLE_IMPLS: dict[int, Callable] = {}
+
+
+@overload(lane_tuple, prefer_literal=True, inline="always", jit_options={"cache": True, "nogil": True})
+def _lane_tuple_overload(arr, j, n):
+    if not isinstance(n, types.IntegerLiteral):
+        raise TypingError(f"lane_tuple needs a compile-time constant length, got {n}")
+    width = n.literal_value
+    if width not in _TUPLE_IMPLS:
+        body = ", ".join(f"arr[{c}, j]" for c in range(width))
+        scope: dict = {}
+        exec(f"def impl(arr, j, n):\n    return ({body},)\n", scope)  # noqa: S102 - from one integer
+        _TUPLE_IMPLS[width] = scope["impl"]
+    return _TUPLE_IMPLS[width]
+
+
+# ---- the kernel -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TileSpec:
+    """The compile-time constants of one lane-vector kernel.
+
+    Attributes
+    ----------
+    cid
+        Controller id (:mod:`capri_gym.controllers.registry`).
+    n_gains
+        Length of its gain vector.
+    substeps, n_delay
+        RK4 steps per control period and the substeps that still use the previous torque.
+    flags
+        Values of the artefact on/off fields ``_FLAG_FIELDS`` (0.0 or 1.0).
+    friction
+        Whether the true plant has motor friction (``P_FRIC``).
+    trig
+        ``"exact"`` (libm sincos, bit-identical to the scalar core) or ``"fast"``.
+    record_full
+        Whether the kernel writes the full trace.
+    """
+
+    cid: int
+    n_gains: int
+    substeps: int
+    n_delay: int
+    flags: tuple[float, ...]
+    friction: bool
+    trig: str = "exact"
+    record_full: bool = False
+
+    def __post_init__(self) -> None:
+        if self.trig not in TRIG_MODES:
+            raise ValueError(f"trig mode must be one of {TRIG_MODES}, got {self.trig!r}")
+        if len(self.flags) != len(_FLAG_FIELDS):
+            raise ValueError(f"flags must have {len(_FLAG_FIELDS)} values, got {self.flags!r}")
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put(W, r0, j, t):
+    """Write the 6-tuple t into rows r0 .. r0+5 of column j."""
+    W[r0, j], W[r0 + 1, j], W[r0 + 2, j], W[r0 + 3, j], W[r0 + 4, j], W[r0 + 5, j] = t
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put_s(W, j, s):
+    """Write the stage memory s into its rows of column j."""
+    (W[W_S, j], W[W_S + 1, j], W[W_S + 2, j], W[W_S + 3, j], W[W_S + 4, j], W[W_S + 5, j],
+     W[W_S + 6, j], W[W_S + 7, j], W[W_S + 8, j], W[W_S + 9, j], W[W_S + 10, j]) = s
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pick6(c, a, b):
+    """a if c else b, for 6-tuples (selects)."""
+    return (a[0] if c else b[0], a[1] if c else b[1], a[2] if c else b[2],
+            a[3] if c else b[3], a[4] if c else b[4], a[5] if c else b[5])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pick11(c, a, b):
+    """a if c else b, for stage-memory tuples (selects)."""
+    return (a[0] if c else b[0], a[1] if c else b[1], a[2] if c else b[2],
+            a[3] if c else b[3], a[4] if c else b[4], a[5] if c else b[5],
+            a[6] if c else b[6], a[7] if c else b[7], a[8] if c else b[8],
+            a[9] if c else b[9], a[10] if c else b[10])
+
+
+@njit(cache=True, nogil=True)
+def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
+    """The next ``cnt`` noise rows of every lane of the tile at t0 into ``XT[:cnt, :, j]``.
+
+    A lane with ``src[t0 + j] == j`` draws from its own streams; another lane copies the rows of
+    tile lane ``src[t0 + j]`` (same seed, so the same numbers).
+    """
+    for j in range(TILE):
+        i = t0 + j
+        sj = src[i]
+        if sj == j:
+            draw_noise(pot_on, tach_on, gens_pot[i], gens_tach[i], XD, 0, cnt)
+            for r in range(cnt):
+                for c in range(NXI):
+                    XT[r, c, j] = XD[r, c]
+        else:
+            for r in range(cnt):
+                for c in range(NXI):
+                    XT[r, c, j] = XT[r, c, sj]
+
+
+@njit(cache=True, nogil=True)
+def _blank(errT, cmdT, fullT, record_full, t0, k_from, n_steps):
+    """NaN into the trace rows k_from .. n_steps-1 of the tile at t0 (its lanes all stopped)."""
+    for k in range(k_from, n_steps):
+        for j in range(TILE):
+            i = t0 + j
+            errT[k, 0, i], errT[k, 1, i], errT[k, 2, i] = math.nan, math.nan, math.nan
+            cmdT[k, 0, i], cmdT[k, 1, i] = math.nan, math.nan
+            if record_full:
+                for c in range(NFULL):
+                    fullT[k, c, i] = math.nan
+
+
+def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
+    """The compiled kernel of ``spec`` (every field a closure constant)."""
+    CID, NG, SUB, DELAY = spec.cid, spec.n_gains, spec.substeps, spec.n_delay
+    DAC_ON, ENC_ON, POT_ON, POT_ABS, VEL_ON, TACH_ON, TACH_CLIP = (float(f) for f in spec.flags)
+    FRIC = 1.0 if spec.friction else 0.0
+    FULL = bool(spec.record_full)
+    Plant = FastLanePlant if spec.trig == "fast" else LanePlant
+    NAN = math.nan
+
+    @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
+    def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, n_steps, Ts,
+                  max_angle, max_speed, errT, cmdT, fullT, status, kend):
+        A = (Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
+             Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
+             Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
+        iunit = A[A_IUNIT]
+        pot_on, tach_on = POT_ON != 0.0, TACH_ON != 0.0
+        W = np.empty((NW, TILE))
+        XT = np.zeros((CHUNK, NXI, TILE))
+        XD = np.zeros((CHUNK, NXI))
+        for t0 in range(lo, hi, TILE):
+            _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
+            for j in range(TILE):
+                i = t0 + j
+                x = (X0[0, i], X0[1, i], X0[2, i], X0[3, i], X0[4, i], X0[5, i])
+                s0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)
+                xi = (XT[0, 0, j], XT[0, 1, j], XT[0, 2, j], XT[0, 3, j], XT[0, 4, j],
+                      XT[0, 5, j], XT[0, 6, j])
+                y, s = measure_stage(A, s0, x, xi, Ts)
+                _put(W, W_X, j, x)
+                _put(W, W_Y, j, y)
+                _put_s(W, j, s)
+                W[W_LIVE, j], W[W_CODE, j], W[W_KEND, j] = 1.0, 0.0, float(n_steps)
+            k_next = n_steps
+            for k0 in range(0, n_steps, CHUNK):
+                cnt = min(CHUNK, n_steps - k0)
+                _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt)
+                for kk in range(cnt):
+                    k = k0 + kk
+                    rk = ref[k]
+                    r00, r10 = rk[0, 0], rk[1, 0]
+                    for j in range(TILE):
+                        i = t0 + j
+                        x = lane_tuple(W, j, 6)
+                        y = (W[6, j], W[7, j], W[8, j], W[9, j], W[10, j], W[11, j])
+                        s = (W[12, j], W[13, j], W[14, j], W[15, j], W[16, j], W[17, j],
+                             W[18, j], W[19, j], W[20, j], W[21, j], W[22, j])
+                        live = W[W_LIVE, j] != 0.0
+                        Pj = Plant(P[0, i], P[1, i], P[2, i], P[3, i], P[4, i], FRIC, P[6, i],
+                                   P[7, i], P[8, i], P[9, i], P[10, i], P[11, i])
+                        Pbj = Plant(Pb[0, i], Pb[1, i], Pb[2, i], Pb[3, i], Pb[4, i], Pb[5, i],
+                                    Pb[6, i], Pb[7, i], Pb[8, i], Pb[9, i], Pb[10, i], Pb[11, i])
+                        g = lane_tuple(G, i, NG)
+                        xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
+                              XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
+                        code, xn, yn, sn, c1, c2, tau1, tau2, ta1, ta2, V = period_pure(
+                            CID, g, o, Pbj, Pj, A, s, x, y, rk, 0.0, 0.0, xi, SUB, DELAY, Ts,
+                            max_angle, max_speed)
+                        ran = live & (code != NONFINITE_COMMAND)
+                        errT[k, 0, i] = x[0] - r00 if ran else NAN
+                        errT[k, 1, i] = x[1] - r10 if ran else NAN
+                        errT[k, 2, i] = y[1] - r10 if ran else NAN
+                        cmdT[k, 0, i] = c1 * iunit if ran else NAN
+                        cmdT[k, 1, i] = c2 * iunit if ran else NAN
+                        if FULL:
+                            for c in range(6):
+                                fullT[k, c, i] = x[c] if ran else NAN
+                                fullT[k, 6 + c, i] = y[c] if ran else NAN
+                            fullT[k, 12, i] = tau1 if ran else NAN
+                            fullT[k, 13, i] = tau2 if ran else NAN
+                            fullT[k, 14, i] = ta1 if ran else NAN
+                            fullT[k, 15, i] = ta2 if ran else NAN
+                            fullT[k, 16, i] = V if ran else NAN
+                        stop = live & (code != OK)
+                        _put(W, W_X, j, _pick6(live, xn, x))
+                        _put(W, W_Y, j, _pick6(live, yn, y))
+                        _put_s(W, j, _pick11(live, sn, s))
+                        W[W_LIVE, j] = 0.0 if stop else W[W_LIVE, j]
+                        W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
+                        end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
+                        W[W_KEND, j] = end if stop else W[W_KEND, j]
+                running = 0
+                for j in range(TILE):
+                    running += W[W_LIVE, j] != 0.0
+                if running == 0:
+                    k_next = k0 + cnt
+                    break
+            _blank(errT, cmdT, fullT, FULL, t0, k_next, n_steps)
+            rn = ref[n_steps]
+            for j in range(TILE):
+                i = t0 + j
+                live = W[W_LIVE, j] != 0.0
+                errT[n_steps, 0, i] = W[0, j] - rn[0, 0] if live else NAN
+                errT[n_steps, 1, i] = W[1, j] - rn[1, 0] if live else NAN
+                errT[n_steps, 2, i] = W[7, j] - rn[1, 0] if live else NAN
+                if FULL:
+                    for c in range(12):
+                        fullT[n_steps, c, i] = W[c, j] if live else NAN
+                    for c in range(12, NFULL):
+                        fullT[n_steps, c, i] = NAN
+                status[i] = int(W[W_CODE, j])
+                kend[i] = W[W_KEND, j]
+
+    return run_tiles
+
+
+_KERNELS: dict[TileSpec, Callable[..., None]] = {}
+
+
+def tile_kernel(spec: TileSpec) -> Callable[..., None]:
+    """The compiled lane-vector kernel of ``spec`` (compiled on first use, cached on disk).
+
+    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, src, n_steps, Ts, max_angle,
+    max_speed, errT, cmdT, fullT, status, kend)`` runs the tiles of lanes lo .. hi-1 (lo, hi
+    multiples of ``TILE``) in the layouts of the module docstring; it releases the GIL.
+    """
+    if spec not in _KERNELS:
+        _KERNELS[spec] = _make_tile_kernel(spec)
+    return _KERNELS[spec]
+
+
+# ---- front end ------------------------------------------------------------------------------
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _run_tiles_threads(kernel: Callable[..., None], n_pad: int, args: tuple) -> None:
+    """Run ``kernel(lo, hi, *args)`` over the tiles of lanes 0 .. n_pad-1 on
+    ``numba.get_num_threads()`` threads (the kernels release the GIL); a job is one or a few
+    tiles, which balances tiles that stop early."""
+    n_tiles = n_pad // TILE
+    threads = min(numba.get_num_threads(), n_tiles)
+    if threads <= 1:
+        kernel(0, n_pad, *args)
+        return
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="capri-tiles")
+    per_job = max(1, n_tiles // (4 * threads))
+    jobs = [_POOLS[threads].submit(kernel, t * TILE, min(t + per_job, n_tiles) * TILE, *args)
+            for t in range(0, n_tiles, per_job)]
+    for job in jobs:
+        job.result()
+
+
+def _tile_sources(seeds: np.ndarray) -> np.ndarray:
+    """For each lane, the tile-local index of the first lane of its tile with the same seed."""
+    src = np.empty(seeds.shape[0], dtype=np.int64)
+    for t0 in range(0, seeds.shape[0], TILE):
+        first: dict[int, int] = {}
+        for j, seed in enumerate(seeds[t0:t0 + TILE].tolist()):
+            src[t0 + j] = first.setdefault(seed, j)
+    return src
+
+
+def _soa(rows: np.ndarray, n_pad: int) -> np.ndarray:
+    """(N, W) lane rows -> (W, n_pad) columns, the last lane repeated into the padding."""
+    out = np.empty((rows.shape[1], n_pad))
+    out[:, :rows.shape[0]] = rows.T
+    out[:, rows.shape[0]:] = rows[-1][:, None]
+    return out
+
+
+def run_tiles(
+    cid: int,
+    gains: np.ndarray,
+    options: np.ndarray,
+    plants: np.ndarray,
+    beliefs: np.ndarray,
+    artefacts: np.ndarray,
+    ref: np.ndarray,
+    x0: np.ndarray,
+    seeds: np.ndarray,
+    sim,
+    record_full: bool = False,
+    trig: str = "exact",
+):
+    """:func:`capri_gym.sim.batch.run_batch` on the lane-vector kernels.
+
+    Same arguments and result (a :class:`capri_gym.sim.batch.BatchResult`), plus ``trig``
+    (``"exact"``: bit-identical to ``run_batch``; ``"fast"``: see the module docstring). Lanes
+    are grouped by artefact array and motor friction (compile-time constants of a kernel);
+    inside a group they keep their order, so a lane's result does not depend on the batch.
+    """
+    from capri_gym.sim.batch import BatchResult, _rows
+
+    if trig not in TRIG_MODES:
+        raise ValueError(f"trig must be one of {TRIG_MODES}, got {trig!r}")
+    if sim.substeps is None:
+        raise ValueError("run_tiles needs SimConfig.substeps set: use sim.resolved(artefacts)")
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    n = seeds.shape[0]
+    n_steps = sim.n_steps
+    ref = np.require(ref, dtype=float, requirements=["C", "W"])
+    if ref.shape != (n_steps + 1, 2, 5):
+        raise ValueError(f"ref must have shape ({n_steps + 1}, 2, 5) for T={sim.T}, got {ref.shape}")
+    gains = np.asarray(gains, dtype=float)
+    G = _rows(gains, n, gains.shape[-1], "gains")
+    o = np.ascontiguousarray(options, dtype=float)
+    if o.shape != (NO,):
+        raise ValueError(f"options must have shape ({NO},), got {o.shape}")
+    P = _rows(plants, n, NP, "plant arrays")
+    Pb = _rows(beliefs, n, NP, "belief arrays")
+    A = _rows(artefacts, n, NA, "artefact arrays")
+    X0 = _rows(x0, n, 6, "x0")
+    err = np.empty((n, n_steps + 1, 3))
+    cmd = np.empty((n, n_steps, 2))
+    full = np.empty((n, n_steps + 1, NFULL)) if record_full else None
+    status = np.zeros(n, dtype=np.int64)
+    t_end = np.zeros(n)
+    keys = np.concatenate([A, P[:, P_FRIC:P_FRIC + 1] != 0.0], axis=1)
+    _, group = np.unique(keys, axis=0, return_inverse=True)
+    for gi in range(int(group.max()) + 1):
+        lanes = np.flatnonzero(group.reshape(-1) == gi)
+        m = lanes.shape[0]
+        n_pad = -(-m // TILE) * TILE
+        Ag = np.ascontiguousarray(A[lanes[0]])
+        spec = TileSpec(cid=int(cid), n_gains=G.shape[1], substeps=int(sim.substeps),
+                        n_delay=int(Ag[A_DELAY]), flags=tuple(float(Ag[f] != 0.0) for f in _FLAG_FIELDS),
+                        friction=bool(P[lanes[0], P_FRIC] != 0.0), trig=trig,
+                        record_full=bool(record_full))
+        sg = np.concatenate([seeds[lanes], np.repeat(seeds[lanes[-1]], n_pad - m)])
+        pot = [streams_of(int(s))[STREAM_POT] for s in sg]
+        tach = [streams_of(int(s))[STREAM_TACH] for s in sg]
+        errT = np.empty((n_steps + 1, 3, n_pad))
+        cmdT = np.empty((n_steps, 2, n_pad))
+        fullT = np.empty((n_steps + 1, NFULL, n_pad)) if record_full else np.empty((1, NFULL, n_pad))
+        st = np.zeros(n_pad, dtype=np.int64)
+        kend = np.zeros(n_pad)
+        args = (_soa(P[lanes], n_pad), _soa(Pb[lanes], n_pad), _soa(G[lanes], n_pad), o, Ag, ref,
+                _soa(X0[lanes], n_pad), numba.typed.List(pot), numba.typed.List(tach),
+                _tile_sources(sg), n_steps, float(sim.Ts), float(sim.max_angle),
+                float(sim.max_speed), errT, cmdT, fullT, st, kend)
+        _run_tiles_threads(tile_kernel(spec), n_pad, args)
+        err[lanes] = errT[:, :, :m].transpose(2, 0, 1)
+        cmd[lanes] = cmdT[:, :, :m].transpose(2, 0, 1)
+        if full is not None:
+            full[lanes] = fullT[:, :, :m].transpose(2, 0, 1)
+        status[lanes] = st[:m]
+        t_end[lanes] = kend[:m] * sim.Ts
+    return BatchResult(err, cmd, full, status, t_end)
