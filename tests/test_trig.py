@@ -1,0 +1,148 @@
+"""The fast trig mode: cos_sin_poly is within 1 ulp of libm on |x| <= 64 and vectorises."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+from llvmlite import binding as llvm
+from numba import njit
+
+from capri_gym.model.trig import XMAX, cos_sin_poly
+
+
+@njit(error_model="numpy", boundscheck=False)
+def _lanes(x, c, s):
+    for j in range(x.shape[0]):
+        c[j], s[j] = cos_sin_poly(x[j])
+
+
+def _poly(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    c, s = np.empty_like(x), np.empty_like(x)
+    _lanes(x, c, s)
+    return c, s
+
+
+def _libm(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return (np.array([math.cos(v) for v in x.tolist()]), np.array([math.sin(v) for v in x.tolist()]))
+
+
+def _ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Floats between a and b: integer views mapped to one monotone scale (-0.0 = +0.0)."""
+    def order(v):
+        i = np.ascontiguousarray(v, dtype=np.float64).view(np.int64)
+        return np.where(i < 0, np.iinfo(np.int64).min - i, i)
+    return np.abs(order(a) - order(b))
+
+
+def _edge_cases() -> np.ndarray:
+    base = [0.0, -0.0, 1e-300, -1e-300, 1e-8, -1e-8, 5e-324, 2.0**-1022, 1e-20, 64.0, -64.0, 40.0, 20.0]
+    base += [k * math.pi / 4 for k in range(-81, 82)]  # multiples of pi/4 (so of pi/2 too)
+    base += [math.nextafter(math.pi / 4, 0.0), math.nextafter(math.pi / 4, 1.0)]  # kernel edges
+    out = []
+    for v in base:
+        w = v
+        for _ in range(4):  # neighbours: 4 floats up and down, covering the double nearest k*pi/4
+            w = np.nextafter(w, np.inf)
+            out.append(w)
+        w = v
+        for _ in range(4):
+            w = np.nextafter(w, -np.inf)
+            out.append(w)
+        out.append(v)
+    return np.array(out)
+
+
+def _report(name: str, x: np.ndarray) -> tuple[int, float, int, float]:
+    c, s = _poly(x)
+    rc, rs = _libm(x)
+    uc, us = _ulps(c, rc), _ulps(s, rs)
+    exact_c, exact_s = float(np.mean(uc == 0)), float(np.mean(us == 0))
+    print(f"{name}: {x.size} points; cos max {uc.max()} ulp, {exact_c:.2%} bit-exact; "
+          f"sin max {us.max()} ulp, {exact_s:.2%} bit-exact")
+    return int(uc.max()), exact_c, int(us.max()), exact_s
+
+
+def test_within_one_ulp_of_libm_on_the_core_range():
+    rng = np.random.default_rng(20260)
+    x = np.concatenate([rng.uniform(-64.0, 64.0, 1_000_000),
+                        np.linspace(-64.0, 64.0, 1_000_001),  # evenly spread, both ends included
+                        rng.uniform(-1.0, 1.0, 100_000)])  # small |x|: n = 0 and +-1
+    max_c, exact_c, max_s, exact_s = _report("|x| <= 64", x)
+    assert max_c <= 1 and max_s <= 1
+    # most results have libm's bits (measured about 97 %): a kernel off by a constant would not
+    assert exact_c > 0.9 and exact_s > 0.9
+
+
+def test_within_one_ulp_of_libm_on_the_edge_cases():
+    x = _edge_cases()
+    max_c, _, max_s, _ = _report("edge cases", x)
+    assert max_c <= 1 and max_s <= 1
+
+
+def test_signed_zero_and_tiny_arguments_are_exact():
+    x = np.array([0.0, -0.0, 1e-300, -1e-300, 5e-324, -5e-324, 1e-8, -1e-8, 2.0**-30])
+    c, s = _poly(x)
+    rc, rs = _libm(x)
+    assert (c.tobytes(), s.tobytes()) == (rc.tobytes(), rs.tobytes())  # sign of zero included
+    assert math.copysign(1.0, s[1]) == -1.0
+
+
+def test_reduction_stays_within_one_ulp_up_to_xmax():
+    rng = np.random.default_rng(7)
+    x = rng.uniform(64.0, XMAX, 200_000) * rng.choice([-1.0, 1.0], 200_000)
+    max_c, _, max_s, _ = _report("64 < |x| <= XMAX", x)
+    assert max_c <= 1 and max_s <= 1
+
+
+def test_non_finite_gives_nan():
+    c, s = _poly(np.array([np.inf, -np.inf, np.nan, -np.nan]))
+    assert np.isnan(c).all() and np.isnan(s).all()
+
+
+def test_beyond_xmax_the_documented_accuracy_loss():
+    """|x| in (XMAX, 2**50]: the result of an argument within |x| * 2**-52 of x; beyond: bounded."""
+    rng = np.random.default_rng(11)
+    x = 2.0 ** rng.uniform(math.log2(XMAX), 50.0, 100_000) * rng.choice([-1.0, 1.0], 100_000)
+    c, s = _poly(x)
+    rc, rs = _libm(x)
+    bound = np.abs(x) * 2.0**-52  # measured: 0.5 of this
+    assert (np.abs(c - rc) <= bound).all() and (np.abs(s - rs) <= bound).all()
+    huge = np.array([2.0**50, 1e15, 1e300, -1e300, np.finfo(np.float64).max, -np.finfo(np.float64).max])
+    c, s = _poly(huge)
+    assert np.isfinite(c).all() and np.isfinite(s).all()
+    assert (np.abs(c) <= 1.0).all() and (np.abs(s) <= 1.0).all()
+    assert np.allclose(c * c + s * s, 1.0, rtol=0.0, atol=1e-12)
+
+
+def test_vector_lanes_have_the_bits_of_scalar_calls():
+    """The vector body and the scalar remainder loop round alike: lane position changes nothing."""
+    x = np.random.default_rng(3).uniform(-40.0, 40.0, 259)
+    c, s = _poly(x)
+    scalar = [cos_sin_poly(v) for v in x.tolist()]
+    assert c.tobytes() == np.array([p[0] for p in scalar]).tobytes()
+    assert s.tobytes() == np.array([p[1] for p in scalar]).tobytes()
+
+
+def _host_has(feature: str) -> bool:
+    return llvm.get_host_cpu_features().get(feature, False)
+
+
+@pytest.mark.skipif(not _host_has("avx2"), reason="the host CPU has no AVX2 (no ymm double vectors)")
+def test_a_lane_loop_compiles_to_vector_code_without_libm_calls():
+    x = np.linspace(-40.0, 40.0, 256)
+    _poly(x)
+    sig = _lanes.signatures[0]
+    ir = _lanes.inspect_llvm(sig)
+    asm = _lanes.inspect_asm(sig)
+    vec = r"<(4|8|16) x double>"
+    assert re.search(rf"= fmul {vec}", ir), "no packed double multiply in the IR"
+    assert re.search(rf"= f(add|sub) {vec}", ir), "no packed double add in the IR"
+    calls = re.findall(r"call [^@\n]*@([\w.$]+)", ir)
+    trig = [f for f in calls if re.fullmatch(r"(llvm\.)?(sin|cos|sincos)(\.\w+)*|_ZGV\w+", f)]
+    assert trig == [], f"trig calls left in the lane loop: {trig}"
+    assert re.search(r"\bv(mul|add|sub)pd\s+[^\n]*%[yz]mm", asm), "no ymm/zmm arithmetic in the asm"
+    assert not re.search(r"\bcall\w*\s+[^\n]*\b(sin|cos|sincos)\b", asm)
