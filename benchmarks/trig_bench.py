@@ -34,7 +34,17 @@ _OPTS = {"error_model": "numpy", "boundscheck": False, "nogil": True}
 
 @njit(**_OPTS)
 def lanes_math(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = (math.cos x, math.sin x) over the lanes."""
+    """``reps`` passes of (c, s) = (math.cos x, math.sin x) over the lanes.
+
+    Parameters
+    ----------
+    x : (n,) float64 array
+        Angles (rad).
+    c, s : (n,) float64 arrays
+        Outputs: cos and sin of ``x``, overwritten on each pass.
+    reps : int
+        Passes over the lanes.
+    """
     n = x.shape[0]
     for _ in range(reps):
         for j in range(n):
@@ -44,7 +54,17 @@ def lanes_math(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
 
 @njit(**_OPTS)
 def lanes_sincos(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = cos_sin(x) (libm sincos) over the lanes."""
+    """``reps`` passes of (c, s) = cos_sin(x) (libm sincos) over the lanes.
+
+    Parameters
+    ----------
+    x : (n,) float64 array
+        Angles (rad).
+    c, s : (n,) float64 arrays
+        Outputs: cos and sin of ``x``, overwritten on each pass.
+    reps : int
+        Passes over the lanes.
+    """
     n = x.shape[0]
     for _ in range(reps):
         for j in range(n):
@@ -53,7 +73,17 @@ def lanes_sincos(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None
 
 @njit(**_OPTS)
 def lanes_poly(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = cos_sin_poly(x) over the lanes."""
+    """``reps`` passes of (c, s) = cos_sin_poly(x) over the lanes.
+
+    Parameters
+    ----------
+    x : (n,) float64 array
+        Angles (rad).
+    c, s : (n,) float64 arrays
+        Outputs: cos and sin of ``x``, overwritten on each pass.
+    reps : int
+        Passes over the lanes.
+    """
     n = x.shape[0]
     for _ in range(reps):
         for j in range(n):
@@ -65,7 +95,13 @@ KERNELS = {"math.cos+math.sin": lanes_math, "dynamics.cos_sin (sincos)": lanes_s
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Time the three kernels and print ns per lane (median of the repeats) and the ratios."""
+    """Time the three kernels and print ns per lane (median of the repeats) and the ratios.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default: ``sys.argv[1:]``); ``--help`` lists them.
+    """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=256, help="lanes per loop (default 256)")
     ap.add_argument("--repeats", type=int, default=7, help="timed repeats (default 7)")
