@@ -42,6 +42,12 @@ ulp of ``x``) of ``x`` (the absolute error, measured, is below ``|x| * 2**-53``)
 unit circle. Non-finite ``x`` (inf, -inf, nan): (nan, nan). A fallback to libm for large
 ``|x|`` is not offered on purpose: in a vectorised loop a select evaluates both sides, so
 the libm calls would run on every lane, and a branch stops the loop from vectorising.
+
+Not libmvec: glibc's vector ``_ZGVdN4v_sin``/``_ZGVdN4v_cos`` can be reached from numba (a
+scalar ``sin`` call carrying the call-site attribute ``"vector-function-abi-variant"``, the
+vector declaration kept in ``llvm.compiler.used``, the library loaded into the JIT) and are
+faster (3.0 against 4.3 ns per lane for cos and sin, glibc 2.36, AVX2), but they are up to
+3 ulp from libm (36 % bit-exact on |x| <= 64), outside the 1-ulp bar of this mode.
 """
 
 from __future__ import annotations
