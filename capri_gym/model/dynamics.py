@@ -306,8 +306,7 @@ def _written_out(substeps: int, n_delay: int):
     return _WRITTEN_OUT[key]
 
 
-@overload(_integrate_period, prefer_literal=True, inline="always",
-          jit_options={"cache": True, "nogil": True})
+@overload(_integrate_period, prefer_literal=True, inline="always", jit_options={"nogil": True})
 def _integrate_period_overload(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
     if isinstance(substeps, types.IntegerLiteral) and isinstance(n_delay, types.IntegerLiteral):
         return _written_out(substeps.literal_value, n_delay.literal_value)

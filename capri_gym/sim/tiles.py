@@ -12,8 +12,9 @@ Layouts (structure of arrays, the lane index last):
 
 - the read-only block: true plants and beliefs ``(NP, N)``, gains ``(G, N)``, initial states
   ``(6, N)``; the artefact array, options and reference are the same for every lane of a call;
-- the read-write block of a tile, ``W (NW, TILE)``: state, measurement, stage memory, whether
-  the lane runs, its status code and end step;
+- the read-write block of a tile, ``W (NW + CHUNK NTR, TILE)``: state, measurement, stage
+  memory, whether the lane runs, its status code and end step; and its trace block
+  ``(CHUNK, NTR, TILE)``, copied out to the traces after each chunk;
 - the noise of a tile, ``(CHUNK, NXI, TILE)``: ``CHUNK`` periods drawn at a time with the one
   noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
   of one tile that share a seed draw once and share the numbers (the tuner's common random
@@ -28,7 +29,11 @@ variables, so each combination is its own kernel, cached on disk.
 
 Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` per lane, the
 arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
-polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp).
+polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp). Measured state
+(``tests/test_tiles.py``, the closing note of the lane-vector issue): the exact kernels are
+vector code (AVX2); the fast kernel is correct (ideal-sensor runs within 1e-9 rad of exact) but
+LLVM does not vectorise its lane loop yet (the inlined polynomial's control flow), so it is no
+faster than exact. It is not the default of any command.
 """
 
 from __future__ import annotations
@@ -75,6 +80,7 @@ TILE = 16
 CHUNK = 64
 """Periods of noise drawn per tile at a time."""
 TRIG_MODES = ("exact", "fast")
+UTILE = np.uint64(TILE)
 
 # rows of the read-write block W of a tile
 W_X, W_Y, W_S = 0, 6, 12
@@ -101,7 +107,7 @@ def lane_tuple(arr, j, n):
 _TUPLE_IMPLS: dict[int, Callable] = {}
 
 
-@overload(lane_tuple, prefer_literal=True, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(lane_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
 def _lane_tuple_overload(arr, j, n):
     if not isinstance(n, types.IntegerLiteral):
         raise TypingError(f"lane_tuple needs a compile-time constant length, got {n}")
@@ -216,6 +222,21 @@ def _blank(errT, cmdT, fullT, record_full, t0, k_from, n_steps):
                     fullT[k, c, i] = math.nan
 
 
+@njit(cache=True, nogil=True)
+def _copy_out(TB, t0, k0, cnt, record_full, errT, cmdT, fullT):
+    """The trace rows ``TB[:cnt]`` of periods k0 .. k0+cnt-1 of the tile at t0 into the
+    time-major traces (the vector loop writes only into tile-local blocks)."""
+    for kk in range(cnt):
+        k = k0 + kk
+        for j in range(TILE):
+            i = t0 + j
+            errT[k, 0, i], errT[k, 1, i], errT[k, 2, i] = TB[kk, 0, j], TB[kk, 1, j], TB[kk, 2, j]
+            cmdT[k, 0, i], cmdT[k, 1, i] = TB[kk, 3, j], TB[kk, 4, j]
+            if record_full:
+                for c in range(NFULL):
+                    fullT[k, c, i] = TB[kk, 5 + c, j]
+
+
 def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     """The compiled kernel of ``spec`` (every field a closure constant)."""
     CID, NG, SUB, DELAY = spec.cid, spec.n_gains, spec.substeps, spec.n_delay
@@ -224,6 +245,8 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     FULL = bool(spec.record_full)
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     NAN = math.nan
+    NAN6 = (NAN, NAN, NAN, NAN, NAN, NAN)
+    NTR = 5 + (NFULL if FULL else 0)
 
     @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
     def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, n_steps, Ts,
@@ -234,9 +257,11 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
         iunit = A[A_IUNIT]
         pot_on, tach_on = POT_ON != 0.0, TACH_ON != 0.0
         W = np.empty((NW, TILE))
+        TB = np.empty((CHUNK, NTR, TILE))
         XT = np.zeros((CHUNK, NXI, TILE))
         XD = np.zeros((CHUNK, NXI))
         for t0 in range(lo, hi, TILE):
+            base = np.uint64(t0)
             _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
             for j in range(TILE):
                 i = t0 + j
@@ -257,8 +282,9 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                     k = k0 + kk
                     rk = ref[k]
                     r00, r10 = rk[0, 0], rk[1, 0]
-                    for j in range(TILE):
-                        i = t0 + j
+                    Tk = TB[kk]
+                    for j in range(UTILE):  # the vector loop: unsigned indices, no wraparound
+                        i = base + j
                         x = lane_tuple(W, j, 6)
                         y = (W[6, j], W[7, j], W[8, j], W[9, j], W[10, j], W[11, j])
                         s = (W[12, j], W[13, j], W[14, j], W[15, j], W[16, j], W[17, j],
@@ -275,20 +301,19 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                             CID, g, o, Pbj, Pj, A, s, x, y, rk, 0.0, 0.0, xi, SUB, DELAY, Ts,
                             max_angle, max_speed)
                         ran = live & (code != NONFINITE_COMMAND)
-                        errT[k, 0, i] = x[0] - r00 if ran else NAN
-                        errT[k, 1, i] = x[1] - r10 if ran else NAN
-                        errT[k, 2, i] = y[1] - r10 if ran else NAN
-                        cmdT[k, 0, i] = c1 * iunit if ran else NAN
-                        cmdT[k, 1, i] = c2 * iunit if ran else NAN
+                        Tk[0, j] = x[0] - r00 if ran else NAN
+                        Tk[1, j] = x[1] - r10 if ran else NAN
+                        Tk[2, j] = y[1] - r10 if ran else NAN
+                        Tk[3, j] = c1 * iunit if ran else NAN
+                        Tk[4, j] = c2 * iunit if ran else NAN
                         if FULL:
-                            for c in range(6):
-                                fullT[k, c, i] = x[c] if ran else NAN
-                                fullT[k, 6 + c, i] = y[c] if ran else NAN
-                            fullT[k, 12, i] = tau1 if ran else NAN
-                            fullT[k, 13, i] = tau2 if ran else NAN
-                            fullT[k, 14, i] = ta1 if ran else NAN
-                            fullT[k, 15, i] = ta2 if ran else NAN
-                            fullT[k, 16, i] = V if ran else NAN
+                            _put(Tk, 5, j, _pick6(ran, x, NAN6))
+                            _put(Tk, 11, j, _pick6(ran, y, NAN6))
+                            Tk[17, j] = tau1 if ran else NAN
+                            Tk[18, j] = tau2 if ran else NAN
+                            Tk[19, j] = ta1 if ran else NAN
+                            Tk[20, j] = ta2 if ran else NAN
+                            Tk[21, j] = V if ran else NAN
                         stop = live & (code != OK)
                         _put(W, W_X, j, _pick6(live, xn, x))
                         _put(W, W_Y, j, _pick6(live, yn, y))
@@ -297,6 +322,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                         W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
                         end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
                         W[W_KEND, j] = end if stop else W[W_KEND, j]
+                _copy_out(TB, t0, k0, cnt, FULL, errT, cmdT, fullT)
                 running = 0
                 for j in range(TILE):
                     running += W[W_LIVE, j] != 0.0
