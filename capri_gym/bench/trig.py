@@ -13,7 +13,7 @@ call is not timed:
 The three are timed in turn inside each repeat (side by side, so load from other processes
 hits them alike); the script prints the median over the repeats and the ratios to (c).
 
-    python benchmarks/trig_bench.py [--n 256] [--repeats 7] [--seconds 0.2]
+    python -m capri_gym.bench.trig [--n 256] [--repeats 7] [--seconds 0.2]
 """
 
 from __future__ import annotations
