@@ -22,6 +22,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
 from capri_gym.model.params import PlantParams
+from capri_gym.model.trig import cos_sin_poly
 
 __all__ = [
     "Friction",
@@ -207,7 +208,6 @@ def cos_sin_of(P, x: float) -> tuple[float, float]:
 @overload(cos_sin_of, inline="always", jit_options={"cache": True, "nogil": True})
 def _cos_sin_of_overload(P, x):
     if isinstance(P, types.NamedUniTuple) and P.instance_class is FastLanePlant:
-        from capri_gym.model.trig import cos_sin_poly
         return lambda P, x: cos_sin_poly(x)
     if isinstance(P, types.NamedUniTuple) and P.instance_class is LanePlant:
         return lambda P, x: _llvm_sincos(x)
@@ -288,19 +288,36 @@ def _integrate_period(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps,
 
 
 _WRITTEN_OUT: dict[tuple[int, int], object] = {}
+_RK4_STAGES = (("0.0", "1.0"), ("h2", "2.0"), ("h2", "2.0"), ("dt", "1.0"))
+"""(a, w) of the four stages of :func:`_rk4`, as source text for :func:`_written_out`."""
 
 
 def _written_out(substeps: int, n_delay: int):
-    """:func:`_integrate_period` with its substeps written out (generated once per pair)."""
+    """:func:`_integrate_period` with its substeps and the RK4 stages of :func:`_rk4` written
+    out (generated once per pair): the same operations on the same values, in straight-line
+    code. LLVM unrolls the stage loop itself only while the right-hand side is small (with
+    libm's sincos, not with the inlined vector polynomial of the fast trig)."""
     key = (substeps, n_delay)
     if key not in _WRITTEN_OUT:
         lines = ["def integrate(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):",
-                 "    dt = Ts / substeps"]
+                 "    dt = Ts / substeps",
+                 "    h2 = 0.5 * dt",
+                 "    d6 = dt / 6.0",
+                 "    x0, x1, x2, x3, x4, x5 = x"]
         for j in range(substeps):
-            torques = "tau_prev1, tau_prev2" if j < n_delay else "tau1, tau2"
-            lines.append(f"    x = _rk4(P, x, {torques}, dt)")
-        lines.append("    return x")
-        scope: dict = {"_rk4": _rk4}
+            t1, t2 = ("tau_prev1", "tau_prev2") if j < n_delay else ("tau1", "tau2")
+            lines += ["    k0 = k1 = k2 = k3 = k4 = k5 = 0.0",
+                      "    s0 = s1 = s2 = s3 = s4 = s5 = 0.0"]
+            for a, w in _RK4_STAGES:
+                lines += [f"    a, w = {a}, {w}",
+                          "    k0, k1, k2, k3, k4, k5 = _rhs(P, x0 + a * k0, x1 + a * k1, "
+                          f"x2 + a * k2, x3 + a * k3, x4 + a * k4, x5 + a * k5, {t1}, {t2})",
+                          "    s0, s1, s2 = s0 + w * k0, s1 + w * k1, s2 + w * k2",
+                          "    s3, s4, s5 = s3 + w * k3, s4 + w * k4, s5 + w * k5"]
+            lines.append("    x0, x1, x2, x3, x4, x5 = (x0 + d6 * s0, x1 + d6 * s1, x2 + d6 * s2, "
+                         "x3 + d6 * s3, x4 + d6 * s4, x5 + d6 * s5)")
+        lines.append("    return x0, x1, x2, x3, x4, x5")
+        scope: dict = {"_rhs": _rhs}
         exec("\n".join(lines), scope)  # noqa: S102 - generated from two integers
         _WRITTEN_OUT[key] = scope["integrate"]
     return _WRITTEN_OUT[key]

@@ -53,9 +53,30 @@ faster (3.0 against 4.3 ns per lane for cos and sin, glibc 2.36, AVX2), but they
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic, overload
 
-__all__ = ["cos_sin_poly", "XMAX"]
+__all__ = ["cos_sin_poly", "select", "XMAX"]
+
+def select(c: bool, a: float, b: float) -> float:
+    """``a if c else b`` as one LLVM ``select`` instruction (compiled): no branch, no phi."""
+    return a if c else b
+
+
+@intrinsic(prefer_literal=False)
+def _select(typingctx, c, a, b):
+    sig = types.float64(types.boolean, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.select(args[0], args[1], args[2])
+
+    return sig, codegen
+
+
+@overload(select, inline="always", jit_options={"cache": True, "nogil": True})
+def _select_overload(c, a, b):
+    return lambda c, a, b: _select(c, a, b)
+
 
 # 2/pi, and pi/2 = P1 + P2 + P3 + P4: P1..P3 have 33 significant bits (n*Pk exact for
 # |n| < 2**20), P4 is the remainder rounded to 53 bits (fdlibm's pio2_1, pio2_2, pio2_3,
@@ -124,29 +145,32 @@ def cos_sin_poly(x: float) -> tuple[float, float]:
     # beyond XMAX the products fn*Pk are rounded and lo (or hi, past 2**50) loses its
     # meaning: keep hi, clamped to [-1, 1], drop lo (the comparisons are false for nan,
     # which stays nan: inf - inf in `a` gives nan for x = +-inf)
+    # (selects, not conditional expressions: inlined into the lane kernels, numba's SSA pass
+    # mis-scopes the phis of conditional expressions and the lane loop is not vectorised)
     big = ax > XMAX
-    hc = 1.0 if hi > 1.0 else hi
-    hc = -1.0 if hc < -1.0 else hc
-    hi = hc if big else hi
-    lo = 0.0 if big else lo
+    h1 = select(hi > 1.0, 1.0, hi)
+    h2 = select(h1 < -1.0, -1.0, h1)
+    r = select(big, h2, hi)
+    rlo = select(big, 0.0, lo)
 
-    z = hi * hi
-    # sin kernel with the tail lo
-    v = z * hi
+    z = r * r
+    # sin kernel with the tail rlo
+    v = z * r
     rs = _S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))
-    sn = hi - ((z * (0.5 * lo - v * rs) - lo) - v * _S1)
-    # cos kernel with the tail lo
-    w = z * z
-    rc = z * (_C1 + z * (_C2 + z * _C3)) + w * w * (_C4 + z * (_C5 + z * _C6))
+    sn = r - ((z * (0.5 * rlo - v * rs) - rlo) - v * _S1)
+    # cos kernel with the tail rlo
+    z2 = z * z
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + z2 * z2 * (_C4 + z * (_C5 + z * _C6))
     hz = 0.5 * z
     w = 1.0 - hz
-    cs = w + (((1.0 - w) - hz) + (z * rc - hi * lo))
+    cs = w + (((1.0 - w) - hz) + (z * rc - r * rlo))
 
     # quadrant q = fn mod 4 (exact in floating point): 0: (c, s), 1: (-s, c), 2: (-c, -s), 3: (s, -c)
     q = fn - 4.0 * np.floor(fn * 0.25)
     odd = (q == 1.0) | (q == 3.0)
-    sin_src = cs if odd else sn
-    cos_src = sn if odd else cs
-    sin_out = -sin_src if q >= 2.0 else sin_src
-    cos_out = -cos_src if (q == 1.0) | (q == 2.0) else cos_src
+    sin_src = select(odd, cs, sn)
+    cos_src = select(odd, sn, cs)
+    sin_out = select(q >= 2.0, -sin_src, sin_src)
+    cos_out = select((q == 1.0) | (q == 2.0), -cos_src, cos_src)
     return cos_out, sin_out
+

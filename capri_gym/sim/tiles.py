@@ -70,6 +70,7 @@ from capri_gym.artefacts.stages import (
 from capri_gym.controllers.dispatch import cacheable
 from capri_gym.controllers.laws import NO
 from capri_gym.model.dynamics import NP, P_FRIC, FastLanePlant, LanePlant
+from capri_gym.sim.batch import BatchResult, SimConfig, _rows
 from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
 from capri_gym.sim.kernels import period_pure
 
@@ -413,10 +414,10 @@ def run_tiles(
     ref: np.ndarray,
     x0: np.ndarray,
     seeds: np.ndarray,
-    sim,
+    sim: SimConfig,
     record_full: bool = False,
     trig: str = "exact",
-):
+) -> BatchResult:
     """:func:`capri_gym.sim.batch.run_batch` on the lane-vector kernels.
 
     Same arguments and result (a :class:`capri_gym.sim.batch.BatchResult`), plus ``trig``
@@ -424,8 +425,6 @@ def run_tiles(
     are grouped by artefact array and motor friction (compile-time constants of a kernel);
     inside a group they keep their order, so a lane's result does not depend on the batch.
     """
-    from capri_gym.sim.batch import BatchResult, _rows
-
     if trig not in TRIG_MODES:
         raise ValueError(f"trig must be one of {TRIG_MODES}, got {trig!r}")
     if sim.substeps is None:
