@@ -52,6 +52,7 @@ from capri_gym.controllers import Controller, get_controller
 from capri_gym.metrics import compute_metrics
 from capri_gym.model.params import PlantParams
 from capri_gym.sim import BatchResult, SimConfig, run_batch
+from capri_gym.sim.tiles import CORES, run_tiles
 from capri_gym.trajectories import Reference, make_reference, paper_trajectory
 
 __all__ = ["Scenario", "LaneInputs", "metric_window", "OFFSET_X0"]
@@ -110,10 +111,26 @@ class LaneInputs:
     seeds: np.ndarray
     sim: SimConfig
 
-    def run(self, record_full: bool = False) -> BatchResult:
-        """Run the lanes in one call of the compiled core."""
-        return run_batch(self.controller.cid, self.gains_si, self.options, self.plants, self.beliefs,
-                         self.artefacts, self.ref, self.x0, self.seeds, self.sim, record_full)
+    def run(self, record_full: bool = False, core: str = "scalar") -> BatchResult:
+        """Run the lanes in one call of the compiled core.
+
+        Parameters
+        ----------
+        record_full
+            Also keep the full trace (states, measurements, torques, V).
+        core
+            ``"scalar"`` (:func:`capri_gym.sim.run_batch`, the default of every command),
+            ``"exact"`` (the lane-vector core, bit-identical to it) or ``"fast"`` (the
+            lane-vector core with the vector trig, within 1 ulp per sin/cos):
+            :func:`capri_gym.sim.tiles.run_tiles`.
+        """
+        args = (self.controller.cid, self.gains_si, self.options, self.plants, self.beliefs,
+                self.artefacts, self.ref, self.x0, self.seeds, self.sim, record_full)
+        if core == "scalar":
+            return run_batch(*args)
+        if core not in CORES:
+            raise ValueError(f"core must be one of {CORES}, got {core!r}")
+        return run_tiles(*args, trig=core)
 
 
 @dataclass(frozen=True)

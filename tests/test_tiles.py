@@ -89,24 +89,27 @@ def _has_avx2() -> bool:
 
 
 @pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
-def test_the_compiled_exact_lane_kernel_is_vector_code(plant, monkeypatch):
-    # the fast kernel is not vector code yet (module docstring of capri_gym.sim.tiles)
+@pytest.mark.parametrize("trig", ["exact", "fast"])
+def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
     kw = _inputs(plant, "paper", T=0.1, n=16)
     A = kw["artefacts"]
     spec = TileSpec(cid=PD.cid, n_gains=4, substeps=kw["sim"].substeps, n_delay=int(A[A_DELAY]),
-                    flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False)
+                    flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False,
+                    trig=trig)
     kernel = _make_tile_kernel(spec)
     kernel._cache = NullCache()  # compile here, not from the disk cache: the IR is only kept then
     monkeypatch.setitem(tiles._KERNELS, spec, kernel)
-    run_tiles(**kw)
+    run_tiles(**kw, trig=trig)
     assert kernel.signatures
     ir = "\n".join(kernel.inspect_llvm().values())
     asm = "\n".join(kernel.inspect_asm().values())
     # the period's arithmetic is 4-wide: hundreds of vector multiplies, ymm registers in use
     assert len(re.findall(r"fmul <4 x double>", ir)) > 100
     assert len(re.findall(r"\bvmulpd\s+[^\n]*ymm", asm)) > 100
-    # libm's sincos per lane (bit-identical): the calls widened, then split by the code generator
-    assert "llvm.sincos.v4f64" in ir
+    if trig == "exact":  # libm's sincos per lane (bit-identical): widened, then split again
+        assert "llvm.sincos.v4f64" in ir
+    else:  # the polynomial: no trig call at all
+        assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v4f64|\.f64)?\(", ir)
 
 
 def test_fast_trig_is_within_1e_9_rad_of_exact_with_ideal_sensors(plant):

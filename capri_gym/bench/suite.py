@@ -118,8 +118,33 @@ def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper") -> 
     return Scenario(artefacts=profile, sim=SimConfig(T=T)).lane_inputs(controller, "paper", np.arange(n))
 
 
-def _run(inputs: Any) -> Any:
-    return inputs.run()
+def _run(inputs: Any, core: str = "scalar") -> Any:
+    return inputs.run(core=core)
+
+
+LANE_CORES = ("scalar", "exact", "fast")
+"""The cores measured side by side (:meth:`capri_gym.scenario.LaneInputs.run`)."""
+
+
+def _cores_side_by_side(controller: str, n: int, T: float, repeats: int) -> dict[str, Any]:
+    """Episodes/s of every core on the same lanes, the cores interleaved in each repeat."""
+    inputs = _batch_inputs(controller, n, T)
+    for core in LANE_CORES:
+        _run(_batch_inputs(controller, 16, 0.1), core)  # compile / load
+    times: dict[str, list[float]] = {core: [] for core in LANE_CORES}
+    for _ in range(repeats):
+        for core in LANE_CORES:
+            t0 = time.perf_counter()
+            _run(inputs, core)
+            times[core].append(time.perf_counter() - t0)
+    out: dict[str, Any] = {"lanes": n}
+    for core in LANE_CORES:
+        wall = statistics.median(times[core])
+        out[core] = {"wall_s": wall, "episodes_per_s": n / (wall * 20.0 / T),
+                     "ns_per_lane_period": wall / (n * round(T * 1000)) * 1e9}
+    for core in LANE_CORES:
+        out[core]["vs_scalar"] = out["scalar"]["wall_s"] / out[core]["wall_s"]
+    return out
 
 
 def _env_episode(controller: str, T: float, seed: int = 0) -> dict[str, Any]:
@@ -262,6 +287,10 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         row["batched_episodes_per_s"] = best["episodes_per_s"]
         row["speedup_single_vs_naive"] = row["naive_episode_s"] / row["single_episode_s"]
         row["identity"] = _identity(c, min(T, 5.0))
+        if c in TARGETS["batched_episodes_per_s"]:
+            n = 64 if quick else 256
+            log(f"[{c}] scalar / exact / fast cores side by side, {n} lanes")
+            row["cores"] = _cores_side_by_side(c, n, T, repeats)
         res["controllers"][c] = row
     log("env.step against CartPole-v1")
     res["env_step"] = env_step_benchmark(steps=2_000 if quick else 20_000, lanes=64)
@@ -277,6 +306,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
     res["summary"] = {
         "single_episode_speedup_vs_naive": {c: ctrls[c]["speedup_single_vs_naive"] for c in ctrls},
         "batched_episodes_per_s": {c: ctrls[c]["batched_episodes_per_s"] for c in ctrls},
+        "lane_core_episodes_per_s": {c: {core: ctrls[c]["cores"][core]["episodes_per_s"]
+                                         for core in LANE_CORES} for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
         "tune_gain_vectors_per_s": res["tune"]["vectors_per_s"],
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
@@ -319,6 +350,14 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             per = 1 / b["episodes_per_s"]
             lines.append(f"| {c} | batched, {n} lanes | {per * 1e3:.2f} ms | {b['episodes_per_s']:.1f} | "
                          f"{20000 * b['episodes_per_s']:.3g} | {naive / per:.0f}x | {b['peak_mb']:.0f} |")
+    lines += ["", "## The lane-vector core against the scalar core (same lanes, interleaved)", "",
+              "| controller | lanes | core | episodes/s (20 s) | ns per lane-period | vs scalar |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for c, row in res["controllers"].items():
+        for core in LANE_CORES if "cores" in row else ():
+            b = row["cores"][core]
+            lines.append(f"| {c} | {row['cores']['lanes']} | {core} | {b['episodes_per_s']:.1f} | "
+                         f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")
     e = res["env_step"]
     lines += ["", "## env.step against CartPole-v1 (median per step, same process)", "",
               "| env | through gymnasium.make | unwrapped |", "| --- | --- | --- |",
@@ -349,6 +388,10 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
     for c, goal in TARGETS["batched_episodes_per_s"].items():
         v = res["batched_episodes_per_s"][c]
         lines.append(f"| batched episodes/s, {c} | {v:.0f} | >= {goal:.0f} | {_verdict(v, goal, True)} |")
+        for core in ("exact", "fast"):
+            v = res["lane_core_episodes_per_s"][c][core]
+            lines.append(f"| batched episodes/s, {c}, lane-vector {core} | {v:.0f} | >= {goal:.0f} | "
+                         f"{_verdict(v, goal, True)} |")
     rows = [("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
             ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),

@@ -29,11 +29,8 @@ variables, so each combination is its own kernel, cached on disk.
 
 Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` per lane, the
 arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
-polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp). Measured state
-(``tests/test_tiles.py``, the closing note of the lane-vector issue): the exact kernels are
-vector code (AVX2); the fast kernel is correct (ideal-sensor runs within 1e-9 rad of exact) but
-LLVM does not vectorise its lane loop yet (the inlined polynomial's control flow), so it is no
-faster than exact. It is not the default of any command.
+polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp of libm): the whole
+period is vector code. Both are checked on the compiled kernels (``tests/test_tiles.py``).
 """
 
 from __future__ import annotations
@@ -74,13 +71,16 @@ from capri_gym.sim.batch import BatchResult, SimConfig, _rows
 from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
 from capri_gym.sim.kernels import period_pure
 
-__all__ = ["TILE", "CHUNK", "TRIG_MODES", "TileSpec", "tile_kernel", "run_tiles", "lane_tuple"]
+__all__ = ["TILE", "CHUNK", "TRIG_MODES", "CORES", "TileSpec", "tile_kernel", "run_tiles", "lane_tuple"]
 
 TILE = 16
 """Lanes per tile (a multiple of 8): the lane loop's trip count, a compile-time constant."""
 CHUNK = 64
 """Periods of noise drawn per tile at a time."""
 TRIG_MODES = ("exact", "fast")
+CORES = ("scalar",) + TRIG_MODES
+"""The compiled cores of :meth:`capri_gym.scenario.LaneInputs.run`: ``run_batch``, then the
+lane-vector core in each trig mode."""
 UTILE = np.uint64(TILE)
 
 # rows of the read-write block W of a tile
@@ -422,8 +422,9 @@ def run_tiles(
 
     Same arguments and result (a :class:`capri_gym.sim.batch.BatchResult`), plus ``trig``
     (``"exact"``: bit-identical to ``run_batch``; ``"fast"``: see the module docstring). Lanes
-    are grouped by artefact array and motor friction (compile-time constants of a kernel);
-    inside a group they keep their order, so a lane's result does not depend on the batch.
+    are grouped by artefact array and motor friction (compile-time constants of a kernel) and
+    sorted by seed inside a group, so that the lanes of a tile share their noise draws; each
+    lane's computation is its own, so its result does not depend on the batch.
     """
     if trig not in TRIG_MODES:
         raise ValueError(f"trig must be one of {TRIG_MODES}, got {trig!r}")
@@ -453,6 +454,7 @@ def run_tiles(
     _, group = np.unique(keys, axis=0, return_inverse=True)
     for gi in range(int(group.max()) + 1):
         lanes = np.flatnonzero(group.reshape(-1) == gi)
+        lanes = lanes[np.argsort(seeds[lanes], kind="stable")]  # a tile's lanes share seeds
         m = lanes.shape[0]
         n_pad = -(-m // TILE) * TILE
         Ag = np.ascontiguousarray(A[lanes[0]])
