@@ -164,6 +164,7 @@ def run_scenario(
     record_full: bool = False,
     check_bounds: bool = True,
     x0: np.ndarray | None = None,
+    core: str = "scalar",
 ) -> BatchRollout:
     """Run N lanes of one controller on ``scenario`` in one call of the compiled core.
 
@@ -186,19 +187,24 @@ def run_scenario(
         Reject gains outside the tuning bounds.
     x0
         Optional (N, 6) per-lane initial states replacing ``scenario.x0``.
+    core
+        The compiled core (:meth:`capri_gym.scenario.LaneInputs.run`): ``"scalar"``
+        (default), ``"exact"`` or ``"fast"``; recorded in the provenance when not the default.
 
     Returns
     -------
     BatchRollout
     """
     inputs = scenario.lane_inputs(controller, gains, seeds, x0, check_bounds)
-    res = inputs.run(record_full)
+    res = inputs.run(record_full, core)
     ctrl, sim, art = inputs.controller, inputs.sim, scenario.artefacts
     provenance = {
         **ctrl.describe(), "trajectory": scenario.reference.describe(), "T": sim.T, "Ts": sim.Ts,
         "substeps": sim.substeps, "artefacts": art.name, "saturation": art.saturation,
         "plant": scenario.plant.variant_name, "x0": _x0_label(scenario.x0 if x0 is None else x0),
     }
+    if core != "scalar":
+        provenance["core"] = core
     metrics = scenario.metrics(res.err, res.cmd, res.status, res.t_end)
     return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, metrics, res,
                         scenario.metric_window, provenance)
@@ -230,6 +236,7 @@ def rollout_batch(
     sim: SimConfig | None = None,
     record_full: bool = False,
     check_bounds: bool = True,
+    core: str = "scalar",
     **options: Any,
 ) -> BatchRollout:
     """Run N lanes of one controller in one call of the compiled core.
@@ -269,6 +276,8 @@ def rollout_batch(
         Keep the full traces (states, measurements, torques, V).
     check_bounds
         Reject gains outside the tuning bounds.
+    core
+        The compiled core, as :func:`run_scenario`.
     **options
         Controller options (:func:`capri_gym.controllers.get_controller`).
 
@@ -281,7 +290,7 @@ def rollout_batch(
     scenario = keyword_scenario(ctrl, traj, T, None if lanes_x0 is not None else x0, saturation,
                                 artefacts, plant, sim)
     return run_scenario(scenario, ctrl, gains, seeds, record_full, check_bounds,
-                        None if lanes_x0 is None else _lane_states(lanes_x0))
+                        None if lanes_x0 is None else _lane_states(lanes_x0), core)
 
 
 def rollout(
