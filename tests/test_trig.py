@@ -10,7 +10,7 @@ import pytest
 from llvmlite import binding as llvm
 from numba import njit
 
-from capri_gym.model.trig import XMAX, cos_sin_poly
+from capri_gym.model.trig import EXP_MIN, XMAX, cos_sin_poly, exp_poly
 
 
 @njit(error_model="numpy", boundscheck=False)
@@ -146,3 +146,25 @@ def test_a_lane_loop_compiles_to_vector_code_without_libm_calls():
     assert trig == [], f"trig calls left in the lane loop: {trig}"
     assert re.search(r"\bv(mul|add|sub)pd\s+[^\n]*%[yz]mm", asm), "no ymm/zmm arithmetic in the asm"
     assert not re.search(r"\bcall\w*\s+[^\n]*\b(sin|cos|sincos)\b", asm)
+
+
+@njit(cache=False, error_model="numpy", boundscheck=False)
+def _exp_lanes(x, out):
+    for i in range(x.shape[0]):
+        out[i] = exp_poly(x[i])
+
+
+def test_exp_poly_is_within_one_ulp_of_libm_and_vector_code():
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(EXP_MIN, 0.0, 500_000), -np.logspace(-300, 2.8, 50_000),
+                        [0.0, -0.0, EXP_MIN, -1e-10, -math.log(2.0), -0.5 * math.log(2.0)]])
+    out = np.empty_like(x)
+    _exp_lanes(x, out)
+    ref = np.array([math.exp(v) for v in x])
+    ulp = np.abs(out.view(np.int64) - ref.view(np.int64))
+    assert ulp.max() <= 1 and np.mean(ulp == 0) > 0.85
+    below = np.empty(2)
+    _exp_lanes(np.array([-800.0, -1e6]), below)  # clamped: exp(EXP_MIN), tiny and finite
+    assert np.all(below == math.exp(EXP_MIN))
+    ir = "\n".join(_exp_lanes.inspect_llvm().values())
+    assert "fmul <4 x double>" in ir and not re.search(r"@(llvm\.)?exp(\.v4f64|\.f64)?\(", ir)

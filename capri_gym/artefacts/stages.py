@@ -14,8 +14,12 @@ the env and the same controller inside the core pass through the same arithmetic
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
+
+from capri_gym.model.trig import exp_poly
 
 # ---- layout of the artefact array A -----------------------------------------------------------
 A_NKT = 0        # N Kt: link-side torque per ampere (N m/A)
@@ -49,6 +53,25 @@ A_TACH_STEP = 27  # ADC step (V)
 A_TACH_LEVELS = 28
 A_DELAY = 29     # computation delay in integration substeps
 NA = 30
+
+LaneArtefacts = namedtuple("LaneArtefacts", [f"a{i}" for i in range(NA)])
+"""An artefact array as a tuple (the lane kernels); its type picks libm's exp (:func:`exp_of`)."""
+FastLaneArtefacts = namedtuple("FastLaneArtefacts", [f"a{i}" for i in range(NA)])
+""":data:`LaneArtefacts` of the fast mode: the vectorisable exp of :mod:`capri_gym.model.trig`."""
+
+
+def exp_of(A, x: float) -> float:
+    """exp(x) in the mode of the artefact array A's type (libm; vector polynomial for a
+    :data:`FastLaneArtefacts`)."""
+    return math.exp(x)
+
+
+@overload(exp_of, inline="always", jit_options={"cache": True, "nogil": True})
+def _exp_of_overload(A, x):
+    if isinstance(A, types.NamedUniTuple) and A.instance_class is FastLaneArtefacts:
+        return lambda A, x: exp_poly(x)
+    return lambda A, x: math.exp(x)
+
 
 # ---- layout of the per-lane stage state S -------------------------------------------------------
 S_P12M_PREV = 0
@@ -124,7 +147,7 @@ def tach_channel(A, sat, run, since, v, xi0, xi1, xi2, Ts):
     run = run + 1.0 if is_sat else 0.0
     sat = 1.0 if is_sat else 0.0
     if 0.0 <= since < A[A_BURST_NLEN]:
-        u += A[A_BURST_A] * math.exp(-since * Ts / A[A_BURST_TAU]) * xi2
+        u += A[A_BURST_A] * exp_of(A, -since * Ts / A[A_BURST_TAU]) * xi2
     u = min(max(u, -U), U)
     return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], True) / G, sat, run, since
 

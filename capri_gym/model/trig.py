@@ -53,10 +53,11 @@ faster (3.0 against 4.3 ns per lane for cos and sin, glibc 2.36, AVX2), but they
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic, overload
 
-__all__ = ["cos_sin_poly", "select", "XMAX"]
+__all__ = ["cos_sin_poly", "exp_poly", "select", "XMAX", "EXP_MIN"]
 
 def select(c: bool, a: float, b: float) -> float:
     """``a if c else b`` as one LLVM ``select`` instruction (compiled): no branch, no phi."""
@@ -174,3 +175,56 @@ def cos_sin_poly(x: float) -> tuple[float, float]:
     cos_out = select((q == 1.0) | (q == 2.0), -cos_src, cos_src)
     return cos_out, sin_out
 
+
+
+# ---- exp -------------------------------------------------------------------------------------
+_LOG2E = 1.4426950408889634  # 1/ln 2
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 cut into a 32-bit head (k * _LN2_HI exact) ...
+_LN2_LO = 1.90821492927058770002e-10  # ... and its rest (fdlibm's ln2HI[0], ln2LO[0])
+EXP_MIN = -700.0
+"""Arguments below this are clamped (exp(-700) = 9.9e-305: the result is then that, not 0)."""
+
+
+@intrinsic
+def _pow2(typingctx, k):
+    """2.0**k for an integral float k in [-1022, 1023], from its exponent bits."""
+    sig = types.float64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        i64 = llvm_ir.IntType(64)
+        bits = builder.shl(builder.add(builder.fptosi(args[0], i64), i64(1023)), i64(52))
+        return builder.bitcast(bits, llvm_ir.DoubleType())
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def exp_poly(x: float) -> float:
+    """exp(x) without a libm call, branch-free, for the fast mode's lane loops.
+
+    Parameters
+    ----------
+    x : float
+        Argument, valid for ``x <= 0`` (the tachometer burst's decay, its only caller);
+        below ``EXP_MIN`` it is clamped to ``EXP_MIN``.
+
+    Returns
+    -------
+    float
+        exp(x), within 2 ulp of libm's ``exp`` on ``[EXP_MIN, 0]`` (``tests/test_trig.py``).
+
+    Notes
+    -----
+    ``k = floor(x / ln 2 + 0.5)``, ``r = x - k ln 2`` in two parts (Cody-Waite, ``|r| <=
+    ln 2 / 2``), ``exp(r)`` by its Taylor series to degree 13 (truncation below 1e-17) in
+    Horner form, times ``2**k`` built from the exponent bits. Arithmetic and selects only, so
+    LLVM vectorises it.
+    """
+    xc = select(x < EXP_MIN, EXP_MIN, x)
+    k = np.floor(xc * _LOG2E + 0.5)
+    r = (xc - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 + r * (1.0 + r * (1.0 / 2.0 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (
+        1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0 + r * (1.0 / 40320.0 + r * (
+            1.0 / 362880.0 + r * (1.0 / 3628800.0 + r * (1.0 / 39916800.0 + r * (
+                1.0 / 479001600.0 + r * (1.0 / 6227020800.0)))))))))))))
+    return p * _pow2(k)

@@ -29,8 +29,9 @@ variables, so each combination is its own kernel, cached on disk.
 
 Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` per lane, the
 arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
-polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp of libm): the whole
-period is vector code. Both are checked on the compiled kernels (``tests/test_tiles.py``).
+polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp of libm) and the
+tachometer burst's exp by :func:`capri_gym.model.trig.exp_poly`: the whole period is vector
+code with no call in it. Both are checked on the compiled kernels (``tests/test_tiles.py``).
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ from capri_gym.artefacts.stages import (
     NA,
     NS,
     NXI,
+    FastLaneArtefacts,
+    LaneArtefacts,
     draw_noise,
     measure_stage,
 )
@@ -245,6 +248,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     FRIC = 1.0 if spec.friction else 0.0
     FULL = bool(spec.record_full)
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
+    Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
     NAN = math.nan
     NAN6 = (NAN, NAN, NAN, NAN, NAN, NAN)
     NTR = 5 + (NFULL if FULL else 0)
@@ -252,7 +256,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
     def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, n_steps, Ts,
                   max_angle, max_speed, errT, cmdT, fullT, status, kend):
-        A = (Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
+        A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
              Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
              Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
         iunit = A[A_IUNIT]
