@@ -2,9 +2,11 @@
 
 Compiled callers outside their own module (the episode loop of :mod:`capri_gym.sim.core`,
 the env's lanes, the artefact chains, ``capri bench``, ``capri_gym.bench.period_profile``) take
-the kernels from here. :func:`period` is the control period, composed once; the episode loop
-and the env's step both call it, so the env and the batched evaluator are the same
-computation by construction.
+the kernels from here. :func:`period_pure` is the control period, composed once and written
+straight-line (state in, state out, the outcome chosen by selects); :func:`period` is the same
+function on a stage-memory array. The episode loop and the env's step call :func:`period`,
+the lane-vector kernels (:mod:`capri_gym.sim.tiles`) :func:`period_pure`, so the env, the
+batched evaluator and the lane-vector core are the same computation by construction.
 
 One period from t_k to t_(k+1) (capri-artefacts.md section 3), given the measurement y_k:
 
