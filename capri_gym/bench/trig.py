@@ -32,63 +32,30 @@ from capri_gym.model.trig import cos_sin_poly
 _OPTS = {"error_model": "numpy", "boundscheck": False, "nogil": True}
 
 
-@njit(**_OPTS)
-def lanes_math(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = (math.cos x, math.sin x) over the lanes.
+@njit(**_OPTS, inline="always")
+def _libm_cos_sin(x: float) -> tuple[float, float]:
+    return math.cos(x), math.sin(x)
 
-    Parameters
-    ----------
-    x : (n,) float64 array
-        Angles (rad).
-    c, s : (n,) float64 arrays
-        Outputs: cos and sin of ``x``, overwritten on each pass.
-    reps : int
-        Passes over the lanes.
+
+def _lane_kernel(trig):
+    """The compiled lane loop ``kernel(x, c, s, reps)``: ``reps`` passes of (c, s) = trig(x).
+
+    ``x`` (n,) angles (rad); ``c``, ``s`` (n,) outputs, overwritten on each pass.
     """
-    n = x.shape[0]
-    for _ in range(reps):
-        for j in range(n):
-            c[j] = math.cos(x[j])
-            s[j] = math.sin(x[j])
+
+    @njit(**_OPTS)
+    def lanes(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
+        n = x.shape[0]
+        for _ in range(reps):
+            for j in range(n):
+                c[j], s[j] = trig(x[j])
+
+    return lanes
 
 
-@njit(**_OPTS)
-def lanes_sincos(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = cos_sin(x) (libm sincos) over the lanes.
-
-    Parameters
-    ----------
-    x : (n,) float64 array
-        Angles (rad).
-    c, s : (n,) float64 arrays
-        Outputs: cos and sin of ``x``, overwritten on each pass.
-    reps : int
-        Passes over the lanes.
-    """
-    n = x.shape[0]
-    for _ in range(reps):
-        for j in range(n):
-            c[j], s[j] = cos_sin(x[j])
-
-
-@njit(**_OPTS)
-def lanes_poly(x: np.ndarray, c: np.ndarray, s: np.ndarray, reps: int) -> None:
-    """``reps`` passes of (c, s) = cos_sin_poly(x) over the lanes.
-
-    Parameters
-    ----------
-    x : (n,) float64 array
-        Angles (rad).
-    c, s : (n,) float64 arrays
-        Outputs: cos and sin of ``x``, overwritten on each pass.
-    reps : int
-        Passes over the lanes.
-    """
-    n = x.shape[0]
-    for _ in range(reps):
-        for j in range(n):
-            c[j], s[j] = cos_sin_poly(x[j])
-
+lanes_math = _lane_kernel(_libm_cos_sin)
+lanes_sincos = _lane_kernel(cos_sin)
+lanes_poly = _lane_kernel(cos_sin_poly)
 
 KERNELS = {"math.cos+math.sin": lanes_math, "dynamics.cos_sin (sincos)": lanes_sincos,
            "trig.cos_sin_poly": lanes_poly}

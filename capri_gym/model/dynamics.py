@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -154,21 +155,8 @@ class LanePlant(NamedTuple):
     vs2: float
 
 
-class FastLanePlant(NamedTuple):
-    """:class:`LanePlant` of the ``fast`` trig mode (same fields)."""
-
-    d11: float
-    d22: float
-    h: float
-    J22: float
-    k: float
-    fric: float
-    b1: float
-    fc1: float
-    vs1: float
-    b2: float
-    fc2: float
-    vs2: float
+FastLanePlant = namedtuple("FastLanePlant", LanePlant._fields)
+""":class:`LanePlant` of the ``fast`` trig mode (same fields)."""
 
 
 assert LanePlant._fields[P_VS2] == "vs2" and len(LanePlant._fields) == NP

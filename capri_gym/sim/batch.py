@@ -141,6 +141,37 @@ def _generators(seeds: np.ndarray, index: int) -> List:
     return List([streams(int(s))[index] for s in seeds])
 
 
+def lane_arrays(gains: np.ndarray, options: np.ndarray, plants: np.ndarray, beliefs: np.ndarray,
+                artefacts: np.ndarray, ref: np.ndarray, x0: np.ndarray,
+                seeds: Sequence[int] | np.ndarray, sim: SimConfig, caller: str) -> tuple:
+    """The validated per-lane arrays of a batch (arguments as :func:`run_batch`).
+
+    Returns
+    -------
+    tuple
+        (seeds (N,) int64, ref (n+1, 2, 5), G (N, G), o (NO,), P (N, NP), Pb (N, NP),
+        A (N, NA), X0 (N, 6)), each a C-contiguous writable float64 copy (seeds int64).
+    """
+    if sim.substeps is None:
+        raise ValueError(f"{caller} needs SimConfig.substeps set: use sim.resolved(artefacts)")
+    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+    n = seeds.shape[0]
+    n_steps = sim.n_steps
+    ref = np.require(ref, dtype=float, requirements=["C", "W"])
+    if ref.shape != (n_steps + 1, 2, 5):
+        raise ValueError(f"ref must have shape ({n_steps + 1}, 2, 5) for T={sim.T}, got {ref.shape}")
+    gains = np.asarray(gains, dtype=float)
+    G = _rows(gains, n, gains.shape[-1], "gains")
+    o = np.ascontiguousarray(options, dtype=float)
+    if o.shape != (NO,):
+        raise ValueError(f"options must have shape ({NO},), got {o.shape}")
+    P = _rows(plants, n, NP, "plant arrays")
+    Pb = _rows(beliefs, n, NP, "belief arrays")
+    A = _rows(artefacts, n, artefacts.shape[-1], "artefact arrays")
+    X0 = _rows(x0, n, 6, "x0")
+    return seeds, ref, G, o, P, Pb, A, X0
+
+
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
@@ -200,23 +231,9 @@ def run_batch(
     record_full
         Also return the full trace (states, measurements, torques, V).
     """
-    if sim.substeps is None:
-        raise ValueError("run_batch needs SimConfig.substeps set: use sim.resolved(artefacts)")
-    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
-    n = seeds.shape[0]
-    n_steps = sim.n_steps
-    ref = np.require(ref, dtype=float, requirements=["C", "W"])
-    if ref.shape != (n_steps + 1, 2, 5):
-        raise ValueError(f"ref must have shape ({n_steps + 1}, 2, 5) for T={sim.T}, got {ref.shape}")
-    gains = np.asarray(gains, dtype=float)
-    G = _rows(gains, n, gains.shape[-1], "gains")
-    o = np.ascontiguousarray(options, dtype=float)
-    if o.shape != (NO,):
-        raise ValueError(f"options must have shape ({NO},), got {o.shape}")
-    P = _rows(plants, n, NP, "plant arrays")
-    Pb = _rows(beliefs, n, NP, "belief arrays")
-    A = _rows(artefacts, n, artefacts.shape[-1], "artefact arrays")
-    X0 = _rows(x0, n, 6, "x0")
+    seeds, ref, G, o, P, Pb, A, X0 = lane_arrays(gains, options, plants, beliefs, artefacts, ref, x0,
+                                                 seeds, sim, "run_batch")
+    n, n_steps = seeds.shape[0], sim.n_steps
     err = np.empty((n, n_steps + 1, 3))
     cmd = np.empty((n, n_steps, 2))
     full = np.empty((n, n_steps + 1, core.NFULL)) if record_full else np.empty((1, 1, core.NFULL))

@@ -68,9 +68,8 @@ from capri_gym.artefacts.stages import (
     measure_stage,
 )
 from capri_gym.controllers.dispatch import cacheable
-from capri_gym.controllers.laws import NO
 from capri_gym.model.dynamics import NP, P_FRIC, FastLanePlant, LanePlant
-from capri_gym.sim.batch import BatchResult, SimConfig, _rows
+from capri_gym.sim.batch import BatchResult, SimConfig, lane_arrays
 from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
 from capri_gym.sim.kernels import period_pure
 
@@ -432,23 +431,9 @@ def run_tiles(
     """
     if trig not in TRIG_MODES:
         raise ValueError(f"trig must be one of {TRIG_MODES}, got {trig!r}")
-    if sim.substeps is None:
-        raise ValueError("run_tiles needs SimConfig.substeps set: use sim.resolved(artefacts)")
-    seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
-    n = seeds.shape[0]
-    n_steps = sim.n_steps
-    ref = np.require(ref, dtype=float, requirements=["C", "W"])
-    if ref.shape != (n_steps + 1, 2, 5):
-        raise ValueError(f"ref must have shape ({n_steps + 1}, 2, 5) for T={sim.T}, got {ref.shape}")
-    gains = np.asarray(gains, dtype=float)
-    G = _rows(gains, n, gains.shape[-1], "gains")
-    o = np.ascontiguousarray(options, dtype=float)
-    if o.shape != (NO,):
-        raise ValueError(f"options must have shape ({NO},), got {o.shape}")
-    P = _rows(plants, n, NP, "plant arrays")
-    Pb = _rows(beliefs, n, NP, "belief arrays")
-    A = _rows(artefacts, n, NA, "artefact arrays")
-    X0 = _rows(x0, n, 6, "x0")
+    seeds, ref, G, o, P, Pb, A, X0 = lane_arrays(gains, options, plants, beliefs, artefacts, ref, x0,
+                                                 seeds, sim, "run_tiles")
+    n, n_steps = seeds.shape[0], sim.n_steps
     err = np.empty((n, n_steps + 1, 3))
     cmd = np.empty((n, n_steps, 2))
     full = np.empty((n, n_steps + 1, NFULL)) if record_full else None
