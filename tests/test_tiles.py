@@ -108,8 +108,10 @@ def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
     assert len(re.findall(r"\bvmulpd\s+[^\n]*ymm", asm)) > 100
     if trig == "exact":  # libm's sincos per lane (bit-identical): widened, then split again
         assert "llvm.sincos.v4f64" in ir
-    else:  # the polynomials: no trig and no exp call at all (the paper profile's burst uses exp)
-        assert not re.search(r"@(llvm\.)?(sin|cos|sincos|exp)(\.v4f64|\.f64)?\(", ir)
+    else:  # the polynomials: no trig call at all, and no libm call left in the vector loop
+        assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v4f64|\.f64)?\(", ir)
+        assert "llvm.exp.v4f64" not in ir  # (the noise generator's own exp stays scalar)
+        assert "llvm.sincos.v4f64" not in ir
 
 
 def test_fast_trig_is_within_1e_9_rad_of_exact_with_ideal_sensors(plant):
