@@ -55,7 +55,7 @@ def test_diverging_lanes_are_parked_and_blanked_as_in_the_scalar_core(plant):
     kw = _inputs(plant, "ideal", T=3.0, n=20, gains=gains)
     with pytest.raises(ValueError, match="finite"):
         run_tiles(**kw)
-    kw["gains"] = gains[:, :][np.isfinite(gains).all(axis=1)]
+    kw["gains"] = gains[np.isfinite(gains).all(axis=1)]
     kw["seeds"] = np.arange(kw["gains"].shape[0])
     a, b = run_batch(**kw, record_full=True), run_tiles(**kw, record_full=True)
     assert (b.status != OK).sum() == 5 and (b.status == OK).sum() == 10

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from capri_gym.controllers import reported_controllers
+from capri_gym.sim.tiles import CORES
 
 __all__ = ["run_bench", "format_markdown", "naive_episode"]
 
@@ -122,27 +123,25 @@ def _run(inputs: Any, core: str = "scalar") -> Any:
     return inputs.run(core=core)
 
 
-LANE_CORES = ("scalar", "exact", "fast")
-"""The cores measured side by side (:meth:`capri_gym.scenario.LaneInputs.run`)."""
-
-
-def _cores_side_by_side(controller: str, n: int, T: float, repeats: int) -> dict[str, Any]:
-    """Episodes/s of every core on the same lanes, the cores interleaved in each repeat."""
-    inputs = _batch_inputs(controller, n, T)
-    for core in LANE_CORES:
-        _run(_batch_inputs(controller, 16, 0.1), core)  # compile / load
-    times: dict[str, list[float]] = {core: [] for core in LANE_CORES}
+def cores_side_by_side(controller: str, n: int, T: float, repeats: int,
+                       profile: str = "paper") -> dict[str, Any]:
+    """Episodes/s of every core (:data:`capri_gym.sim.tiles.CORES`) on the same ``n`` lanes of
+    ``T`` s (seeds 0 .. n-1), the cores interleaved in each repeat; medians."""
+    inputs = _batch_inputs(controller, n, T, profile)
+    for core in CORES:
+        _run(_batch_inputs(controller, 16, 0.1, profile), core)  # compile / load
+    times: dict[str, list[float]] = {core: [] for core in CORES}
     for _ in range(repeats):
-        for core in LANE_CORES:
+        for core in CORES:
             t0 = time.perf_counter()
             _run(inputs, core)
             times[core].append(time.perf_counter() - t0)
     out: dict[str, Any] = {"lanes": n}
-    for core in LANE_CORES:
+    for core in CORES:
         wall = statistics.median(times[core])
         out[core] = {"wall_s": wall, "episodes_per_s": n / (wall * 20.0 / T),
                      "ns_per_lane_period": wall / (n * round(T * 1000)) * 1e9}
-    for core in LANE_CORES:
+    for core in CORES:
         out[core]["vs_scalar"] = out["scalar"]["wall_s"] / out[core]["wall_s"]
     return out
 
@@ -290,7 +289,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         if c in TARGETS["batched_episodes_per_s"]:
             n = 64 if quick else 256
             log(f"[{c}] scalar / exact / fast cores side by side, {n} lanes")
-            row["cores"] = _cores_side_by_side(c, n, T, repeats)
+            row["cores"] = cores_side_by_side(c, n, T, repeats)
         res["controllers"][c] = row
     log("env.step against CartPole-v1")
     res["env_step"] = env_step_benchmark(steps=2_000 if quick else 20_000, lanes=64)
@@ -307,7 +306,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "single_episode_speedup_vs_naive": {c: ctrls[c]["speedup_single_vs_naive"] for c in ctrls},
         "batched_episodes_per_s": {c: ctrls[c]["batched_episodes_per_s"] for c in ctrls},
         "lane_core_episodes_per_s": {c: {core: ctrls[c]["cores"][core]["episodes_per_s"]
-                                         for core in LANE_CORES} for c in ctrls if "cores" in ctrls[c]},
+                                         for core in CORES} for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
         "tune_gain_vectors_per_s": res["tune"]["vectors_per_s"],
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
@@ -354,7 +353,7 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
               "| controller | lanes | core | episodes/s (20 s) | ns per lane-period | vs scalar |",
               "| --- | --- | --- | --- | --- | --- |"]
     for c, row in res["controllers"].items():
-        for core in LANE_CORES if "cores" in row else ():
+        for core in CORES if "cores" in row else ():
             b = row["cores"][core]
             lines.append(f"| {c} | {row['cores']['lanes']} | {core} | {b['episodes_per_s']:.1f} | "
                          f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")

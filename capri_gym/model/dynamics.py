@@ -274,7 +274,6 @@ def _integrate_period(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps,
         x = _rk4(P, x, t1, t2, dt)
     return x
 
-
 _WRITTEN_OUT: dict[tuple[int, int], object] = {}
 _RK4_STAGES = (("0.0", "1.0"), ("h2", "2.0"), ("h2", "2.0"), ("dt", "1.0"))
 """(a, w) of the four stages of :func:`_rk4`, as source text for :func:`_written_out`."""
@@ -315,15 +314,7 @@ def _written_out(substeps: int, n_delay: int):
 def _integrate_period_overload(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
     if isinstance(substeps, types.IntegerLiteral) and isinstance(n_delay, types.IntegerLiteral):
         return _written_out(substeps.literal_value, n_delay.literal_value)
-
-    def loop(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
-        dt = Ts / substeps
-        for j in range(substeps):
-            t1, t2 = (tau_prev1, tau_prev2) if j < n_delay else (tau1, tau2)
-            x = _rk4(P, x, t1, t2, dt)
-        return x
-
-    return loop
+    return _integrate_period  # runtime substeps: the loop above, compiled as it is
 
 
 @njit(cache=True, nogil=True, inline="always")

@@ -175,19 +175,22 @@ def lane_arrays(gains: np.ndarray, options: np.ndarray, plants: np.ndarray, beli
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 
 
-def _run_chunks(kernel: Callable[..., None], n: int, args: tuple) -> None:
+def _run_chunks(kernel: Callable[..., None], n: int, args: tuple, granule: int = 1,
+                per_thread: int = 8) -> None:
     """Run ``kernel(lo, hi, *args)`` over lanes 0 .. n-1 on ``numba.get_num_threads()`` threads.
 
     The kernels release the GIL, so the threads run on separate cores. Lanes go out in
-    chunks of about an eighth of a thread's share, which balances lanes that stop early.
+    chunks of about 1/``per_thread`` of a thread's share, which balances lanes that stop
+    early; chunk bounds are multiples of ``granule`` (the lane-vector kernels run whole tiles).
     """
-    threads = min(numba.get_num_threads(), n)
+    units = n // granule
+    threads = min(numba.get_num_threads(), units)
     if threads <= 1:
         kernel(0, n, *args)
         return
     if threads not in _POOLS:
         _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="capri-lanes")
-    size = max(1, n // (8 * threads))
+    size = max(1, units // (per_thread * threads)) * granule
     jobs = [_POOLS[threads].submit(kernel, lo, min(lo + size, n), *args) for lo in range(0, n, size)]
     for job in jobs:
         job.result()

@@ -38,17 +38,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
 from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH
-from capri_gym.artefacts.config import streams as streams_of
 from capri_gym.artefacts.stages import (
     A_DAC_ON,
     A_DELAY,
@@ -69,7 +66,7 @@ from capri_gym.artefacts.stages import (
 )
 from capri_gym.controllers.dispatch import cacheable
 from capri_gym.model.dynamics import NP, P_FRIC, FastLanePlant, LanePlant
-from capri_gym.sim.batch import BatchResult, SimConfig, lane_arrays
+from capri_gym.sim.batch import BatchResult, SimConfig, _generators, _run_chunks, lane_arrays
 from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
 from capri_gym.sim.kernels import period_pure
 
@@ -368,27 +365,6 @@ def tile_kernel(spec: TileSpec) -> Callable[..., None]:
 
 
 # ---- front end ------------------------------------------------------------------------------
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
-def _run_tiles_threads(kernel: Callable[..., None], n_pad: int, args: tuple) -> None:
-    """Run ``kernel(lo, hi, *args)`` over the tiles of lanes 0 .. n_pad-1 on
-    ``numba.get_num_threads()`` threads (the kernels release the GIL); a job is one or a few
-    tiles, which balances tiles that stop early."""
-    n_tiles = n_pad // TILE
-    threads = min(numba.get_num_threads(), n_tiles)
-    if threads <= 1:
-        kernel(0, n_pad, *args)
-        return
-    if threads not in _POOLS:
-        _POOLS[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="capri-tiles")
-    per_job = max(1, n_tiles // (4 * threads))
-    jobs = [_POOLS[threads].submit(kernel, t * TILE, min(t + per_job, n_tiles) * TILE, *args)
-            for t in range(0, n_tiles, per_job)]
-    for job in jobs:
-        job.result()
-
-
 def _tile_sources(seeds: np.ndarray) -> np.ndarray:
     """For each lane, the tile-local index of the first lane of its tile with the same seed."""
     src = np.empty(seeds.shape[0], dtype=np.int64)
@@ -452,18 +428,16 @@ def run_tiles(
                         friction=bool(P[lanes[0], P_FRIC] != 0.0), trig=trig,
                         record_full=bool(record_full))
         sg = np.concatenate([seeds[lanes], np.repeat(seeds[lanes[-1]], n_pad - m)])
-        pot = [streams_of(int(s))[STREAM_POT] for s in sg]
-        tach = [streams_of(int(s))[STREAM_TACH] for s in sg]
         errT = np.empty((n_steps + 1, 3, n_pad))
         cmdT = np.empty((n_steps, 2, n_pad))
         fullT = np.empty((n_steps + 1, NFULL, n_pad)) if record_full else np.empty((1, NFULL, n_pad))
         st = np.zeros(n_pad, dtype=np.int64)
         kend = np.zeros(n_pad)
         args = (_soa(P[lanes], n_pad), _soa(Pb[lanes], n_pad), _soa(G[lanes], n_pad), o, Ag, ref,
-                _soa(X0[lanes], n_pad), numba.typed.List(pot), numba.typed.List(tach),
+                _soa(X0[lanes], n_pad), _generators(sg, STREAM_POT), _generators(sg, STREAM_TACH),
                 _tile_sources(sg), n_steps, float(sim.Ts), float(sim.max_angle),
                 float(sim.max_speed), errT, cmdT, fullT, st, kend)
-        _run_tiles_threads(tile_kernel(spec), n_pad, args)
+        _run_chunks(tile_kernel(spec), n_pad, args, granule=TILE, per_thread=4)
         err[lanes] = errT[:, :, :m].transpose(2, 0, 1)
         cmd[lanes] = cmdT[:, :, :m].transpose(2, 0, 1)
         if full is not None:
