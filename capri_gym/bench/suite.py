@@ -111,12 +111,15 @@ def _naive_subprocess(controller: str, T: float) -> dict[str, float]:
 
 
 # ---- 2.-4. compiled paths --------------------------------------------------------------------------
-def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper") -> Any:
-    """The lane arrays of ``n`` seeds of the bench's scenario (trajectory 1, paper gains)."""
+def _batch_inputs(controller: str, n: int, T: float, profile: str = "paper",
+                  n_seeds: int | None = None) -> Any:
+    """The lane arrays of ``n`` lanes of the bench's scenario (trajectory 1, paper gains), with
+    seeds 0 .. n-1, or 0 .. n_seeds-1 repeated (the tuner's common random numbers)."""
     from capri_gym import Scenario
     from capri_gym.sim import SimConfig
 
-    return Scenario(artefacts=profile, sim=SimConfig(T=T)).lane_inputs(controller, "paper", np.arange(n))
+    seeds = np.arange(n) % (n_seeds or n)
+    return Scenario(artefacts=profile, sim=SimConfig(T=T)).lane_inputs(controller, "paper", seeds)
 
 
 def _run(inputs: Any, core: str = "scalar") -> Any:
@@ -124,10 +127,10 @@ def _run(inputs: Any, core: str = "scalar") -> Any:
 
 
 def cores_side_by_side(controller: str, n: int, T: float, repeats: int,
-                       profile: str = "paper") -> dict[str, Any]:
+                       profile: str = "paper", n_seeds: int | None = None) -> dict[str, Any]:
     """Episodes/s of every core (:data:`capri_gym.sim.tiles.CORES`) on the same ``n`` lanes of
-    ``T`` s (seeds 0 .. n-1), the cores interleaved in each repeat; medians."""
-    inputs = _batch_inputs(controller, n, T, profile)
+    ``T`` s (seeds as :func:`_batch_inputs`), the cores interleaved in each repeat; medians."""
+    inputs = _batch_inputs(controller, n, T, profile, n_seeds)
     for core in CORES:
         _run(_batch_inputs(controller, 16, 0.1, profile), core)  # compile / load
     times: dict[str, list[float]] = {core: [] for core in CORES}

@@ -1,8 +1,9 @@
 """Side by side in one run: the scalar core (``run_batch``) against the lane-vector core
 (``run_tiles``, exact and fast trig), on the same lanes.
 
-``python -m capri_gym.bench.tiles [controller] [profile] [lanes] [T] [threads]`` (defaults
-sli paper 256 5 1) prints, per core, episodes/s (scaled to 20 s episodes), ns per
+``python -m capri_gym.bench.tiles [controller] [profile] [lanes] [T] [threads] [seeds]``
+(defaults sli paper 256 5 1 and one seed per lane; ``seeds`` 8 repeats seeds 0-7 over the
+lanes, as the tuner does) prints, per core, episodes/s (scaled to 20 s episodes), ns per
 lane-period and the ratio to the scalar core: medians of 5 interleaved repeats, after one
 warm-up call each (compiles on first use). The measurement is the one of ``capri bench``
 (:func:`capri_gym.bench.suite.cores_side_by_side`), on trajectory 1 with the paper gains.
@@ -20,12 +21,13 @@ def main(argv: list[str] | None = None) -> None:
     from capri_gym.bench.suite import cores_side_by_side
     from capri_gym.sim.tiles import CORES
 
-    args = list(sys.argv[1:] if argv is None else argv) + [None] * 5
+    args = list(sys.argv[1:] if argv is None else argv) + [None] * 6
     controller, profile = args[0] or "sli", args[1] or "paper"
     lanes, T, threads = int(args[2] or 256), float(args[3] or 5.0), int(args[4] or 1)
+    n_seeds = int(args[5]) if args[5] else lanes
     numba.set_num_threads(threads)
-    res = cores_side_by_side(controller, lanes, T, 5, profile)
-    print(f"{controller} {profile}: {lanes} lanes x {T} s, {threads} thread(s), seeds 0-{lanes - 1}")
+    res = cores_side_by_side(controller, lanes, T, 5, profile, n_seeds)
+    print(f"{controller} {profile}: {lanes} lanes x {T} s, {threads} thread(s), seeds 0-{n_seeds - 1}")
     for core in CORES:
         b = res[core]
         print(f"  {core:6s} {b['episodes_per_s']:8.1f} episodes/s (20 s)  "
