@@ -93,6 +93,7 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--bound", "kq=1:10"], "unknown gain name(s) in the bounds of controller pd ['kq']"),
     (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cmaes, random, de"),
     (["--workers", "2", "--storage", "sqlite:///x.db"], "--workers 2 needs a journal or postgresql storage"),
+    (["--core", "simd"], "argument --core: invalid choice: 'simd'"),
 ])
 def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
     base = [a for a in TINY]
@@ -105,6 +106,26 @@ def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
     assert not (tmp_path / "pd").exists()
+
+
+def test_the_core_runs_the_study_and_is_recorded(tmp_path):
+    """--core exact continues the scalar study with the same values; --core fast is its own study,
+    recorded in config.json, and scores the same gains within a few per cent."""
+    args = [*TINY, "--trials", "2"]
+    assert main([*args, "--out", str(tmp_path / "s")]) == 0
+    assert main([*args, "--core", "exact", "--out", str(tmp_path / "e")]) == 0
+    assert main([*args, "--core", "fast", "--out", str(tmp_path / "f")]) == 0
+    runs = {k: _run_dir(tmp_path / k) for k in "sef"}
+    assert runs["s"].name == runs["e"].name != runs["f"].name
+    cfg = {k: json.loads((r / "config.json").read_text()) for k, r in runs.items()}
+    assert [cfg[k]["tune"]["core"] for k in "sef"] == ["scalar", "exact", "fast"]
+    assert [cfg[k]["setting"]["core"] for k in "sef"] == ["scalar", "exact", "fast"]
+    values = {k: [t.value for t in _study(r).get_trials(states=COMPLETE)] for k, r in runs.items()}
+    assert values["s"] == values["e"]  # bit-identical cores
+    first = {k: _study(r).trials[0] for k, r in runs.items()}  # the enqueued paper gains, in every study
+    assert first["s"].params == first["f"].params and first["f"].user_attrs["origin"] == "paper:1"
+    assert first["f"].value != first["s"].value
+    assert first["f"].value == pytest.approx(first["s"].value, rel=0.05)
 
 
 def test_a_gains_file_of_another_controller_exits_2(tmp_path, capsys):

@@ -140,6 +140,16 @@ def test_tune_config_is_strict_and_the_run_id_ignores_the_budget():
     assert cfg.seed_list == (0, 1, 2, 3)
 
 
+def test_the_core_is_checked_and_only_fast_makes_a_study_of_its_own():
+    cfg = TuneConfig()
+    with pytest.raises(ValueError, match=r"core='simd'; allowed: scalar, exact, fast"):
+        cfg.replace(core="simd")
+    # the default study's id is the one it had before the core was a setting (the main job's)
+    assert cfg.run_id("sli", 1) == "tpe-1528a5f1"  # main at 4dcb883
+    assert cfg.replace(core="exact").run_id("sli", 1) == cfg.run_id("sli", 1)  # the same bits
+    assert cfg.replace(core="fast").run_id("sli", 1) != cfg.run_id("sli", 1)
+
+
 def test_budget_split_adds_up_and_seeds_differ_per_worker_and_resume():
     shares = Budget(trials=11).split(3)
     assert [b.trials for b in shares] == [4, 4, 3]

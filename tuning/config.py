@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.config import check_keys, load_config
+from capri_gym.sim.tiles import CORES
 from tuning.aggregation import check_aggregation
 from tuning.objective import ObjectiveConfig
 from tuning.trainset import RobustConfig, parse_constraint, parse_objectives
@@ -31,6 +32,8 @@ RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "pr
 """Settings that do not change the study (not part of the run id)."""
 _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
                   "robust_config", "objectives", "constraints")
+_SAME_BITS = ("scalar", "exact")
+"""Cores whose results are bit-identical (one study)."""
 
 
 MAX_T = 3600.0
@@ -104,6 +107,11 @@ class TuneConfig:
         the single weighted objective).
     constraints
         ``METRIC<=VALUE`` strings, through Optuna's ``constraints_func``.
+    core
+        The compiled core that runs the lanes (:data:`capri_gym.sim.tiles.CORES`):
+        ``scalar`` (default), ``exact`` (the lane-vector core, bit-identical to it, so the
+        same study) or ``fast`` (the lane-vector core with vector trig, statistically equal:
+        a study of its own, its id differs).
     """
 
     sampler: str = "tpe"
@@ -142,6 +150,7 @@ class TuneConfig:
     robust_config: dict[str, Any] = field(default_factory=dict)
     objectives: tuple[str, ...] = ()
     constraints: tuple[str, ...] = ()
+    core: str = "scalar"
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
@@ -155,6 +164,8 @@ class TuneConfig:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time budget must be > 0 s, got {self.time_budget!r}")
+        if self.core not in CORES:
+            raise ValueError(f"core={self.core!r}; allowed: {', '.join(CORES)}")
         if self.de_polish not in ("powell", "nelder-mead"):
             raise ValueError(f"de_polish={self.de_polish!r}; allowed: powell, nelder-mead")
         if not 0 <= self.de_polish_fraction < 1:
@@ -222,10 +233,15 @@ class TuneConfig:
         return d
 
     def run_id(self, controller: str, traj: Any, extra: Mapping[str, Any] | None = None) -> str:
-        """``<sampler>-<8 hex>``: the same for the same study settings."""
+        """``<sampler>-<8 hex>``: the same for the same study settings.
+
+        The scalar and exact cores give the same bits, so they share a study (and the ids of
+        studies run before the core was a setting); ``fast`` is a study of its own.
+        """
         plain = not self.extended  # a plain study's id ignores the transfer settings: old ids stay
         key = {k: v for k, v in self.to_dict().items()
-               if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)}
+               if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)
+               and not (k == "core" and v in _SAME_BITS)}
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

@@ -32,15 +32,18 @@ class Setting:
         The configured controller (its gain spec gives names, bounds, paper values).
     scenario
         The experiment; its belief is the controller's (``Setting.create`` sets it).
+    core
+        The compiled core of every batched call (:data:`capri_gym.sim.tiles.CORES`).
     """
 
     controller: Controller
     scenario: Scenario
+    core: str = "scalar"
 
     @classmethod
-    def create(cls, controller: Controller, scenario: Scenario) -> Setting:
+    def create(cls, controller: Controller, scenario: Scenario, core: str = "scalar") -> Setting:
         """``controller`` on ``scenario``, the scenario believing what the controller believes."""
-        return cls(controller, scenario.replace(belief=controller.belief))
+        return cls(controller, scenario.replace(belief=controller.belief), core)
 
     @property
     def paper_traj(self) -> int | None:
@@ -60,7 +63,7 @@ class Setting:
         """One batched run: (M, G) table-unit gains, (M,) seeds."""
         return run_scenario(self.scenario, self.controller, np.atleast_2d(np.asarray(gains, dtype=float)),
                             np.asarray(seeds, dtype=np.int64), record_full=record_full,
-                            check_bounds=False)
+                            check_bounds=False, core=self.core)
 
     def evaluate(self, gains: np.ndarray, seeds: np.ndarray) -> Mapping[str, np.ndarray]:
         """Metrics of M lanes (``compute_metrics`` output), one batched call."""
@@ -76,4 +79,5 @@ class Setting:
             "artefacts_resolved": s.artefacts.to_dict(),
             "sim": dataclasses.asdict(s.sim),  # substeps as run
             "plant": s.plant.variant_name,
+            "core": self.core,
         }

@@ -108,7 +108,8 @@ def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig) -> Se
     """The controller on ``traj`` with the configured artefacts and sampling."""
     ctrl = get_controller(controller)
     return Setting.create(ctrl, Scenario(artefacts=get_profile(cfg.artefacts),
-                                         sim=SimConfig(T=cfg.T, substeps=cfg.substeps), trajectory=traj))
+                                         sim=SimConfig(T=cfg.T, substeps=cfg.substeps), trajectory=traj),
+                          cfg.core)
 
 
 def paper_gains(controller: Controller, traj: Any) -> tuple[str, np.ndarray]:

@@ -203,19 +203,30 @@ def _compile_times() -> dict[str, float]:
             "cached_start_s": imp1 + core1 + env1}
 
 
-def _tune_rate(trials: int) -> dict[str, float]:
-    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1``.
+TUNE_CORES = ("scalar", "fast")
+"""The cores the bench's tune row runs on (exact gives the scalar core's bits and study)."""
+
+
+def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
+    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1
+    --core CORE``, and where the study phase's time goes.
 
     ``vectors_per_s`` counts the study phase (first trial start to last trial end, from the
     study storage); ``command_vectors_per_s`` the whole command (stage 1, transfer, plots).
+    ``sim_s`` is the simulation alone: the study's own gain vectors run again through the
+    tuner's evaluator in batches of its batch size, on the same core; the rest of the study
+    phase (``optuna_s``) is Optuna's ask and tell and the trials' writes to the SQLite study.
     """
     import optuna
 
+    from capri_gym import Scenario
     from capri_gym.cli import main
+    from capri_gym.rollout import run_scenario
+    from capri_gym.sim import SimConfig
 
     with tempfile.TemporaryDirectory() as out:
         argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cmaes", "--seeds", "1",
-                "--trials", str(trials), "--out", out]
+                "--trials", str(trials), "--core", core, "--out", out]
         t0 = time.perf_counter()
         code = main(argv)
         wall = time.perf_counter() - t0
@@ -226,9 +237,19 @@ def _tune_rate(trials: int) -> dict[str, float]:
         name = optuna.get_all_study_names(storage)[0]
         done = optuna.load_study(study_name=name, storage=storage).get_trials(deepcopy=False)
         span = (max(t.datetime_complete for t in done) - min(t.datetime_start for t in done))
+    scenario, batch = Scenario(artefacts="paper", sim=SimConfig(T=20.0), trajectory=1), 16
+    names = scenario.controller("sli").spec.names
+    gains = np.array([[t.params[k] for k in names] for t in done])
+    t0 = time.perf_counter()
+    for b in range(0, len(gains), batch):  # the tuner's batches: 16 trials x 1 seed
+        block = gains[b:b + batch]
+        run_scenario(scenario, "sli", block, np.zeros(len(block), dtype=np.int64), check_bounds=False,
+                     core=core)
+    sim_s = time.perf_counter() - t0
     study_s = max(span.total_seconds(), 1e-9)
-    return {"trials": len(done), "wall_s": wall, "study_s": study_s,
-            "vectors_per_s": len(done) / study_s, "command_vectors_per_s": len(done) / wall}
+    return {"core": core, "trials": len(done), "wall_s": wall, "study_s": study_s,
+            "vectors_per_s": len(done) / study_s, "command_vectors_per_s": len(done) / wall,
+            "sim_s": sim_s, "sim_vectors_per_s": len(done) / sim_s, "optuna_s": max(study_s - sim_s, 0.0)}
 
 
 def _substeps_fidelity(controllers: Sequence[str], trajs: Sequence[int]) -> dict[str, float]:
@@ -299,8 +320,10 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
     log("compile times (fresh processes, empty then warm cache)" if not quick else
         "compile times: skipped in --quick (a cold compile alone takes longer than the quick run)")
     res["compile"] = _compile_times() if not quick else None
-    log("tune --controller sli --traj 1 --sampler cmaes --seeds 1")
-    res["tune"] = _tune_rate(16 if quick else 256)
+    res["tune"] = {}
+    for core in TUNE_CORES:
+        log(f"tune --controller sli --traj 1 --sampler cmaes --seeds 1 --core {core}")
+        res["tune"][core] = _tune_rate(16 if quick else 256, core)
     log("substeps: default against 10")
     res["substeps"] = _substeps_fidelity(reported_controllers() if not quick else ("c4",),
                                          (1, 2, 3) if not quick else (1,))
@@ -311,7 +334,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "lane_core_episodes_per_s": {c: {core: ctrls[c]["cores"][core]["episodes_per_s"]
                                          for core in CORES} for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
-        "tune_gain_vectors_per_s": res["tune"]["vectors_per_s"],
+        "tune_gain_vectors_per_s": {core: res["tune"][core]["vectors_per_s"] for core in TUNE_CORES},
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
         "cached_start_s": res["compile"]["cached_start_s"] if res["compile"] else None,
         "substeps_max_abs_e12_rad": max(res["substeps"].values()),
@@ -374,11 +397,13 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
         f"{cp['cold_env_s']:.1f} s = {cp['cold_compile_s']:.1f} s",
         f"- cached start (import + first run + first env step): {cp['cached_start_s']:.2f} s "
         f"(import {cp['import_s']:.2f} s)"]
-    lines += ["", "## Start-up and the rest", "", *startup,
-              f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1: {res['tune']['trials']} "
-              f"trials, study phase {res['tune']['study_s']:.1f} s = {res['tune']['vectors_per_s']:.1f} "
-              f"gain vectors/s (whole command {res['tune']['wall_s']:.1f} s with stage 1, transfer "
-              "and plots)",
+    tune = [f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1 --core {core}: {r['trials']} "
+            f"trials, study phase {r['study_s']:.1f} s = {r['vectors_per_s']:.1f} gain vectors/s (whole "
+            f"command {r['wall_s']:.1f} s with stage 1, transfer and plots); of the study phase, the "
+            f"simulation alone {r['sim_s']:.1f} s ({r['sim_vectors_per_s']:.0f} gain vectors/s), Optuna's "
+            f"ask, tell and SQLite writes the other {r['optuna_s']:.1f} s"
+            for core, r in res["tune"].items()]
+    lines += ["", "## Start-up and the rest", "", *startup, *tune,
               f"- substeps: max |e12| of the default against 10 substeps over 20 s, ideal sensors: "
               f"{res['substeps_max_abs_e12_rad']:.1e} rad (worst of {len(res['substeps'])} runs)",
               f"- env, single episode and batched lane 0 give identical err1/err2 for seed 0: "
@@ -397,7 +422,8 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
     rows = [("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
             ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
-            ("tune gain vectors/s", res["tune_gain_vectors_per_s"], ">= 200", 200.0, True, "{:.0f}"),
+            *[(f"tune gain vectors/s, --core {core}", v, ">= 200", 200.0, True, "{:.0f}")
+              for core, v in res["tune_gain_vectors_per_s"].items()],
             ("substeps fidelity", res["substeps_max_abs_e12_rad"], "<= 1e-6 rad", 1e-6, False, "{:.1e}")]
     for name, v, goal, t, hib, fmt in rows:
         if v is None:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capri_gym.controllers import controller_names
+from capri_gym.sim.tiles import CORES
 
 if TYPE_CHECKING:
     from tuning.session import TuneOptions
@@ -66,6 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="artefact profile (default paper)")
     parser.add_argument("--retune", action="store_true", default=None,
                         help="also re-tune on every other trajectory of the transfer matrix")
+    parser.add_argument("--core", default=None, choices=CORES,
+                        help="compiled core: scalar (default), exact (lane vectors, the same bits) or "
+                             "fast (lane vectors with vector trig: statistically equal, a study of its own)")
     parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes")
     parser.add_argument("--storage", default=None, metavar="URL",
                         help="sqlite:///F.db, journal:///F (relative F; sqlite:////ABS.db absolute) or "
