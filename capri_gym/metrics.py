@@ -94,11 +94,13 @@ def compute_metrics(
     if u.shape[1] % 2 == 0:
         weight[-1] = np.where(freqs[-1] > hf_cutoff_hz, 1.0, 0.0)
     hf = np.sqrt(np.einsum("f,nfj->nj", weight, np.abs(spec) ** 2) / u.shape[1] ** 2)
-    with np.errstate(invalid="ignore"):
-        peak = np.nanmax(np.abs(cmd), axis=1, initial=0.0)
-        ran = np.sum(np.isfinite(cmd[:, :, 0]), axis=1)
-        over = np.abs(np.nan_to_num(cmd, nan=0.0)) > np.broadcast_to(np.asarray(i_max, float), (2,))
-        sat = np.sum(over, axis=1) / np.maximum(ran, 1)[:, None]
+    # One pass each (a max and a count do not depend on the order): fmax skips the nan of the
+    # periods after a stop, and a nan is never over the limit.
+    mag = np.abs(cmd)
+    peak = np.fmax.reduce(mag, axis=1, initial=0.0)
+    ran = np.sum(np.isfinite(cmd[:, :, 0]), axis=1)
+    over = mag > np.broadcast_to(np.asarray(i_max, float), (2,))
+    sat = np.sum(over, axis=1) / np.maximum(ran, 1)[:, None]
     for j in (0, 1):
         out[f"ic_rms{j + 1}"] = rms[:, j]
         out[f"chattering{j + 1}"] = chat[:, j]

@@ -21,6 +21,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from capri_gym.artefacts import ArtefactConfig, get_profile
@@ -28,15 +29,31 @@ from capri_gym.controllers import Controller, get_controller
 from capri_gym.controllers.base import GainsLike
 from capri_gym.model.params import PlantParams
 from capri_gym.scenario import OFFSET_X0 as _OFFSET
-from capri_gym.scenario import Scenario, metric_window
+from capri_gym.scenario import LaneInputs, Scenario, metric_window
 from capri_gym.sim import BatchResult, SimConfig
 from capri_gym.sim.core import REASONS
+from capri_gym.sim.tiles import TILE
 
 __all__ = ["rollout", "rollout_batch", "run_scenario", "run_scenario_one", "RolloutResult",
-           "BatchRollout", "OFFSET_X0", "metric_window"]
+           "BatchRollout", "OFFSET_X0", "metric_window", "BLOCK_BYTES", "lanes_per_block"]
 
 OFFSET_X0 = np.array(_OFFSET)
 """The paper's nonzero initial condition p12(0) = p22(0) = 0.4 rad (section 6 [CHOICE])."""
+
+BLOCK_BYTES = 64 * 2**20
+"""Traces that one block of lanes of the metrics-only path may hold (bytes)."""
+
+
+def lanes_per_block(n_steps: int, budget: int | None = None) -> int:
+    """Lanes per call of the core on the metrics-only path (``run_scenario(traces=False)``).
+
+    As many as keep their traces within ``budget`` bytes (the errors and commands, twice: the
+    lane-vector core's time-major copy), in whole tiles, and at least one tile per thread.
+    ``budget`` defaults to :data:`BLOCK_BYTES`.
+    """
+    budget = BLOCK_BYTES if budget is None else budget
+    per_lane = 2 * 8 * (3 * (n_steps + 1) + 2 * n_steps)
+    return max(TILE * numba.get_num_threads(), budget // per_lane // TILE * TILE)
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,6 +182,7 @@ def run_scenario(
     check_bounds: bool = True,
     x0: np.ndarray | None = None,
     core: str = "scalar",
+    traces: bool = True,
 ) -> BatchRollout:
     """Run N lanes of one controller on ``scenario`` in one call of the compiled core.
 
@@ -190,13 +208,25 @@ def run_scenario(
     core
         The compiled core (:meth:`capri_gym.scenario.LaneInputs.run`): ``"scalar"``
         (default), ``"exact"`` or ``"fast"``; recorded in the provenance when not the default.
+    traces
+        ``False``: the metrics-only path. The lanes run in blocks of
+        :func:`lanes_per_block` (one call of the core each), each block's metrics are
+        computed from its traces and the traces dropped, so memory stays bounded whatever N
+        (the same metrics, bit for bit: a lane's result does not depend on its batch). The
+        result's ``err`` and ``cmd`` are then ``None``; not with ``record_full``.
 
     Returns
     -------
     BatchRollout
     """
+    if record_full and not traces:
+        raise ValueError("record_full=True keeps the full traces; it cannot go with traces=False")
     inputs = scenario.lane_inputs(controller, gains, seeds, x0, check_bounds)
-    res = inputs.run(record_full, core)
+    if traces:
+        res = inputs.run(record_full, core)
+        metrics = scenario.metrics(res.err, res.cmd, res.status, res.t_end)
+    else:
+        metrics, res = _metrics_in_blocks(scenario, inputs, core)
     ctrl, sim, art = inputs.controller, inputs.sim, scenario.artefacts
     provenance = {
         **ctrl.describe(), "trajectory": scenario.reference.describe(), "T": sim.T, "Ts": sim.Ts,
@@ -205,9 +235,23 @@ def run_scenario(
     }
     if core != "scalar":
         provenance["core"] = core
-    metrics = scenario.metrics(res.err, res.cmd, res.status, res.t_end)
     return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, metrics, res,
                         scenario.metric_window, provenance)
+
+
+def _metrics_in_blocks(scenario: Scenario, inputs: LaneInputs,
+                       core: str) -> tuple[dict[str, np.ndarray], BatchResult]:
+    """The metrics-only path of :func:`run_scenario`: blocks of lanes, traces dropped."""
+    n, size = inputs.seeds.shape[0], lanes_per_block(inputs.sim.n_steps)
+    parts, status, t_end = [], [], []
+    for lo in range(0, n, size):
+        res = inputs.lanes(lo, min(lo + size, n)).run(False, core)
+        parts.append(scenario.metrics(res.err, res.cmd, res.status, res.t_end))
+        status.append(res.status)
+        t_end.append(res.t_end)
+        del res  # before the next block allocates its traces
+    metrics = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    return metrics, BatchResult(None, None, None, np.concatenate(status), np.concatenate(t_end))
 
 
 def run_scenario_one(

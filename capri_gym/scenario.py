@@ -111,6 +111,12 @@ class LaneInputs:
     seeds: np.ndarray
     sim: SimConfig
 
+    def lanes(self, lo: int, hi: int) -> LaneInputs:
+        """Lanes lo .. hi-1 alone (the shared arrays are not copied)."""
+        x0 = self.x0 if self.x0.ndim == 1 else self.x0[lo:hi]
+        return dataclasses.replace(self, gains=self.gains[lo:hi], gains_si=self.gains_si[lo:hi],
+                                   plants=self.plants[lo:hi], x0=x0, seeds=self.seeds[lo:hi])
+
     def run(self, record_full: bool = False, core: str = "scalar") -> BatchResult:
         """Run the lanes in one call of the compiled core.
 

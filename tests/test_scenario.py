@@ -155,3 +155,40 @@ def test_one_scenario_from_dotted_overrides_gives_the_same_errors_in_env_rollout
     nominal = run_scenario_one(s.replace(**{"plant.k": 50.0}), "c3", gains, seed)
     assert nominal.err2 != one.err2
     assert get_controller("c3").belief.k == 50.0
+
+
+@pytest.mark.parametrize("core", ["scalar", "exact"])
+def test_the_metrics_only_path_gives_the_same_metrics_in_bounded_memory(core, monkeypatch):
+    """traces=False runs blocks of lanes and drops their traces: the metrics are those of one
+    call with traces, bit for bit, and the traces held at a time stay within the block budget."""
+    import sys
+    import tracemalloc
+
+    from capri_gym.controllers import get_controller
+    from capri_gym.rollout import lanes_per_block, run_scenario
+
+    s = Scenario(artefacts="paper", sim=SimConfig(T=4.0))
+    rng = np.random.default_rng(3)
+    n = 250
+    gains = get_controller("pd").spec.paper_values(1) * rng.uniform(0.7, 1.3, (n, 4))
+    seeds = np.arange(n) % 7
+    whole = run_scenario(s, "pd", gains, seeds, core=core)
+    budget = 2**20 * 8
+    block = lanes_per_block(s.sim.n_steps, budget)
+    assert block < n  # several blocks, one of them partial
+    assert n % block  # the last block is partial
+    monkeypatch.setattr(sys.modules["capri_gym.rollout"], "BLOCK_BYTES", budget)
+    tracemalloc.start()
+    only = run_scenario(s, "pd", gains, seeds, core=core, traces=False)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert only.result.err is None and only.result.cmd is None
+    assert set(only.metrics) == set(whole.metrics)
+    for k, v in whole.metrics.items():
+        np.testing.assert_array_equal(only.metrics[k], v, err_msg=k)
+    np.testing.assert_array_equal(only.result.status, whole.result.status)
+    np.testing.assert_array_equal(only.result.t_end, whole.result.t_end)
+    traces = whole.result.err.nbytes + whole.result.cmd.nbytes
+    assert peak < 3 * budget < traces  # one block's traces and its metrics' temporaries
+    with pytest.raises(ValueError, match="record_full=True keeps the full traces"):
+        run_scenario(s, "pd", gains[:2], seeds[:2], record_full=True, traces=False)

@@ -3,7 +3,8 @@
 :class:`Setting` is a controller on a :class:`capri_gym.Scenario` (everything but the gains
 and seeds that defines a lane); :meth:`Setting.evaluate` is the
 ``evaluate(gains (M, G), seeds (M,)) -> metrics`` function the objective calls, one
-``run_scenario`` (hence one compiled ``run_batch``) call per batch of M lanes.
+``run_scenario`` call per batch of M lanes, on its metrics-only path (blocks of lanes, traces
+dropped).
 """
 
 from __future__ import annotations
@@ -59,15 +60,17 @@ class Setting:
         """The same setting on another trajectory."""
         return self.replace(trajectory=traj)
 
-    def rollout(self, gains: np.ndarray, seeds: np.ndarray, record_full: bool = False) -> BatchRollout:
-        """One batched run: (M, G) table-unit gains, (M,) seeds."""
+    def rollout(self, gains: np.ndarray, seeds: np.ndarray, record_full: bool = False,
+                traces: bool = True) -> BatchRollout:
+        """One batched run: (M, G) table-unit gains, (M,) seeds (``traces=False``: metrics only)."""
         return run_scenario(self.scenario, self.controller, np.atleast_2d(np.asarray(gains, dtype=float)),
                             np.asarray(seeds, dtype=np.int64), record_full=record_full,
-                            check_bounds=False, core=self.core)
+                            check_bounds=False, core=self.core, traces=traces)
 
     def evaluate(self, gains: np.ndarray, seeds: np.ndarray) -> Mapping[str, np.ndarray]:
-        """Metrics of M lanes (``compute_metrics`` output), one batched call."""
-        return self.rollout(gains, seeds).metrics
+        """Metrics of M lanes (``compute_metrics`` output) on the metrics-only path: blocks of
+        lanes whose traces are dropped, so that memory stays bounded for any M."""
+        return self.rollout(gains, seeds, traces=False).metrics
 
     def describe(self) -> dict[str, Any]:
         """Plain data for the run's config and provenance."""

@@ -149,6 +149,28 @@ def cores_side_by_side(controller: str, n: int, T: float, repeats: int,
     return out
 
 
+def _metrics_only(controller: str, n: int, T: float, core: str) -> dict[str, Any]:
+    """Peak traced memory (tracemalloc) and episodes/s of ``n`` lanes on the metrics-only path
+    (``run_scenario(traces=False)``), seeds 0 .. n-1, trajectory 1, paper gains and artefacts."""
+    from capri_gym import Scenario
+    from capri_gym.rollout import lanes_per_block, run_scenario
+    from capri_gym.sim import SimConfig
+
+    scenario = Scenario(artefacts="paper", sim=SimConfig(T=T))
+    run_scenario(scenario.replace(sim=SimConfig(T=0.1)), controller, "paper", np.arange(16), core=core,
+                 traces=False)  # load the kernel first: its loading is not the path's memory
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    out = run_scenario(scenario, controller, "paper", np.arange(n), core=core, traces=False)
+    wall = time.perf_counter() - t0
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    failed = int(np.count_nonzero(out.metrics["failed"]))
+    return {"lanes": n, "T": T, "core": core, "peak_mb": peak / 2**20, "wall_s": wall,
+            "episodes_per_s": n / (wall * 20.0 / T), "block": lanes_per_block(scenario.sim.n_steps),
+            "failed": failed}
+
+
 def _env_episode(controller: str, T: float, seed: int = 0) -> dict[str, Any]:
     import gymnasium as gym
 
@@ -315,6 +337,11 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
             log(f"[{c}] scalar / exact / fast cores side by side, {n} lanes")
             row["cores"] = cores_side_by_side(c, n, T, repeats)
         res["controllers"][c] = row
+    n_mem = 1024 if quick else 4096
+    res["metrics_only"] = {}
+    for core in ("scalar", "fast"):
+        log(f"metrics-only path, sli, {n_mem} lanes, core {core}")
+        res["metrics_only"][core] = _metrics_only("sli", n_mem, T, core)
     log("env.step against CartPole-v1")
     res["env_step"] = env_step_benchmark(steps=2_000 if quick else 20_000, lanes=64)
     log("compile times (fresh processes, empty then warm cache)" if not quick else
@@ -334,6 +361,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "lane_core_episodes_per_s": {c: {core: ctrls[c]["cores"][core]["episodes_per_s"]
                                          for core in CORES} for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
+        "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
         "tune_gain_vectors_per_s": {core: res["tune"][core]["vectors_per_s"] for core in TUNE_CORES},
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
         "cached_start_s": res["compile"]["cached_start_s"] if res["compile"] else None,
@@ -383,6 +411,13 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             b = row["cores"][core]
             lines.append(f"| {c} | {row['cores']['lanes']} | {core} | {b['episodes_per_s']:.1f} | "
                          f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")
+    lines += ["", "## The metrics-only path (`run_scenario(traces=False)`): blocks of lanes, traces "
+              "dropped", "",
+              "| controller | lanes | T (s) | core | lanes per block | peak MB (tracemalloc) "
+              "| episodes/s (20 s) | failed |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for core, r in res["metrics_only"].items():
+        lines.append(f"| sli | {r['lanes']} | {r['T']:g} | {core} | {r['block']} | {r['peak_mb']:.0f} | "
+                     f"{r['episodes_per_s']:.1f} | {r['failed']}/{r['lanes']} |")
     e = res["env_step"]
     lines += ["", "## env.step against CartPole-v1 (median per step, same process)", "",
               "| env | through gymnasium.make | unwrapped |", "| --- | --- | --- |",
@@ -419,7 +454,11 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             v = res["lane_core_episodes_per_s"][c][core]
             lines.append(f"| batched episodes/s, {c}, lane-vector {core} | {v:.0f} | >= {goal:.0f} | "
                          f"{_verdict(v, goal, True)} |")
-    rows = [("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
+    mem = next(iter(res["metrics_only"].values()))
+    mem_name = f"metrics-only peak memory, {mem['lanes']} lanes x {mem['T']:g} s"
+    rows = [*[(f"{mem_name}, {core}", v, "< 100 MB at 4096 x 20 s", 100.0, False, "{:.0f} MB")
+              for core, v in res["metrics_only_peak_mb"].items()],
+            ("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
             ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
             *[(f"tune gain vectors/s, --core {core}", v, ">= 200", 200.0, True, "{:.0f}")

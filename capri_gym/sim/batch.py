@@ -99,9 +99,10 @@ class BatchResult:
     Attributes
     ----------
     err
-        (N, n+1, 3): e11, e12 on the true angles and e12m on the measured p12 (rad).
+        (N, n+1, 3): e11, e12 on the true angles and e12m on the measured p12 (rad);
+        ``None`` on the metrics-only path (``run_scenario(traces=False)``).
     cmd
-        (N, n, 2): computed current commands Ic1, Ic2 before saturation (A).
+        (N, n, 2): computed current commands Ic1, Ic2 before saturation (A); ``None`` there.
     full
         (N, n+1, 17) with columns ``core.FULL_COLS`` when recorded, else ``None``.
     status
@@ -110,8 +111,8 @@ class BatchResult:
         (N,) time the lane stopped (s).
     """
 
-    err: np.ndarray
-    cmd: np.ndarray
+    err: np.ndarray | None
+    cmd: np.ndarray | None
     full: np.ndarray | None
     status: np.ndarray
     t_end: np.ndarray
