@@ -285,10 +285,11 @@ def test_controller_policy_in_the_vector_env_equals_the_batched_lanes():
     for _ in range(3000):
         obs, _, term, trunc, info = venv.step(policy.predict(obs)[0])
     assert trunc.all()
-    batch = rollout_batch("c3", "paper", 1, seeds, T=3.0, artefacts="realistic")
-    np.testing.assert_array_equal(venv.lanes.err[:, :, :2], batch.result.err[:, :, :2])
-    np.testing.assert_array_equal(venv.lanes.cmd, batch.result.cmd)
-    np.testing.assert_array_equal(info["metrics"]["err2"], batch.metrics["err2"])
+    for core in ("scalar", "exact"):  # the scalar core and the lane-vector core
+        batch = rollout_batch("c3", "paper", 1, seeds, T=3.0, artefacts="realistic", core=core)
+        np.testing.assert_array_equal(venv.lanes.err[:, :, :2], batch.result.err[:, :, :2])
+        np.testing.assert_array_equal(venv.lanes.cmd, batch.result.cmd)
+        np.testing.assert_array_equal(info["metrics"]["err2"], batch.metrics["err2"])
 
 
 def test_unbound_policy_from_float32_observations_is_close_to_the_bound_one():
