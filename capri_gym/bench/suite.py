@@ -205,13 +205,16 @@ def _identity(controller: str, T: float) -> dict[str, Any]:
 
 
 def _compile_times() -> dict[str, float]:
-    """First-call time of a batched run in fresh processes: empty cache, then warm cache."""
+    """First-call time of a batched run in fresh processes: empty cache, then warm cache; and
+    the same for one lane-vector kernel of each trig mode (C4, paper artefacts)."""
     code = (
         "import time; t0 = time.perf_counter(); import capri_gym; t1 = time.perf_counter(); "
         "capri_gym.rollout_batch('c4', 'paper', 1, [0], T=0.01); t2 = time.perf_counter(); "
         "import gymnasium as gym; e = gym.make('capri_gym/CapriArm-v0', episode_length=0.01); "
         "e.reset(seed=0); e.step(e.action_space.sample()); t3 = time.perf_counter(); "
-        "print(t1 - t0, t2 - t1, t3 - t2)"
+        "capri_gym.rollout_batch('c4', 'paper', 1, [0], T=0.01, core='exact'); t4 = time.perf_counter(); "
+        "capri_gym.rollout_batch('c4', 'paper', 1, [0], T=0.01, core='fast'); t5 = time.perf_counter(); "
+        "print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)"
     )
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "CAPRI_GYM_NUMBA_CACHE": cache}
@@ -219,10 +222,11 @@ def _compile_times() -> dict[str, float]:
         for _ in range(2):
             out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                                  text=True, check=True, cwd=Path(__file__).resolve().parent.parent)
-            runs.append([float(v) for v in out.stdout.split()[-3:]])
-    (imp0, core0, env0), (imp1, core1, env1) = runs
+            runs.append([float(v) for v in out.stdout.split()[-5:]])
+    (imp0, core0, env0, exact0, fast0), (imp1, core1, env1, exact1, fast1) = runs
     return {"import_s": imp1, "cold_compile_s": core0 + env0, "cold_core_s": core0, "cold_env_s": env0,
-            "cached_start_s": imp1 + core1 + env1}
+            "cached_start_s": imp1 + core1 + env1, "cold_tile_exact_s": exact0, "cold_tile_fast_s": fast0,
+            "cached_tile_exact_s": exact1, "cached_tile_fast_s": fast1}
 
 
 TUNE_CORES = ("scalar", "fast")
@@ -364,6 +368,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
         "tune_gain_vectors_per_s": {core: res["tune"][core]["vectors_per_s"] for core in TUNE_CORES},
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
+        "cold_tile_s": res["compile"]["cold_tile_fast_s"] if res["compile"] else None,
         "cached_start_s": res["compile"]["cached_start_s"] if res["compile"] else None,
         "substeps_max_abs_e12_rad": max(res["substeps"].values()),
         "physics_identical_env_single_batch": all(ctrls[c]["identity"]["identical"] for c in ctrls),
@@ -431,7 +436,10 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
         f"- cold (empty numba cache): first batched run {cp['cold_core_s']:.1f} s + first env step "
         f"{cp['cold_env_s']:.1f} s = {cp['cold_compile_s']:.1f} s",
         f"- cached start (import + first run + first env step): {cp['cached_start_s']:.2f} s "
-        f"(import {cp['import_s']:.2f} s)"]
+        f"(import {cp['import_s']:.2f} s)",
+        f"- lane-vector kernels (C4, paper artefacts), first run after the scalar one: cold exact "
+        f"{cp['cold_tile_exact_s']:.1f} s, cold fast {cp['cold_tile_fast_s']:.1f} s; cached "
+        f"{cp['cached_tile_exact_s']:.2f} s and {cp['cached_tile_fast_s']:.2f} s"]
     tune = [f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1 --core {core}: {r['trials']} "
             f"trials, study phase {r['study_s']:.1f} s = {r['vectors_per_s']:.1f} gain vectors/s (whole "
             f"command {r['wall_s']:.1f} s with stage 1, transfer and plots); of the study phase, the "
@@ -460,6 +468,8 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
               for core, v in res["metrics_only_peak_mb"].items()],
             ("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
             ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
+            ("cold compile, one lane-vector kernel (c4 fast)", res["cold_tile_s"], "< 15 s", 15.0, False,
+             "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
             *[(f"tune gain vectors/s, --core {core}", v, ">= 200", 200.0, True, "{:.0f}")
               for core, v in res["tune_gain_vectors_per_s"].items()],
