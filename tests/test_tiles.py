@@ -85,7 +85,7 @@ def test_a_lane_equals_lane_k_of_any_batch(plant, threads):
 
 
 def _has_avx2() -> bool:
-    return bool(llvm.get_host_cpu_features().get("avx2", False))
+    return bool(llvm.get_host_cpu_features().get("avx2", False))  # AVX-512 hosts have it too
 
 
 @pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
@@ -103,15 +103,16 @@ def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
     assert kernel.signatures
     ir = "\n".join(kernel.inspect_llvm().values())
     asm = "\n".join(kernel.inspect_asm().values())
-    # the period's arithmetic is 4-wide: hundreds of vector multiplies, ymm registers in use
-    assert len(re.findall(r"fmul <4 x double>", ir)) > 100
-    assert len(re.findall(r"\bvmulpd\s+[^\n]*ymm", asm)) > 100
+    # the period's arithmetic is vector code (4 lanes per AVX2 instruction, 8 where the host
+    # has AVX-512 and LLVM picks zmm): hundreds of packed multiplies
+    assert len(re.findall(r"fmul <(4|8) x double>", ir)) > 100
+    assert len(re.findall(r"\bvmulpd\s+[^\n]*[yz]mm", asm)) > 100
     if trig == "exact":  # libm's sincos per lane (bit-identical): widened, then split again
-        assert "llvm.sincos.v4f64" in ir
+        assert re.search(r"llvm\.sincos\.v(4|8)f64", ir)
     else:  # the polynomials: no trig call at all, and no libm call left in the vector loop
-        assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v4f64|\.f64)?\(", ir)
-        assert "llvm.exp.v4f64" not in ir  # (the noise generator's own exp stays scalar)
-        assert "llvm.sincos.v4f64" not in ir
+        assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v\d+f64|\.f64)?\(", ir)
+        assert not re.search(r"llvm\.exp\.v\d+f64", ir)  # (the noise generator's own exp stays scalar)
+        assert not re.search(r"llvm\.sincos\.v\d+f64", ir)
 
 
 def test_fast_trig_is_within_1e_9_rad_of_exact_with_ideal_sensors(plant):

@@ -167,4 +167,5 @@ def test_exp_poly_is_within_one_ulp_of_libm_and_vector_code():
     _exp_lanes(np.array([-800.0, -1e6]), below)  # clamped: exp(EXP_MIN), tiny and finite
     assert np.all(below == math.exp(EXP_MIN))
     ir = "\n".join(_exp_lanes.inspect_llvm().values())
-    assert "fmul <4 x double>" in ir and not re.search(r"@(llvm\.)?exp(\.v4f64|\.f64)?\(", ir)
+    assert re.search(r"fmul <(4|8|16) x double>", ir)
+    assert not re.search(r"@(llvm\.)?exp(\.v\d+f64|\.f64)?\(", ir)
