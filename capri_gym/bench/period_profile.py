@@ -1,27 +1,61 @@
-"""Where a control period's time goes: the core's period built up stage by stage.
+"""Where a control period's time goes: the period built up stage by stage, in the scalar core
+and in the lane-vector core, side by side in one process.
 
-Usage: ``python -m capri_gym.bench.period_profile [controller ...] [--profile NAME] [--out FILE]``.
+Usage: ``python -m capri_gym.bench.period_profile [controller ...] [--profile NAME]
+[--repeats N] [--T SECONDS] [--out FILE]`` (defaults: pd sli c4, paper, 9 repeats, 20 s).
 
 A profiler that samples Python frames (py-spy, line_profiler) sees one compiled call per
-batch, so this script measures the compiled period itself. It compiles seven loops over a
-20 s episode, each calling the core's own kernels (:mod:`capri_gym.sim.kernels`) and each
-adding one stage to the previous loop, in the order of the period (capri-artefacts.md
+batch, so this script measures the compiled period itself. It compiles loops over an episode
+(20 s by default), each calling the core's own kernels (:mod:`capri_gym.sim.kernels`) and
+each adding one stage to the previous loop, in the order of the period (capri-artefacts.md
 section 3):
 
-1. the plant alone, integrated under a torque that does not depend on the state;
+1. the plant alone, integrated under a torque that does not depend on the state
+   (0.01 sin(k Ts), 0.01 N m);
 2. the controller's law on the exact state (closed loop);
 3. the measurement stages;
 4. torque -> current command -> limit, DAC, delay (the actuator);
 5. the error and command traces;
 6. the divergence check;
-7. the noise draws: the core's episode loop itself, ``kernels.period`` after
-   ``kernels.draw_noise`` (the full period of the batched evaluator and the env).
+7. the noise draws: the core's episode loop itself (the full period of the batched evaluator
+   and the env).
 
-The loops run interleaved, repeat after repeat, in one process, so that the machine's
-drift hits every row alike; the table gives medians. Each stage's cost is the difference
-to the row above. The stages form one chain of dependent floating-point operations (the
-next state needs the measurement, the law and the actuator of this one), so a difference
-is what the stage adds to that chain's latency, not its instruction count.
+Each row is built twice:
+
+- *scalar*: one lane (seed 0) in the scalar core's style, row 7 being one lane of
+  :func:`capri_gym.sim.core.lanes_kernel` (``kernels.period`` after ``kernels.draw_noise``);
+  ns per period;
+- *lane*: a tile of ``TILE`` = 16 lanes (seeds 0 .. 15, each lane its own seed, plant and
+  noise streams, as ``capri bench``) in the style of :mod:`capri_gym.sim.tiles`: structure
+  of arrays with the lane index last, per period one loop ``for j in range(UTILE)`` whose body
+  is the period's stages as straight-line code (lane tuples, selects, the substeps and delay
+  compile-time constants so that ``_integrate_period`` writes RK4 out, ``error_model="numpy"``,
+  no bounds checks), which LLVM vectorises (4 lanes per AVX2 instruction). Rows 1-5 compose
+  the stages (``law_of``, ``measure_stage``, ``command_from_torque``, ``actuate``,
+  ``integrate_period``) by hand; row 6 is :func:`capri_gym.sim.kernels.period_pure` (which
+  adds the divergence check and the non-finite command) with the tile kernel's parking
+  selects and early stop, on a noise block of zeros; row 7 is the tile kernel itself
+  (:func:`capri_gym.sim.tiles.tile_kernel` on one tile, one thread), which adds the noise
+  draws. The lane rows run in both trig modes, ``exact`` (:class:`LanePlant`,
+  :data:`LaneArtefacts`: libm's sincos and exp per lane) and ``fast`` (:class:`FastLanePlant`,
+  :data:`FastLaneArtefacts`: the vector polynomials of :mod:`capri_gym.model.trig`); ns per
+  lane-period = time / (periods x 16).
+
+Rows 1-5 of the scalar profile measure on a noise block of zeros, as the lane rows 1-6 do
+(the arithmetic of a stage does not depend on the noise values). The lane loops are compiled
+here without the disk cache, so their assembly can be inspected (:func:`vector_counts`: the
+packed ``vmulpd`` on ymm registers against scalar ``vmulsd``, and the libm calls left); the
+tile kernel of row 7 comes from the disk cache (its vector code is checked in
+``tests/test_tiles.py``).
+
+All loops, scalar and lane, run interleaved, repeat after repeat, in one process, so that
+the machine's drift hits every row alike; the table gives medians. Each stage's cost is the
+difference to the row above. In the scalar core the stages form one chain of dependent
+floating-point operations (the next state needs the measurement, the law and the actuator of
+this one), so a difference is what the stage adds to that chain's latency, not its
+instruction count; in the lane core four lanes share each instruction and the four vector
+iterations of a tile are independent chains, so a difference there is closer to the
+stage's instruction throughput.
 """
 
 from __future__ import annotations
@@ -29,26 +63,61 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import njit
 from numba.typed import List
 
-from capri_gym.artefacts.config import streams
+from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH, streams
+from capri_gym.artefacts.stages import A_DELAY, FastLaneArtefacts, LaneArtefacts, measure_stage
 from capri_gym.bench.suite import _batch_inputs
+from capri_gym.model.dynamics import P_FRIC, FastLanePlant, LanePlant
 from capri_gym.provenance import provenance
 from capri_gym.sim import kernels as kn
-from capri_gym.sim.core import NFULL, lanes_kernel
+from capri_gym.sim.batch import _generators, lane_arrays
+from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK, lanes_kernel
+from capri_gym.sim.tiles import (
+    _FLAG_FIELDS,
+    CHUNK,
+    NW,
+    TILE,
+    TRIG_MODES,
+    UTILE,
+    W_CODE,
+    W_KEND,
+    W_LIVE,
+    W_X,
+    W_Y,
+    TileSpec,
+    _copy_out,
+    _pick6,
+    _pick11,
+    _put,
+    _put_s,
+    _soa,
+    _tile_sources,
+    lane_tuple,
+    tile_kernel,
+)
+
+__all__ = ["STAGES", "COLUMNS", "profile", "vector_counts", "format_markdown", "main"]
 
 STAGES = ("plant alone (open loop)", "+ law on the exact state", "+ measurement", "+ actuator",
           "+ traces", "+ divergence check", "+ noise draws (= the core's period)")
+COLUMNS = ("scalar",) + TRIG_MODES
+"""The measured cores: the scalar core (ns per period), the lane-vector core in each trig mode
+(ns per lane-period)."""
 
 
+# ---- the scalar rows ------------------------------------------------------------------------
 def _loop(cid: int, level: int):
-    """The period with the first ``level`` < 7 stages of STAGES switched on."""
+    """The period with the first ``level`` < 7 stages of STAGES switched on (one lane)."""
 
     @njit(nogil=True)
     def run(P, Pb, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts, err, cmd):
@@ -98,8 +167,201 @@ def _core(cid: int):
     return run
 
 
-def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0) -> dict:
-    """Median ns per period of each cumulative stage (see the module docstring)."""
+# ---- the lane rows --------------------------------------------------------------------------
+def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
+    """One tile (lanes 0 .. TILE-1) with the first ``level`` < 7 stages of STAGES switched on.
+
+    ``run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, errT, cmdT, fullT)``
+    in the layouts of :mod:`capri_gym.sim.tiles` (``XT`` a ``(CHUNK, NXI, TILE)`` noise block,
+    read as the tile kernel reads its draws). Every field of ``spec`` and ``level`` are closure
+    constants: the branches on ``LEVEL`` are removed before typing, so each loop holds only its
+    stages.
+    """
+    CID, NG, SUB, DELAY = spec.cid, spec.n_gains, spec.substeps, spec.n_delay
+    DAC_ON, ENC_ON, POT_ON, POT_ABS, VEL_ON, TACH_ON, TACH_CLIP = (float(f) for f in spec.flags)
+    FRIC = 1.0 if spec.friction else 0.0
+    Plant = FastLanePlant if spec.trig == "fast" else LanePlant
+    Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
+    LEVEL = int(level)
+    NAN = math.nan
+    S0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)  # kernels.reset_state
+
+    @njit(nogil=True, error_model="numpy", boundscheck=False)
+    def run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, errT, cmdT, fullT):
+        A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
+                 Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
+                 Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
+        iunit = A[kn.A_IUNIT]
+        W = np.empty((NW, TILE))
+        TB = np.empty((CHUNK, 5, TILE))
+        for j in range(TILE):
+            x = (X0[0, j], X0[1, j], X0[2, j], X0[3, j], X0[4, j], X0[5, j])
+            _put(W, W_X, j, x)
+            _put(W, W_Y, j, x)
+            _put_s(W, j, S0)
+            W[W_LIVE, j], W[W_CODE, j], W[W_KEND, j] = 1.0, 0.0, float(n_steps)
+        for k0 in range(0, n_steps, CHUNK):
+            cnt = min(CHUNK, n_steps - k0)
+            for kk in range(cnt):
+                k = k0 + kk
+                rk = ref[k]
+                r00, r10 = rk[0, 0], rk[1, 0]
+                Tk = TB[kk]
+                ol1, ol2 = 0.01 * math.sin(k * Ts), 0.01  # the open-loop torque of row 1
+                for j in range(UTILE):  # the vector loop
+                    x = lane_tuple(W, j, 6)
+                    y = (W[6, j], W[7, j], W[8, j], W[9, j], W[10, j], W[11, j])
+                    s = (W[12, j], W[13, j], W[14, j], W[15, j], W[16, j], W[17, j],
+                         W[18, j], W[19, j], W[20, j], W[21, j], W[22, j])
+                    Pj = Plant(P[0, j], P[1, j], P[2, j], P[3, j], P[4, j], FRIC, P[6, j],
+                               P[7, j], P[8, j], P[9, j], P[10, j], P[11, j])
+                    if LEVEL >= 6:  # the core's period and the tile kernel's parking
+                        Pbj = Plant(Pb[0, j], Pb[1, j], Pb[2, j], Pb[3, j], Pb[4, j], Pb[5, j],
+                                    Pb[6, j], Pb[7, j], Pb[8, j], Pb[9, j], Pb[10, j], Pb[11, j])
+                        g = lane_tuple(G, j, NG)
+                        xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
+                              XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
+                        live = W[W_LIVE, j] != 0.0
+                        code, xn, yn, sn, c1, c2, tau1, tau2, ta1, ta2, V = kn.period_pure(
+                            CID, g, o, Pbj, Pj, A, s, x, y, rk, 0.0, 0.0, xi, SUB, DELAY, Ts,
+                            max_angle, max_speed)
+                        ran = live & (code != NONFINITE_COMMAND)
+                        Tk[0, j] = x[0] - r00 if ran else NAN
+                        Tk[1, j] = x[1] - r10 if ran else NAN
+                        Tk[2, j] = y[1] - r10 if ran else NAN
+                        Tk[3, j] = c1 * iunit if ran else NAN
+                        Tk[4, j] = c2 * iunit if ran else NAN
+                        stop = live & (code != OK)
+                        _put(W, W_X, j, _pick6(live, xn, x))
+                        _put(W, W_Y, j, _pick6(live, yn, y))
+                        _put_s(W, j, _pick11(live, sn, s))
+                        W[W_LIVE, j] = 0.0 if stop else W[W_LIVE, j]
+                        W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
+                        end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
+                        W[W_KEND, j] = end if stop else W[W_KEND, j]
+                    else:  # rows 1-5: the stages composed by hand
+                        if LEVEL >= 2:
+                            Pbj = Plant(Pb[0, j], Pb[1, j], Pb[2, j], Pb[3, j], Pb[4, j], Pb[5, j],
+                                        Pb[6, j], Pb[7, j], Pb[8, j], Pb[9, j], Pb[10, j], Pb[11, j])
+                            g = lane_tuple(G, j, NG)
+                            tau1, tau2, V = kn.law_of(CID, g, o, Pbj, y if LEVEL >= 3 else x, rk)
+                        else:
+                            tau1, tau2 = ol1, ol2
+                        if LEVEL >= 4:
+                            c1, c2 = kn.command_from_torque(A, tau1, tau2)
+                            ta1, ta2 = kn.actuate(A, c1, c2)
+                            xn = kn.integrate_period(Pj, x, s[9], s[10], ta1, ta2, DELAY, SUB, Ts)
+                        else:
+                            c1, c2, ta1, ta2 = tau1, tau2, tau1, tau2
+                            xn = kn.integrate_period(Pj, x, tau1, tau2, tau1, tau2, 0, SUB, Ts)
+                        _put(W, W_X, j, xn)
+                        if LEVEL >= 3:
+                            xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
+                                  XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
+                            yn, sm = measure_stage(A, s, xn, xi, Ts)
+                            _put(W, W_Y, j, yn)
+                            _put_s(W, j, (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7],
+                                          sm[8], ta1, ta2))
+                        if LEVEL >= 5:
+                            Tk[0, j] = x[0] - r00
+                            Tk[1, j] = x[1] - r10
+                            Tk[2, j] = y[1] - r10
+                            Tk[3, j] = c1 * iunit
+                            Tk[4, j] = c2 * iunit
+            if LEVEL >= 5:
+                _copy_out(TB, 0, k0, cnt, False, errT, cmdT, fullT)
+            if LEVEL >= 6:
+                running = 0
+                for j in range(TILE):
+                    running += W[W_LIVE, j] != 0.0
+                if running == 0:
+                    break
+
+    return run
+
+
+def _lane_inputs(controller: str, artefacts: str, T: float) -> dict[str, Any]:
+    """The arrays of one tile (seeds 0 .. TILE-1) in the layouts of :mod:`capri_gym.sim.tiles`,
+    and its :class:`TileSpec` (without the trig mode), as :func:`capri_gym.sim.tiles.run_tiles`
+    builds them."""
+    inp = _batch_inputs(controller, TILE, T, artefacts)
+    sim = inp.sim
+    seeds, ref, G, o, P, Pb, A, X0 = lane_arrays(inp.gains_si, inp.options, inp.plants, inp.beliefs,
+                                                 inp.artefacts, inp.ref, inp.x0, inp.seeds, sim,
+                                                 "period_profile")
+    if np.unique(A, axis=0).shape[0] != 1 or np.unique(P[:, P_FRIC]).shape[0] != 1:
+        raise ValueError("the lanes of the profile's tile must share artefacts and friction")
+    n = sim.n_steps
+    spec = dict(cid=int(inp.controller.cid), n_gains=G.shape[1], substeps=int(sim.substeps),
+                n_delay=int(A[0, A_DELAY]), flags=tuple(float(A[0, f] != 0.0) for f in _FLAG_FIELDS),
+                friction=bool(P[0, P_FRIC] != 0.0))
+    arrays = dict(P=_soa(P, TILE), Pb=_soa(Pb, TILE), G=_soa(G, TILE), o=o, A=np.ascontiguousarray(A[0]),
+                  ref=ref, X0=_soa(X0, TILE), n=n, Ts=float(sim.Ts), max_angle=float(sim.max_angle),
+                  max_speed=float(sim.max_speed), errT=np.empty((n + 1, 3, TILE)),
+                  cmdT=np.empty((n, 2, TILE)), fullT=np.empty((1, NFULL, TILE)))
+    return {"spec": spec, "arrays": arrays, "seeds": seeds}
+
+
+def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray) -> tuple[list, list]:
+    """The TILE-lane loops of rows 1-6 and a call of the tile kernel (row 7), each a callable
+    of no arguments; returns (calls, the compiled loops of rows 1-6)."""
+    loops = [_lane_loop(spec, level) for level in range(1, len(STAGES))]
+    XT = np.zeros((CHUNK, kn.NXI, TILE))
+    largs = (a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"], XT, a["n"], a["Ts"],
+             a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"])
+    calls: list[Callable[[], None]] = [lambda run=run: run(*largs) for run in loops]
+    kernel = tile_kernel(spec)
+    kargs = (0, TILE, a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"],
+             _generators(seeds, STREAM_POT), _generators(seeds, STREAM_TACH), _tile_sources(seeds),
+             a["n"], a["Ts"], a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"],
+             np.zeros(TILE, dtype=np.int64), np.zeros(TILE))
+    calls.append(lambda: kernel(*kargs))
+    return calls, loops
+
+
+def vector_counts(loop: Callable[..., None]) -> dict[str, int]:
+    """Instruction counts in the compiled code of a lane loop (compiled without the disk
+    cache: a kernel loaded from the cache keeps no IR or assembly).
+
+    Returns
+    -------
+    dict
+        From the assembly: ``vmulpd_ymm`` and ``vmulpd_zmm``, packed double multiplies on ymm
+        (4 lanes, AVX2) and zmm registers (8 lanes, AVX-512; LLVM picks the width for the
+        host); ``vmulsd``, scalar double multiplies. From the LLVM IR: ``vector_libm``, calls
+        of a vector ``sincos``, ``sin``, ``cos`` or ``exp`` intrinsic, each of which the code
+        generator splits into one libm call per lane.
+    """
+    asm = "\n".join(loop.inspect_asm(sig) for sig in loop.signatures)
+    ir = "\n".join(loop.inspect_llvm(sig) for sig in loop.signatures)
+    return {"vmulpd_ymm": len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)),
+            "vmulpd_zmm": len(re.findall(r"\bvmulpd\s+[^\n]*%zmm", asm)),
+            "vmulsd": len(re.findall(r"\bvmulsd\s", asm)),
+            "vector_libm": len(re.findall(r"call [^@\n]*@llvm\.(?:sincos|sin|cos|exp)\.v\d+f64\(", ir))}
+
+
+def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0) -> dict[str, Any]:
+    """Median time per period of each cumulative stage, scalar and lane form (module docstring).
+
+    Parameters
+    ----------
+    controller
+        Registry name; its paper gains on trajectory 1.
+    artefacts
+        Artefact profile name.
+    repeats
+        Interleaved repeats of every loop (after one compiling call each).
+    T
+        Episode length (s).
+
+    Returns
+    -------
+    dict
+        ``ns_per_period`` (scalar core, ns per period, seed 0) and ``ns_per_lane_period``
+        (``{"exact": ..., "fast": ...}``, ns per lane-period, one tile of seeds 0 .. 15, one
+        thread), each stage -> cumulative median; ``vector_counts`` of the lane loops of rows
+        1-6 per trig mode (:func:`vector_counts`); the settings.
+    """
     inp = _batch_inputs(controller, 1, T, artefacts)
     sim = inp.sim
     n = sim.n_steps
@@ -108,51 +370,85 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     ref = np.array(inp.ref)
     args = (inp.plants[0], inp.beliefs, inp.gains_si[0], inp.options, inp.artefacts, ref, inp.x0,
             gp, gt, n, sim.substeps, sim.Ts, err, cmd)
-    loops = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES))]
-    loops.append(_core(inp.controller.cid))
-    for run in loops:
-        run(*args)  # compile
-    times: list[list[float]] = [[] for _ in loops]
+    scalar = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES))]
+    scalar.append(_core(inp.controller.cid))
+    calls: dict[str, list[Callable[[], Any]]] = {"scalar": [lambda run=run: run(*args) for run in scalar]}
+    lanes = _lane_inputs(controller, artefacts, T)
+    compiled = {}
+    for trig in TRIG_MODES:
+        calls[trig], compiled[trig] = _lane_rows(TileSpec(**lanes["spec"], trig=trig), lanes["arrays"],
+                                                 lanes["seeds"])
+    for column in COLUMNS:
+        for call in calls[column]:
+            call()  # compile
+    times: dict[str, list[list[float]]] = {c: [[] for _ in calls[c]] for c in COLUMNS}
     for _ in range(repeats):
-        for run, ts in zip(loops, times):
-            t0 = time.perf_counter()
-            run(*args)
-            ts.append(time.perf_counter() - t0)
-    medians = [statistics.median(ts) / n * 1e9 for ts in times]
+        for column in COLUMNS:
+            for call, ts in zip(calls[column], times[column]):
+                t0 = time.perf_counter()
+                call()
+                ts.append(time.perf_counter() - t0)
+    per = {"scalar": n, "exact": n * TILE, "fast": n * TILE}
+    medians = {c: dict(zip(STAGES, (statistics.median(ts) / per[c] * 1e9 for ts in times[c])))
+               for c in COLUMNS}
+    counts = {trig: dict(zip(STAGES, (vector_counts(loop) for loop in compiled[trig])))
+              for trig in TRIG_MODES}
     return {"controller": controller, "artefacts": artefacts, "substeps": sim.substeps,
-            "repeats": repeats, "T": T, "ns_per_period": dict(zip(STAGES, medians))}
+            "repeats": repeats, "T": T, "lanes": TILE, "lane_seeds": lanes["seeds"].tolist(),
+            "ns_per_period": medians["scalar"],
+            "ns_per_lane_period": {trig: medians[trig] for trig in TRIG_MODES},
+            "vector_counts": counts}
 
 
-def format_markdown(rows: list[dict]) -> str:
-    """One table per controller: cumulative ns per period and the stage's share."""
+def _cell(value: float, prev: float) -> str:
+    return f"{value:.0f} ({value - prev:+.0f})"
+
+
+def format_markdown(rows: list[dict[str, Any]]) -> str:
+    """One table per controller: cumulative ns per (lane-)period, each stage's increment in
+    brackets, and the ratio scalar / fast lane; then the vector check of the lane loops."""
     out = []
     for row in rows:
         out.append(f"### {row['controller']}, artefacts {row['artefacts']}, {row['substeps']} substeps "
-                   f"(medians of {row['repeats']})\n")
-        out.append("| stage | ns per period (cumulative) | added by the stage |")
-        out.append("| --- | --- | --- |")
-        prev = 0.0
-        for name, value in row["ns_per_period"].items():
-            out.append(f"| {name} | {value:.0f} | {value - prev:+.0f} |")
-            prev = value
+                   f"(medians of {row['repeats']}, {row['T']:g} s episodes)\n")
+        out.append("| stage | scalar ns/period | exact lane ns/lane-period | fast lane ns/lane-period "
+                   "| ratio scalar/fast |")
+        out.append("| --- | --- | --- | --- | --- |")
+        series = [row["ns_per_period"]] + [row["ns_per_lane_period"][t] for t in TRIG_MODES]
+        prev = [0.0] * len(series)
+        for name in STAGES:
+            values = [s[name] for s in series]
+            cells = " | ".join(_cell(v, p) for v, p in zip(values, prev))
+            out.append(f"| {name} | {cells} | {values[0] / values[-1]:.1f} |")
+            prev = values
+        out.append("")
+        for trig in TRIG_MODES:
+            counts = row["vector_counts"][trig]
+            text = ", ".join(f"{c['vmulpd_ymm']}/{c['vmulpd_zmm']}/{c['vmulsd']}/{c['vector_libm']}"
+                             for c in counts.values())
+            out.append(f"Lane loops of rows 1-{len(counts)}, {trig}: vmulpd on ymm / on zmm / scalar "
+                       f"vmulsd / vector libm calls (split per lane): {text}.  ")
         out.append("")
     return "\n".join(out)
 
 
 def main() -> None:
+    """Profile the controllers named on the command line (module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("controllers", nargs="*", default=["pd", "sli", "c4"])
     parser.add_argument("--profile", default="paper", help="artefact profile (default: paper)")
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--T", type=float, default=20.0, help="episode length in s (default: 20)")
     parser.add_argument("--out", type=Path, help="also write the table (Markdown) and FILE.json")
     a = parser.parse_args()
-    rows = [profile(c, a.profile, a.repeats) for c in a.controllers]
+    rows = [profile(c, a.profile, a.repeats, a.T) for c in a.controllers]
     text = format_markdown(rows)
     print(text)
     if a.out is not None:
         prov = provenance(command="python -m capri_gym.bench.period_profile " + " ".join(a.controllers),
                           trajectory=1, gains="paper:1 (each controller's trajectory-1 table gains)",
-                          seed=0, artefacts=a.profile)
+                          seed="scalar rows: 0; lane rows: one tile of seeds 0-15 (one each)",
+                          artefacts=a.profile, threads=1, episode_s=a.T)
         a.out.write_text(f"# Where a control period's time goes\n\n{text}\n```json\n"
                          f"{json.dumps(prov, indent=2, default=str)}\n```\n")
         a.out.with_suffix(".json").write_text(json.dumps({"rows": rows, "provenance": prov}, indent=2,
