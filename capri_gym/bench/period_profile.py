@@ -1,5 +1,6 @@
-"""Where a control period's time goes: the period built up stage by stage, in the scalar core
-and in the lane-vector core, side by side in one process.
+"""Where a control period's time goes, stage by stage, in the scalar and the lane-vector core.
+
+The period is built up stage by stage in both cores, side by side in one process.
 
 Usage: ``python -m capri_gym.bench.period_profile [controller ...] [--profile NAME]
 [--repeats N] [--T SECONDS] [--out FILE]`` (defaults: pd sli c4, paper, 9 repeats, 20 s).
@@ -30,7 +31,8 @@ Each row is built twice:
   of arrays with the lane index last, per period one loop ``for j in range(UTILE)`` whose body
   is the period's stages as straight-line code (lane tuples, selects, the substeps and delay
   compile-time constants so that ``_integrate_period`` writes RK4 out, ``error_model="numpy"``,
-  no bounds checks), which LLVM vectorises (4 lanes per AVX2 instruction). Rows 1-5 compose
+  no bounds checks), which LLVM vectorises (4 lanes per AVX2 ymm instruction, 8 per AVX-512
+  zmm one: LLVM picks the width for the host; a Zen 4 host gets zmm). Rows 1-5 compose
   the stages (``law_of``, ``measure_stage``, ``command_from_torque``, ``actuate``,
   ``integrate_period``) by hand; row 6 is :func:`capri_gym.sim.kernels.period_pure` (which
   adds the divergence check and the non-finite command) with the tile kernel's parking
@@ -53,9 +55,14 @@ the machine's drift hits every row alike; the table gives medians. Each stage's 
 difference to the row above. In the scalar core the stages form one chain of dependent
 floating-point operations (the next state needs the measurement, the law and the actuator of
 this one), so a difference is what the stage adds to that chain's latency, not its
-instruction count; in the lane core four lanes share each instruction and the four vector
-iterations of a tile are independent chains, so a difference there is closer to the
-stage's instruction throughput.
+instruction count; in the lane core each instruction serves 4 or 8 lanes and the vector
+iterations of a tile are independent chains, so a difference there says more about the
+stage's instruction count (the two are not separated here).
+
+The lane rows time the compiled loops alone, on trace arrays allocated once. ``run_tiles``
+(and ``python -m capri_gym.bench.tiles``) also pays its front end per call: lane grouping,
+new generators, new trace arrays and their transposes into the result; a fixed cost that
+weighs on short runs of few lanes.
 """
 
 from __future__ import annotations
