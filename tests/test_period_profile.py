@@ -8,26 +8,34 @@ import pytest
 
 from capri_gym.bench import period_profile as pp
 
+LEVELS = (1, 7)  # the plant alone and the whole period: each row compiles a loop (about 20 s)
+STAGES = tuple(pp.STAGES[v - 1] for v in LEVELS)
+
 
 @pytest.fixture(scope="module")
 def row():
-    return pp.profile("pd", T=0.05, repeats=1)
+    return pp.profile("pd", T=0.05, repeats=1, levels=LEVELS)
 
 
-def test_every_stage_is_measured_in_every_core(row):
-    assert tuple(row["ns_per_period"]) == pp.STAGES
+def test_every_asked_stage_is_measured_in_every_core(row):
+    assert tuple(row["ns_per_period"]) == STAGES
     assert set(row["ns_per_lane_period"]) == set(pp.TRIG_MODES)
     for trig in pp.TRIG_MODES:
-        assert tuple(row["ns_per_lane_period"][trig]) == pp.STAGES
+        assert tuple(row["ns_per_lane_period"][trig]) == STAGES
     values = list(row["ns_per_period"].values())
     values += [v for trig in pp.TRIG_MODES for v in row["ns_per_lane_period"][trig].values()]
-    assert len(values) == 3 * len(pp.STAGES)
+    assert len(values) == 3 * len(STAGES)
     assert all(math.isfinite(v) and v > 0 for v in values), values
     assert row["lanes"] == pp.TILE and row["lane_seeds"] == list(range(pp.TILE))
     table = pp.format_markdown([row]).splitlines()
-    for stage in pp.STAGES:  # one table row per stage: name, three cores, the ratio
+    for stage in STAGES:  # one table row per stage: name, three cores, the ratio
         [line] = [ln for ln in table if ln.startswith(f"| {stage} |")]
         assert line.count("|") == 6 and line.count("(+") + line.count("(-") == 3, line
+
+
+def test_bad_levels_are_refused_naming_the_range():
+    with pytest.raises(ValueError, match=r"levels must be stage numbers 1 .. 7, got \(0, 8\)"):
+        pp.profile("pd", T=0.05, repeats=1, levels=(0, 8))
 
 
 @pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2", False),

@@ -34,9 +34,10 @@ Each row is built twice:
   no bounds checks), which LLVM vectorises (4 lanes per AVX2 ymm instruction, 8 per AVX-512
   zmm one: LLVM picks the width for the host; a Zen 4 host gets zmm). Rows 1-5 compose
   the stages (``law_of``, ``measure_stage``, ``command_from_torque``, ``actuate``,
-  ``integrate_period``) by hand; row 6 is :func:`capri_gym.sim.kernels.period_pure` (which
-  adds the divergence check and the non-finite command) with the tile kernel's parking
-  selects and early stop, on a noise block of zeros; row 7 is the tile kernel itself
+  ``integrate_period``) by hand; row 6 is the tile kernel itself with its noise draws switched
+  off (``TileSpec(draws=False)``: :func:`capri_gym.sim.kernels.period_pure`, which adds the
+  divergence check and the non-finite command, with the kernel's parking selects and early
+  stop, on a noise block of zeros); row 7 is the tile kernel as the core runs it
   (:func:`capri_gym.sim.tiles.tile_kernel` on one tile, one thread), which adds the noise
   draws. The lane rows run in both trig modes, ``exact`` (:class:`LanePlant`,
   :data:`LaneArtefacts`: libm's sincos and exp per lane) and ``fast`` (:class:`FastLanePlant`,
@@ -46,9 +47,9 @@ Each row is built twice:
 Rows 1-5 of the scalar profile measure on a noise block of zeros, as the lane rows 1-6 do
 (the arithmetic of a stage does not depend on the noise values). The lane loops are compiled
 here without the disk cache, so their assembly can be inspected (:func:`vector_counts`: the
-packed ``vmulpd`` on ymm registers against scalar ``vmulsd``, and the libm calls left); the
-tile kernel of row 7 comes from the disk cache (its vector code is checked in
-``tests/test_tiles.py``).
+packed ``vmulpd`` on ymm registers against scalar ``vmulsd``, and the libm calls left), and so
+is row 6's kernel; the tile kernel of row 7 comes from the disk cache (its vector code is
+checked in ``tests/test_tiles.py``). ``--levels 1 7`` measures only some rows.
 
 All loops, scalar and lane, run interleaved, repeat after repeat, in one process, so that
 the machine's drift hits every row alike; the table gives medians. Each stage's cost is the
@@ -68,17 +69,19 @@ weighs on short runs of few lanes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import re
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numba import njit
+from numba.core.caching import NullCache
 from numba.typed import List
 
 from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH, streams
@@ -88,7 +91,7 @@ from capri_gym.model.dynamics import P_FRIC, FastLanePlant, LanePlant
 from capri_gym.provenance import provenance
 from capri_gym.sim import kernels as kn
 from capri_gym.sim.batch import _generators, lane_arrays
-from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK, lanes_kernel
+from capri_gym.sim.core import NFULL, lanes_kernel
 from capri_gym.sim.tiles import (
     _FLAG_FIELDS,
     CHUNK,
@@ -103,8 +106,7 @@ from capri_gym.sim.tiles import (
     W_Y,
     TileSpec,
     _copy_out,
-    _pick6,
-    _pick11,
+    _make_tile_kernel,
     _put,
     _put_s,
     _soa,
@@ -176,7 +178,7 @@ def _core(cid: int):
 
 # ---- the lane rows --------------------------------------------------------------------------
 def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
-    """One tile (lanes 0 .. TILE-1) with the first ``level`` < 7 stages of STAGES switched on.
+    """One tile (lanes 0 .. TILE-1) with the first ``level`` <= 5 stages of STAGES switched on.
 
     ``run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, errT, cmdT, fullT)``
     in the layouts of :mod:`capri_gym.sim.tiles` (``XT`` a ``(CHUNK, NXI, TILE)`` noise block,
@@ -190,7 +192,6 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
     LEVEL = int(level)
-    NAN = math.nan
     S0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)  # kernels.reset_state
 
     @njit(nogil=True, error_model="numpy", boundscheck=False)
@@ -222,67 +223,36 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
                          W[18, j], W[19, j], W[20, j], W[21, j], W[22, j])
                     Pj = Plant(P[0, j], P[1, j], P[2, j], P[3, j], P[4, j], FRIC, P[6, j],
                                P[7, j], P[8, j], P[9, j], P[10, j], P[11, j])
-                    if LEVEL >= 6:  # the core's period and the tile kernel's parking
+                    if LEVEL >= 2:
                         Pbj = Plant(Pb[0, j], Pb[1, j], Pb[2, j], Pb[3, j], Pb[4, j], Pb[5, j],
                                     Pb[6, j], Pb[7, j], Pb[8, j], Pb[9, j], Pb[10, j], Pb[11, j])
                         g = lane_tuple(G, j, NG)
+                        tau1, tau2, V = kn.law_of(CID, g, o, Pbj, y if LEVEL >= 3 else x, rk)
+                    else:
+                        tau1, tau2 = ol1, ol2
+                    if LEVEL >= 4:
+                        c1, c2 = kn.command_from_torque(A, tau1, tau2)
+                        ta1, ta2 = kn.actuate(A, c1, c2)
+                        xn = kn.integrate_period(Pj, x, s[9], s[10], ta1, ta2, DELAY, SUB, Ts)
+                    else:
+                        c1, c2, ta1, ta2 = tau1, tau2, tau1, tau2
+                        xn = kn.integrate_period(Pj, x, tau1, tau2, tau1, tau2, 0, SUB, Ts)
+                    _put(W, W_X, j, xn)
+                    if LEVEL >= 3:
                         xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
                               XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
-                        live = W[W_LIVE, j] != 0.0
-                        code, xn, yn, sn, c1, c2, tau1, tau2, ta1, ta2, V = kn.period_pure(
-                            CID, g, o, Pbj, Pj, A, s, x, y, rk, 0.0, 0.0, xi, SUB, DELAY, Ts,
-                            max_angle, max_speed)
-                        ran = live & (code != NONFINITE_COMMAND)
-                        Tk[0, j] = x[0] - r00 if ran else NAN
-                        Tk[1, j] = x[1] - r10 if ran else NAN
-                        Tk[2, j] = y[1] - r10 if ran else NAN
-                        Tk[3, j] = c1 * iunit if ran else NAN
-                        Tk[4, j] = c2 * iunit if ran else NAN
-                        stop = live & (code != OK)
-                        _put(W, W_X, j, _pick6(live, xn, x))
-                        _put(W, W_Y, j, _pick6(live, yn, y))
-                        _put_s(W, j, _pick11(live, sn, s))
-                        W[W_LIVE, j] = 0.0 if stop else W[W_LIVE, j]
-                        W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
-                        end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
-                        W[W_KEND, j] = end if stop else W[W_KEND, j]
-                    else:  # rows 1-5: the stages composed by hand
-                        if LEVEL >= 2:
-                            Pbj = Plant(Pb[0, j], Pb[1, j], Pb[2, j], Pb[3, j], Pb[4, j], Pb[5, j],
-                                        Pb[6, j], Pb[7, j], Pb[8, j], Pb[9, j], Pb[10, j], Pb[11, j])
-                            g = lane_tuple(G, j, NG)
-                            tau1, tau2, V = kn.law_of(CID, g, o, Pbj, y if LEVEL >= 3 else x, rk)
-                        else:
-                            tau1, tau2 = ol1, ol2
-                        if LEVEL >= 4:
-                            c1, c2 = kn.command_from_torque(A, tau1, tau2)
-                            ta1, ta2 = kn.actuate(A, c1, c2)
-                            xn = kn.integrate_period(Pj, x, s[9], s[10], ta1, ta2, DELAY, SUB, Ts)
-                        else:
-                            c1, c2, ta1, ta2 = tau1, tau2, tau1, tau2
-                            xn = kn.integrate_period(Pj, x, tau1, tau2, tau1, tau2, 0, SUB, Ts)
-                        _put(W, W_X, j, xn)
-                        if LEVEL >= 3:
-                            xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
-                                  XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
-                            yn, sm = measure_stage(A, s, xn, xi, Ts)
-                            _put(W, W_Y, j, yn)
-                            _put_s(W, j, (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7],
-                                          sm[8], ta1, ta2))
-                        if LEVEL >= 5:
-                            Tk[0, j] = x[0] - r00
-                            Tk[1, j] = x[1] - r10
-                            Tk[2, j] = y[1] - r10
-                            Tk[3, j] = c1 * iunit
-                            Tk[4, j] = c2 * iunit
+                        yn, sm = measure_stage(A, s, xn, xi, Ts)
+                        _put(W, W_Y, j, yn)
+                        _put_s(W, j, (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7],
+                                      sm[8], ta1, ta2))
+                    if LEVEL >= 5:
+                        Tk[0, j] = x[0] - r00
+                        Tk[1, j] = x[1] - r10
+                        Tk[2, j] = y[1] - r10
+                        Tk[3, j] = c1 * iunit
+                        Tk[4, j] = c2 * iunit
             if LEVEL >= 5:
                 _copy_out(TB, 0, k0, cnt, False, errT, cmdT, fullT)
-            if LEVEL >= 6:
-                running = 0
-                for j in range(TILE):
-                    running += W[W_LIVE, j] != 0.0
-                if running == 0:
-                    break
 
     return run
 
@@ -309,20 +279,37 @@ def _lane_inputs(controller: str, artefacts: str, T: float) -> dict[str, Any]:
     return {"spec": spec, "arrays": arrays, "seeds": seeds}
 
 
-def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray) -> tuple[list, list]:
-    """The TILE-lane loops of rows 1-6 and a call of the tile kernel (row 7), each a callable
-    of no arguments; returns (calls, the compiled loops of rows 1-6)."""
-    loops = [_lane_loop(spec, level) for level in range(1, len(STAGES))]
+def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray,
+               levels: Sequence[int]) -> tuple[list, list]:
+    """The calls (each of no arguments) of the TILE-lane rows ``levels`` (1-based) and their
+    compiled loops, for :func:`vector_counts`.
+
+    Rows 1-5 are :func:`_lane_loop`; row 6 is the tile kernel itself with its noise draws off
+    (``TileSpec(draws=False)``: the period, its check and the parking on a noise block of
+    zeros), compiled here without the disk cache so that its code can be inspected; row 7 is
+    the tile kernel as the core runs it (from the disk cache).
+    """
     XT = np.zeros((CHUNK, kn.NXI, TILE))
     largs = (a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"], XT, a["n"], a["Ts"],
              a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"])
-    calls: list[Callable[[], None]] = [lambda run=run: run(*largs) for run in loops]
-    kernel = tile_kernel(spec)
     kargs = (0, TILE, a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"],
              _generators(seeds, STREAM_POT), _generators(seeds, STREAM_TACH), _tile_sources(seeds),
              a["n"], a["Ts"], a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"],
              np.zeros(TILE, dtype=np.int64), np.zeros(TILE))
-    calls.append(lambda: kernel(*kargs))
+    calls: list[Callable[[], None]] = []
+    loops: list[Callable[..., None]] = []
+    for level in levels:
+        if level <= 5:
+            run = _lane_loop(spec, level)
+            calls.append(lambda run=run: run(*largs))
+        else:
+            if level == 6:
+                run = _make_tile_kernel(dataclasses.replace(spec, draws=False))
+                run._cache = NullCache()  # compiled here: a kernel from the disk cache keeps no code
+            else:
+                run = tile_kernel(spec)
+            calls.append(lambda run=run: run(*kargs))
+        loops.append(run)
     return calls, loops
 
 
@@ -339,6 +326,8 @@ def vector_counts(loop: Callable[..., None]) -> dict[str, int]:
         of a vector ``sincos``, ``sin``, ``cos`` or ``exp`` intrinsic, each of which the code
         generator splits into one libm call per lane.
     """
+    if not loop.signatures or not loop.inspect_llvm(loop.signatures[0]):
+        return {"vmulpd_ymm": -1, "vmulpd_zmm": -1, "vmulsd": -1, "vector_libm": -1}  # from the cache
     asm = "\n".join(loop.inspect_asm(sig) for sig in loop.signatures)
     ir = "\n".join(loop.inspect_llvm(sig) for sig in loop.signatures)
     return {"vmulpd_ymm": len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)),
@@ -347,7 +336,8 @@ def vector_counts(loop: Callable[..., None]) -> dict[str, int]:
             "vector_libm": len(re.findall(r"call [^@\n]*@llvm\.(?:sincos|sin|cos|exp)\.v\d+f64\(", ir))}
 
 
-def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0) -> dict[str, Any]:
+def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: float = 20.0,
+            levels: Sequence[int] | None = None) -> dict[str, Any]:
     """Median time per period of each cumulative stage, scalar and lane form (module docstring).
 
     Parameters
@@ -360,15 +350,22 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
         Interleaved repeats of every loop (after one compiling call each).
     T
         Episode length (s).
+    levels
+        The rows to measure, 1-based numbers of ``STAGES`` (default: all seven).
 
     Returns
     -------
     dict
         ``ns_per_period`` (scalar core, ns per period, seed 0) and ``ns_per_lane_period``
         (``{"exact": ..., "fast": ...}``, ns per lane-period, one tile of seeds 0 .. 15, one
-        thread), each stage -> cumulative median; ``vector_counts`` of the lane loops of rows
-        1-6 per trig mode (:func:`vector_counts`); the settings.
+        thread), each stage -> cumulative median; ``vector_counts`` of the lane loops per trig
+        mode (:func:`vector_counts`; -1 for the row-7 kernel, which comes from the disk cache);
+        the settings.
     """
+    levels = tuple(range(1, len(STAGES) + 1)) if levels is None else tuple(sorted(set(levels)))
+    if not levels or not all(isinstance(v, int) and 1 <= v <= len(STAGES) for v in levels):
+        raise ValueError(f"levels must be stage numbers 1 .. {len(STAGES)}, got {levels!r}")
+    stages = [STAGES[v - 1] for v in levels]
     inp = _batch_inputs(controller, 1, T, artefacts)
     sim = inp.sim
     n = sim.n_steps
@@ -377,14 +374,14 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     ref = np.array(inp.ref)
     args = (inp.plants[0], inp.beliefs, inp.gains_si[0], inp.options, inp.artefacts, ref, inp.x0,
             gp, gt, n, sim.substeps, sim.Ts, err, cmd)
-    scalar = [_loop(inp.controller.cid, level) for level in range(1, len(STAGES))]
-    scalar.append(_core(inp.controller.cid))
+    scalar = [_loop(inp.controller.cid, v) if v < len(STAGES) else _core(inp.controller.cid)
+              for v in levels]
     calls: dict[str, list[Callable[[], Any]]] = {"scalar": [lambda run=run: run(*args) for run in scalar]}
     lanes = _lane_inputs(controller, artefacts, T)
     compiled = {}
     for trig in TRIG_MODES:
         calls[trig], compiled[trig] = _lane_rows(TileSpec(**lanes["spec"], trig=trig), lanes["arrays"],
-                                                 lanes["seeds"])
+                                                 lanes["seeds"], levels)
     for column in COLUMNS:
         for call in calls[column]:
             call()  # compile
@@ -396,9 +393,9 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
                 call()
                 ts.append(time.perf_counter() - t0)
     per = {"scalar": n, "exact": n * TILE, "fast": n * TILE}
-    medians = {c: dict(zip(STAGES, (statistics.median(ts) / per[c] * 1e9 for ts in times[c])))
+    medians = {c: dict(zip(stages, (statistics.median(ts) / per[c] * 1e9 for ts in times[c])))
                for c in COLUMNS}
-    counts = {trig: dict(zip(STAGES, (vector_counts(loop) for loop in compiled[trig])))
+    counts = {trig: dict(zip(stages, (vector_counts(loop) for loop in compiled[trig])))
               for trig in TRIG_MODES}
     return {"controller": controller, "artefacts": artefacts, "substeps": sim.substeps,
             "repeats": repeats, "T": T, "lanes": TILE, "lane_seeds": lanes["seeds"].tolist(),
@@ -423,7 +420,7 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
         out.append("| --- | --- | --- | --- | --- |")
         series = [row["ns_per_period"]] + [row["ns_per_lane_period"][t] for t in TRIG_MODES]
         prev = [0.0] * len(series)
-        for name in STAGES:
+        for name in row["ns_per_period"]:
             values = [s[name] for s in series]
             cells = " | ".join(_cell(v, p) for v, p in zip(values, prev))
             out.append(f"| {name} | {cells} | {values[0] / values[-1]:.1f} |")
@@ -432,8 +429,8 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
         for trig in TRIG_MODES:
             counts = row["vector_counts"][trig]
             text = ", ".join(f"{c['vmulpd_ymm']}/{c['vmulpd_zmm']}/{c['vmulsd']}/{c['vector_libm']}"
-                             for c in counts.values())
-            out.append(f"Lane loops of rows 1-{len(counts)}, {trig}: vmulpd on ymm / on zmm / scalar "
+                             for c in counts.values() if c["vmulsd"] >= 0)
+            out.append(f"Lane loops of rows 1-6, {trig}: vmulpd on ymm / on zmm / scalar "
                        f"vmulsd / vector libm calls (split per lane): {text}.  ")
         out.append("")
     return "\n".join(out)
@@ -446,9 +443,11 @@ def main() -> None:
     parser.add_argument("--profile", default="paper", help="artefact profile (default: paper)")
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--T", type=float, default=20.0, help="episode length in s (default: 20)")
+    parser.add_argument("--levels", type=int, nargs="+", default=None,
+                        help="rows to measure, 1-7 (default: all)")
     parser.add_argument("--out", type=Path, help="also write the table (Markdown) and FILE.json")
     a = parser.parse_args()
-    rows = [profile(c, a.profile, a.repeats, a.T) for c in a.controllers]
+    rows = [profile(c, a.profile, a.repeats, a.T, a.levels) for c in a.controllers]
     text = format_markdown(rows)
     print(text)
     if a.out is not None:

@@ -141,6 +141,9 @@ class TileSpec:
         ``"exact"`` (libm sincos, bit-identical to the scalar core) or ``"fast"``.
     record_full
         Whether the kernel writes the full trace.
+    draws
+        Whether the kernel draws its noise (always, but for the period profile's row without
+        the draws, ``capri_gym.bench.period_profile``: the noise block then stays zero).
     """
 
     cid: int
@@ -151,6 +154,7 @@ class TileSpec:
     friction: bool
     trig: str = "exact"
     record_full: bool = False
+    draws: bool = True
 
     def __post_init__(self) -> None:
         if self.trig not in TRIG_MODES:
@@ -243,6 +247,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     DAC_ON, ENC_ON, POT_ON, POT_ABS, VEL_ON, TACH_ON, TACH_CLIP = (float(f) for f in spec.flags)
     FRIC = 1.0 if spec.friction else 0.0
     FULL = bool(spec.record_full)
+    DRAWS = bool(spec.draws)
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
     NAN = math.nan
@@ -263,7 +268,8 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
         XD = np.zeros((CHUNK, NXI))
         for t0 in range(lo, hi, TILE):
             base = np.uint64(t0)
-            _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
+            if DRAWS:
+                _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
             for j in range(TILE):
                 i = t0 + j
                 x = (X0[0, i], X0[1, i], X0[2, i], X0[3, i], X0[4, i], X0[5, i])
@@ -278,7 +284,8 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
             k_next = n_steps
             for k0 in range(0, n_steps, CHUNK):
                 cnt = min(CHUNK, n_steps - k0)
-                _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt)
+                if DRAWS:
+                    _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt)
                 for kk in range(cnt):
                     k = k0 + kk
                     rk = ref[k]
