@@ -84,7 +84,7 @@ from numba import njit
 from numba.core.caching import NullCache
 from numba.typed import List
 
-from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH, streams
+from capri_gym.artefacts.config import streams
 from capri_gym.artefacts.stages import A_DELAY, FastLaneArtefacts, LaneArtefacts, measure_stage
 from capri_gym.bench.suite import _batch_inputs
 from capri_gym.model.dynamics import P_FRIC, FastLanePlant, LanePlant
@@ -180,7 +180,7 @@ def _core(cid: int):
 def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
     """One tile (lanes 0 .. TILE-1) with the first ``level`` <= 5 stages of STAGES switched on.
 
-    ``run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, errT, cmdT, fullT)``
+    ``run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, out, err, cmd, full)``
     in the layouts of :mod:`capri_gym.sim.tiles` (``XT`` a ``(CHUNK, NXI, TILE)`` noise block,
     read as the tile kernel reads its draws). Every field of ``spec`` and ``level`` are closure
     constants: the branches on ``LEVEL`` are removed before typing, so each loop holds only its
@@ -195,7 +195,7 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
     S0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)  # kernels.reset_state
 
     @njit(nogil=True, error_model="numpy", boundscheck=False)
-    def run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, errT, cmdT, fullT):
+    def run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, out, err, cmd, full):
         A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
                  Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
                  Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
@@ -252,7 +252,7 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
                         Tk[3, j] = c1 * iunit
                         Tk[4, j] = c2 * iunit
             if LEVEL >= 5:
-                _copy_out(TB, 0, k0, cnt, False, errT, cmdT, fullT)
+                _copy_out(TB, 0, k0, cnt, False, out, err, cmd, full)
 
     return run
 
@@ -274,8 +274,8 @@ def _lane_inputs(controller: str, artefacts: str, T: float) -> dict[str, Any]:
                 friction=bool(P[0, P_FRIC] != 0.0))
     arrays = dict(P=_soa(P, TILE), Pb=_soa(Pb, TILE), G=_soa(G, TILE), o=o, A=np.ascontiguousarray(A[0]),
                   ref=ref, X0=_soa(X0, TILE), n=n, Ts=float(sim.Ts), max_angle=float(sim.max_angle),
-                  max_speed=float(sim.max_speed), errT=np.empty((n + 1, 3, TILE)),
-                  cmdT=np.empty((n, 2, TILE)), fullT=np.empty((1, NFULL, TILE)))
+                  max_speed=float(sim.max_speed), out=np.arange(TILE),
+                  err=np.empty((TILE, n + 1, 3)), cmd=np.empty((TILE, n, 2)), full=np.empty((1, 1, NFULL)))
     return {"spec": spec, "arrays": arrays, "seeds": seeds}
 
 
@@ -291,25 +291,27 @@ def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray,
     """
     XT = np.zeros((CHUNK, kn.NXI, TILE))
     largs = (a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"], XT, a["n"], a["Ts"],
-             a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"])
+             a["max_angle"], a["max_speed"], a["out"], a["err"], a["cmd"], a["full"])
     kargs = (0, TILE, a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"],
-             _generators(seeds, STREAM_POT), _generators(seeds, STREAM_TACH), _tile_sources(seeds),
-             a["n"], a["Ts"], a["max_angle"], a["max_speed"], a["errT"], a["cmdT"], a["fullT"],
+             *_generators(seeds), _tile_sources(seeds),
+             a["n"], a["Ts"], a["max_angle"], a["max_speed"], a["out"], a["err"], a["cmd"], a["full"],
              np.zeros(TILE, dtype=np.int64), np.zeros(TILE))
     calls: list[Callable[[], None]] = []
-    loops: list[Callable[..., None]] = []
+    loops: list[Callable[..., None] | None] = []
     for level in levels:
         if level <= 5:
             run = _lane_loop(spec, level)
             calls.append(lambda run=run: run(*largs))
-        else:
-            if level == 6:
-                run = _make_tile_kernel(dataclasses.replace(spec, draws=False))
-                run._cache = NullCache()  # compiled here: a kernel from the disk cache keeps no code
-            else:
-                run = tile_kernel(spec)
+            loops.append(run)
+        elif level == 6:
+            run = _make_tile_kernel(dataclasses.replace(spec, draws=False))
+            run._cache = NullCache()  # compiled here: a kernel from the disk cache keeps no code
             calls.append(lambda run=run: run(*kargs))
-        loops.append(run)
+            loops.append(run)
+        else:
+            run = tile_kernel(spec)
+            calls.append(lambda run=run: run(*kargs))
+            loops.append(None)  # from the disk cache: no code to inspect
     return calls, loops
 
 
@@ -326,8 +328,6 @@ def vector_counts(loop: Callable[..., None]) -> dict[str, int]:
         of a vector ``sincos``, ``sin``, ``cos`` or ``exp`` intrinsic, each of which the code
         generator splits into one libm call per lane.
     """
-    if not loop.signatures or not loop.inspect_llvm(loop.signatures[0]):
-        return {"vmulpd_ymm": -1, "vmulpd_zmm": -1, "vmulsd": -1, "vector_libm": -1}  # from the cache
     asm = "\n".join(loop.inspect_asm(sig) for sig in loop.signatures)
     ir = "\n".join(loop.inspect_llvm(sig) for sig in loop.signatures)
     return {"vmulpd_ymm": len(re.findall(r"\bvmulpd\s+[^\n]*%ymm", asm)),
@@ -359,7 +359,7 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
         ``ns_per_period`` (scalar core, ns per period, seed 0) and ``ns_per_lane_period``
         (``{"exact": ..., "fast": ...}``, ns per lane-period, one tile of seeds 0 .. 15, one
         thread), each stage -> cumulative median; ``vector_counts`` of the lane loops per trig
-        mode (:func:`vector_counts`; -1 for the row-7 kernel, which comes from the disk cache);
+        mode (:func:`vector_counts`; not for the row-7 kernel, which comes from the disk cache);
         the settings.
     """
     levels = tuple(range(1, len(STAGES) + 1)) if levels is None else tuple(sorted(set(levels)))
@@ -395,8 +395,8 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     per = {"scalar": n, "exact": n * TILE, "fast": n * TILE}
     medians = {c: dict(zip(stages, (statistics.median(ts) / per[c] * 1e9 for ts in times[c])))
                for c in COLUMNS}
-    counts = {trig: dict(zip(stages, (vector_counts(loop) for loop in compiled[trig])))
-              for trig in TRIG_MODES}
+    counts = {trig: {stage: vector_counts(loop) for stage, loop in zip(stages, compiled[trig])
+                     if loop is not None} for trig in TRIG_MODES}
     return {"controller": controller, "artefacts": artefacts, "substeps": sim.substeps,
             "repeats": repeats, "T": T, "lanes": TILE, "lane_seeds": lanes["seeds"].tolist(),
             "ns_per_period": medians["scalar"],
@@ -429,7 +429,7 @@ def format_markdown(rows: list[dict[str, Any]]) -> str:
         for trig in TRIG_MODES:
             counts = row["vector_counts"][trig]
             text = ", ".join(f"{c['vmulpd_ymm']}/{c['vmulpd_zmm']}/{c['vmulsd']}/{c['vector_libm']}"
-                             for c in counts.values() if c["vmulsd"] >= 0)
+                             for c in counts.values())
             out.append(f"Lane loops of rows 1-6, {trig}: vmulpd on ymm / on zmm / scalar "
                        f"vmulsd / vector libm calls (split per lane): {text}.  ")
         out.append("")

@@ -138,8 +138,24 @@ def _rows(values: np.ndarray | Sequence, n: int, width: int, name: str) -> np.nd
     return np.array(a, dtype=float, order="C")  # writable copy: one compiled signature
 
 
-def _generators(seeds: np.ndarray, index: int) -> List:
-    return List([streams(int(s))[index] for s in seeds])
+def _generators(seeds: np.ndarray, copy_of: np.ndarray | None = None) -> tuple[List, List]:
+    """The pot and tach streams of each lane (one ``streams`` call per lane).
+
+    With ``copy_of``, lane i whose ``copy_of[i] != i`` gets lane ``copy_of[i]``'s generator
+    objects instead of its own: for a lane that never draws (it copies that lane's numbers).
+    """
+    pot: list[np.random.Generator] = []
+    tach: list[np.random.Generator] = []
+    for i, seed in enumerate(seeds.tolist()):
+        j = i if copy_of is None else int(copy_of[i])
+        if j == i:
+            g = streams(int(seed))
+            pot.append(g[STREAM_POT])
+            tach.append(g[STREAM_TACH])
+        else:
+            pot.append(pot[j])
+            tach.append(tach[j])
+    return List(pot), List(tach)
 
 
 def lane_arrays(gains: np.ndarray, options: np.ndarray, plants: np.ndarray, beliefs: np.ndarray,
@@ -243,8 +259,7 @@ def run_batch(
     full = np.empty((n, n_steps + 1, core.NFULL)) if record_full else np.empty((1, 1, core.NFULL))
     status = np.zeros(n, dtype=np.int64)
     t_end = np.zeros(n)
-    args = (P, Pb, G, o, A, ref, X0, _generators(seeds, STREAM_POT),
-            _generators(seeds, STREAM_TACH), n_steps, int(sim.substeps), float(sim.Ts),
+    args = (P, Pb, G, o, A, ref, X0, *_generators(seeds), n_steps, int(sim.substeps), float(sim.Ts),
             float(sim.max_angle), float(sim.max_speed), err, cmd, full, bool(record_full),
             status, t_end)
     _run_chunks(core.lanes_kernel(cid), n, args)

@@ -19,13 +19,17 @@ Layouts (structure of arrays, the lane index last):
   noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
   of one tile that share a seed draw once and share the numbers (the tuner's common random
   numbers: the same bits as drawing per lane);
-- traces, time-major: errors ``(n+1, 3, N)``, commands ``(n, 2, N)``, full trace
-  ``(n+1, NFULL, N)`` when asked.
+- traces: the trace block is time-major (what the vector loop writes, contiguous across the
+  tile's lanes); after each chunk each lane's rows go straight into the result, lane-major as
+  :class:`capri_gym.sim.batch.BatchResult` holds them (errors ``(N, n+1, 3)``, commands
+  ``(N, n, 2)``, full trace ``(N, n+1, NFULL)`` when asked), at the lane's place in the call.
+  No second copy of the traces and no transpose: a lane that shares its tile's seed also
+  shares its generator objects, so only the lanes that draw get new ones.
 
 Compile-time constants of a kernel (:class:`TileSpec`): the controller, its number of gains,
 the RK4 substeps and the delayed substeps, the on/off flags of every artefact stage, motor
-friction, the trig mode and whether the full trace is kept. Their values are closure
-variables, so each combination is its own kernel, cached on disk.
+friction, the trig mode, whether the full trace is kept and whether the noise is drawn. Their
+values are closure variables, so each combination is its own kernel, cached on disk.
 
 Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` per lane, the
 arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
@@ -45,7 +49,6 @@ from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
-from capri_gym.artefacts.config import STREAM_POT, STREAM_TACH
 from capri_gym.artefacts.stages import (
     A_DAC_ON,
     A_DELAY,
@@ -214,31 +217,36 @@ def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
 
 
 @njit(cache=True, nogil=True)
-def _blank(errT, cmdT, fullT, record_full, t0, k_from, n_steps):
+def _blank(err, cmd, full, record_full, out, t0, k_from, n_steps):
     """NaN into the trace rows k_from .. n_steps-1 of the tile at t0 (its lanes all stopped)."""
-    for k in range(k_from, n_steps):
-        for j in range(TILE):
-            i = t0 + j
-            errT[k, 0, i], errT[k, 1, i], errT[k, 2, i] = math.nan, math.nan, math.nan
-            cmdT[k, 0, i], cmdT[k, 1, i] = math.nan, math.nan
+    for j in range(TILE):
+        d = out[t0 + j]
+        if d < 0:
+            continue
+        for k in range(k_from, n_steps):
+            err[d, k, 0], err[d, k, 1], err[d, k, 2] = math.nan, math.nan, math.nan
+            cmd[d, k, 0], cmd[d, k, 1] = math.nan, math.nan
             if record_full:
                 for c in range(NFULL):
-                    fullT[k, c, i] = math.nan
+                    full[d, k, c] = math.nan
 
 
 @njit(cache=True, nogil=True)
-def _copy_out(TB, t0, k0, cnt, record_full, errT, cmdT, fullT):
-    """The trace rows ``TB[:cnt]`` of periods k0 .. k0+cnt-1 of the tile at t0 into the
-    time-major traces (the vector loop writes only into tile-local blocks)."""
-    for kk in range(cnt):
-        k = k0 + kk
-        for j in range(TILE):
-            i = t0 + j
-            errT[k, 0, i], errT[k, 1, i], errT[k, 2, i] = TB[kk, 0, j], TB[kk, 1, j], TB[kk, 2, j]
-            cmdT[k, 0, i], cmdT[k, 1, i] = TB[kk, 3, j], TB[kk, 4, j]
+def _copy_out(TB, t0, k0, cnt, record_full, out, err, cmd, full):
+    """The trace rows ``TB[:cnt]`` of periods k0 .. k0+cnt-1 of the tile at t0 into the result's
+    rows ``out[t0 + j]`` (the vector loop writes only into tile-local blocks; a padding lane has
+    ``out`` -1 and is not copied)."""
+    for j in range(TILE):
+        d = out[t0 + j]
+        if d < 0:
+            continue
+        for kk in range(cnt):
+            k = k0 + kk
+            err[d, k, 0], err[d, k, 1], err[d, k, 2] = TB[kk, 0, j], TB[kk, 1, j], TB[kk, 2, j]
+            cmd[d, k, 0], cmd[d, k, 1] = TB[kk, 3, j], TB[kk, 4, j]
             if record_full:
                 for c in range(NFULL):
-                    fullT[k, c, i] = TB[kk, 5 + c, j]
+                    full[d, k, c] = TB[kk, 5 + c, j]
 
 
 def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
@@ -256,7 +264,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
 
     @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
     def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, n_steps, Ts,
-                  max_angle, max_speed, errT, cmdT, fullT, status, kend):
+                  max_angle, max_speed, out, err, cmd, full, status, kend):
         A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
              Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
              Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
@@ -330,41 +338,47 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                         W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
                         end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
                         W[W_KEND, j] = end if stop else W[W_KEND, j]
-                _copy_out(TB, t0, k0, cnt, FULL, errT, cmdT, fullT)
+                _copy_out(TB, t0, k0, cnt, FULL, out, err, cmd, full)
                 running = 0
                 for j in range(TILE):
                     running += W[W_LIVE, j] != 0.0
                 if running == 0:
                     k_next = k0 + cnt
                     break
-            _blank(errT, cmdT, fullT, FULL, t0, k_next, n_steps)
+            _blank(err, cmd, full, FULL, out, t0, k_next, n_steps)
             rn = ref[n_steps]
             for j in range(TILE):
-                i = t0 + j
+                d = out[t0 + j]
+                if d < 0:
+                    continue
                 live = W[W_LIVE, j] != 0.0
-                errT[n_steps, 0, i] = W[0, j] - rn[0, 0] if live else NAN
-                errT[n_steps, 1, i] = W[1, j] - rn[1, 0] if live else NAN
-                errT[n_steps, 2, i] = W[7, j] - rn[1, 0] if live else NAN
+                err[d, n_steps, 0] = W[0, j] - rn[0, 0] if live else NAN
+                err[d, n_steps, 1] = W[1, j] - rn[1, 0] if live else NAN
+                err[d, n_steps, 2] = W[7, j] - rn[1, 0] if live else NAN
                 if FULL:
                     for c in range(12):
-                        fullT[n_steps, c, i] = W[c, j] if live else NAN
+                        full[d, n_steps, c] = W[c, j] if live else NAN
                     for c in range(12, NFULL):
-                        fullT[n_steps, c, i] = NAN
-                status[i] = int(W[W_CODE, j])
-                kend[i] = W[W_KEND, j]
+                        full[d, n_steps, c] = NAN
+                status[d] = int(W[W_CODE, j])
+                kend[d] = W[W_KEND, j]
 
     return run_tiles
 
 
 _KERNELS: dict[TileSpec, Callable[..., None]] = {}
+_NO_FULL = np.empty((1, 1, NFULL))
+"""The full-trace argument of a kernel that keeps none (never written)."""
 
 
 def tile_kernel(spec: TileSpec) -> Callable[..., None]:
     """The compiled lane-vector kernel of ``spec`` (compiled on first use, cached on disk).
 
     ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, src, n_steps, Ts, max_angle,
-    max_speed, errT, cmdT, fullT, status, kend)`` runs the tiles of lanes lo .. hi-1 (lo, hi
-    multiples of ``TILE``) in the layouts of the module docstring; it releases the GIL.
+    max_speed, out, err, cmd, full, status, kend)`` runs the tiles of lanes lo .. hi-1 (lo, hi
+    multiples of ``TILE``) in the layouts of the module docstring, and writes lane i's traces,
+    status and end step (periods) into row ``out[i]`` of the results (none for ``out[i] < 0``,
+    a padding lane); it releases the GIL.
     """
     if spec not in _KERNELS:
         _KERNELS[spec] = _make_tile_kernel(spec)
@@ -421,7 +435,7 @@ def run_tiles(
     cmd = np.empty((n, n_steps, 2))
     full = np.empty((n, n_steps + 1, NFULL)) if record_full else None
     status = np.zeros(n, dtype=np.int64)
-    t_end = np.zeros(n)
+    kend = np.zeros(n)
     keys = np.concatenate([A, P[:, P_FRIC:P_FRIC + 1] != 0.0], axis=1)
     _, group = np.unique(keys, axis=0, return_inverse=True)
     for gi in range(int(group.max()) + 1):
@@ -435,20 +449,12 @@ def run_tiles(
                         friction=bool(P[lanes[0], P_FRIC] != 0.0), trig=trig,
                         record_full=bool(record_full))
         sg = np.concatenate([seeds[lanes], np.repeat(seeds[lanes[-1]], n_pad - m)])
-        errT = np.empty((n_steps + 1, 3, n_pad))
-        cmdT = np.empty((n_steps, 2, n_pad))
-        fullT = np.empty((n_steps + 1, NFULL, n_pad)) if record_full else np.empty((1, NFULL, n_pad))
-        st = np.zeros(n_pad, dtype=np.int64)
-        kend = np.zeros(n_pad)
+        src = _tile_sources(sg)
+        out = np.concatenate([lanes, np.full(n_pad - m, -1, dtype=np.int64)])  # result row per lane
         args = (_soa(P[lanes], n_pad), _soa(Pb[lanes], n_pad), _soa(G[lanes], n_pad), o, Ag, ref,
-                _soa(X0[lanes], n_pad), _generators(sg, STREAM_POT), _generators(sg, STREAM_TACH),
-                _tile_sources(sg), n_steps, float(sim.Ts), float(sim.max_angle),
-                float(sim.max_speed), errT, cmdT, fullT, st, kend)
+                _soa(X0[lanes], n_pad), *_generators(sg, np.arange(n_pad) - np.arange(n_pad) % TILE + src),
+                src, n_steps, float(sim.Ts), float(sim.max_angle), float(sim.max_speed), out, err, cmd,
+                full if full is not None else _NO_FULL, status, kend)
         _run_chunks(tile_kernel(spec), n_pad, args, granule=TILE, per_thread=4)
-        err[lanes] = errT[:, :, :m].transpose(2, 0, 1)
-        cmd[lanes] = cmdT[:, :, :m].transpose(2, 0, 1)
-        if full is not None:
-            full[lanes] = fullT[:, :, :m].transpose(2, 0, 1)
-        status[lanes] = st[:m]
-        t_end[lanes] = kend[:m] * sim.Ts
+    t_end = kend * sim.Ts
     return BatchResult(err, cmd, full, status, t_end)
