@@ -4,9 +4,9 @@
 same period (:func:`capri_gym.sim.kernels.period_pure`), but lane-major instead of
 period-major: per thread a tile of ``TILE`` lanes, and for each control period one loop over
 the tile's lanes whose body is the whole period written as straight-line code. LLVM's loop
-vectoriser turns that loop into vector code (4 lanes per AVX2 instruction); branches on lane
-data are selects, a lane that diverged is parked (computed, not stored) and a tile stops when
-all its lanes have.
+vectoriser turns that loop into vector code (4 lanes per AVX2 instruction, 8 per AVX-512
+instruction where the host has it and LLVM picks zmm); branches on lane data are selects, a
+lane that diverged is parked (computed, not stored) and a tile stops when all its lanes have.
 
 Layouts (structure of arrays, the lane index last):
 
