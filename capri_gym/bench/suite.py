@@ -42,6 +42,8 @@ CONTROLLERS = ("sli", "c4")
 TARGETS = {
     "single_episode_speedup_vs_naive": 1000.0,
     "batched_episodes_per_s": {"sli": 1000.0, "c4": 300.0},
+    "lane_fast_episodes_per_s": {"sli": 1000.0, "c4": 500.0},
+    "lane_exact_vs_scalar": 2.0,
     "env_step_vs_cartpole": 1.0,
     "cold_compile_s": 15.0,
     "cached_start_s": 2.0,
@@ -458,10 +460,13 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
     for c, goal in TARGETS["batched_episodes_per_s"].items():
         v = res["batched_episodes_per_s"][c]
         lines.append(f"| batched episodes/s, {c} | {v:.0f} | >= {goal:.0f} | {_verdict(v, goal, True)} |")
-        for core in ("exact", "fast"):
-            v = res["lane_core_episodes_per_s"][c][core]
-            lines.append(f"| batched episodes/s, {c}, lane-vector {core} | {v:.0f} | >= {goal:.0f} | "
-                         f"{_verdict(v, goal, True)} |")
+        cores = res["controllers"][c]["cores"]
+        v, fast_goal = cores["fast"]["episodes_per_s"], TARGETS["lane_fast_episodes_per_s"][c]
+        lines.append(f"| batched episodes/s, {c}, lane-vector fast, {cores['lanes']} lanes | {v:.0f} | "
+                     f">= {fast_goal:.0f} | {_verdict(v, fast_goal, True)} |")
+        v, ratio_goal = cores["exact"]["vs_scalar"], TARGETS["lane_exact_vs_scalar"]
+        lines.append(f"| lane-vector exact against scalar, {c}, same lanes | {v:.2f}x | "
+                     f">= {ratio_goal:.0f}x | {_verdict(v, ratio_goal, True)} |")
     mem = next(iter(res["metrics_only"].values()))
     mem_name = f"metrics-only peak memory, {mem['lanes']} lanes x {mem['T']:g} s"
     rows = [*[(f"{mem_name}, {core}", v, "< 100 MB at 4096 x 20 s", 100.0, False, "{:.0f} MB")
