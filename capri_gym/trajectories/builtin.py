@@ -72,6 +72,17 @@ def _ramp_polynomials(orders: int) -> tuple[dict[tuple[int, int], int], ...]:
     return tuple(polys)
 
 
+def libm(fn: Any, x: np.ndarray) -> np.ndarray:
+    """``fn`` (a float function of the C library: ``math.exp``, ``pow`` ...) elementwise on x.
+
+    NumPy's ``exp``, ``expm1`` and ``**`` dispatch on AVX-512 hosts to vector code that differs
+    from the C library in the last bit (on AVX2 hosts they are the C library's): the reference
+    samples, hence every result, would depend on the host. Through the C library they do not.
+    """
+    x = np.asarray(x, dtype=float)
+    return np.fromiter((fn(v) for v in x.ravel().tolist()), float, count=x.size).reshape(x.shape)
+
+
 def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.ndarray:
     """Derivatives 0..orders-1 of f(t) = omega (1 - e^{-a t})^4.
 
@@ -80,8 +91,10 @@ def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.n
     numpy.ndarray
         Shape ``(orders, *t.shape)``; rad/s, rad/s^2, ...
     """
-    u_pow = [(-np.expm1(-a * t)) ** p for p in range(5)]
-    v_pow = [np.exp(-a * t) ** q for q in range(orders)]
+    u = -libm(math.expm1, -a * t)
+    v = libm(math.exp, -a * t)
+    u_pow = [libm(lambda w, p=p: w ** p, u) for p in range(5)]  # C pow, as numpy's ** on AVX2
+    v_pow = [libm(lambda w, q=q: w ** q, v) for q in range(orders)]
     out = np.zeros((orders,) + t.shape)
     for m, poly in enumerate(_ramp_polynomials(orders)):
         for (p, q), c in poly.items():
@@ -105,7 +118,8 @@ def theta_derivatives(t: np.ndarray, phase: str, a: float, omega: float, orders:
             th[m] = f[m] * tc + m * f[m - 1]
     else:
         f = ramp_derivatives(tc, a, omega, orders - 1)
-        th[0] = tc + sum(c * -np.expm1(-j * a * tc) / (j * a) for j, c in enumerate(_RAMP_COEFFS) if j)
+        th[0] = tc + sum(c * -libm(math.expm1, -j * a * tc) / (j * a)
+                         for j, c in enumerate(_RAMP_COEFFS) if j)
         th[0] *= omega
         th[1:] = f
     return th * (t >= 0.0)
@@ -224,8 +238,8 @@ def erlang_step_derivatives(tau: np.ndarray, n: int, b: float, orders: int) -> n
     """
     on = tau >= 0.0
     x = b * np.where(on, tau, 0.0)
-    e = np.exp(-x)
-    scaled = [x**i / math.factorial(i) for i in range(n)]  # x^i / i!
+    e = libm(math.exp, -x)
+    scaled = [libm(lambda w, i=i: w ** i, x) / math.factorial(i) for i in range(n)]  # x^i / i!
     out = np.empty((orders,) + tau.shape)
     out[0] = gammainc(n, x)
     for m in range(1, orders):
