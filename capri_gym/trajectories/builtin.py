@@ -83,6 +83,19 @@ def libm(fn: Any, x: np.ndarray) -> np.ndarray:
     return np.fromiter((fn(v) for v in x.ravel().tolist()), float, count=x.size).reshape(x.shape)
 
 
+def power(x: np.ndarray, p: int) -> np.ndarray:
+    """x ** p for an integer p >= 0 as NumPy computes it on an AVX2 host, on any host: its
+    fast paths (p = 0, 1, 2: ones, x, x * x), else the C library's ``pow`` (:func:`libm`)."""
+    x = np.asarray(x, dtype=float)
+    if p == 0:
+        return np.ones_like(x)
+    if p == 1:
+        return x.copy()
+    if p == 2:
+        return x * x
+    return libm(lambda w: math.pow(w, p), x)
+
+
 def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.ndarray:
     """Derivatives 0..orders-1 of f(t) = omega (1 - e^{-a t})^4.
 
@@ -93,8 +106,8 @@ def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.n
     """
     u = -libm(math.expm1, -a * t)
     v = libm(math.exp, -a * t)
-    u_pow = [libm(lambda w, p=p: w ** p, u) for p in range(5)]  # C pow, as numpy's ** on AVX2
-    v_pow = [libm(lambda w, q=q: w ** q, v) for q in range(orders)]
+    u_pow = [power(u, p) for p in range(5)]
+    v_pow = [power(v, q) for q in range(orders)]
     out = np.zeros((orders,) + t.shape)
     for m, poly in enumerate(_ramp_polynomials(orders)):
         for (p, q), c in poly.items():
@@ -239,7 +252,7 @@ def erlang_step_derivatives(tau: np.ndarray, n: int, b: float, orders: int) -> n
     on = tau >= 0.0
     x = b * np.where(on, tau, 0.0)
     e = libm(math.exp, -x)
-    scaled = [libm(lambda w, i=i: w ** i, x) / math.factorial(i) for i in range(n)]  # x^i / i!
+    scaled = [power(x, i) / math.factorial(i) for i in range(n)]  # x^i / i!
     out = np.empty((orders,) + tau.shape)
     out[0] = gammainc(n, x)
     for m in range(1, orders):
