@@ -26,6 +26,7 @@ from functools import cache
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 from scipy.special import gammainc
 
 from capri_gym.trajectories.base import (
@@ -72,15 +73,30 @@ def _ramp_polynomials(orders: int) -> tuple[dict[tuple[int, int], int], ...]:
     return tuple(polys)
 
 
-def libm(fn: Any, x: np.ndarray) -> np.ndarray:
-    """``fn`` (a float function of the C library: ``math.exp``, ``pow`` ...) elementwise on x.
+@njit(cache=True, nogil=True)
+def _c_library(kind: int, x: np.ndarray, p: float) -> np.ndarray:
+    """exp (kind 0), expm1 (1) or pow(., p) (2) of each element of the 1-D x, one C-library
+    call per element (a compiled ``math`` call is the C library's, even in a vectorised loop)."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        if kind == 0:
+            out[i] = math.exp(x[i])
+        elif kind == 1:
+            out[i] = math.expm1(x[i])
+        else:
+            out[i] = math.pow(x[i], p)
+    return out
+
+
+def libm(name: str, x: np.ndarray, p: float = 0.0) -> np.ndarray:
+    """``exp``, ``expm1`` or ``pow`` (to the power p) of the C library, elementwise on x.
 
     NumPy's ``exp``, ``expm1`` and ``**`` dispatch on AVX-512 hosts to vector code that differs
     from the C library in the last bit (on AVX2 hosts they are the C library's): the reference
     samples, hence every result, would depend on the host. Through the C library they do not.
     """
-    x = np.asarray(x, dtype=float)
-    return np.fromiter((fn(v) for v in x.ravel().tolist()), float, count=x.size).reshape(x.shape)
+    x = np.ascontiguousarray(x, dtype=float)
+    return _c_library(("exp", "expm1", "pow").index(name), x.ravel(), float(p)).reshape(x.shape)
 
 
 def power(x: np.ndarray, p: int) -> np.ndarray:
@@ -93,7 +109,7 @@ def power(x: np.ndarray, p: int) -> np.ndarray:
         return x.copy()
     if p == 2:
         return x * x
-    return libm(lambda w: math.pow(w, p), x)
+    return libm("pow", x, p)
 
 
 def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.ndarray:
@@ -104,8 +120,8 @@ def ramp_derivatives(t: np.ndarray, a: float, omega: float, orders: int) -> np.n
     numpy.ndarray
         Shape ``(orders, *t.shape)``; rad/s, rad/s^2, ...
     """
-    u = -libm(math.expm1, -a * t)
-    v = libm(math.exp, -a * t)
+    u = -libm("expm1", -a * t)
+    v = libm("exp", -a * t)
     u_pow = [power(u, p) for p in range(5)]
     v_pow = [power(v, q) for q in range(orders)]
     out = np.zeros((orders,) + t.shape)
@@ -131,7 +147,7 @@ def theta_derivatives(t: np.ndarray, phase: str, a: float, omega: float, orders:
             th[m] = f[m] * tc + m * f[m - 1]
     else:
         f = ramp_derivatives(tc, a, omega, orders - 1)
-        th[0] = tc + sum(c * -libm(math.expm1, -j * a * tc) / (j * a)
+        th[0] = tc + sum(c * -libm("expm1", -j * a * tc) / (j * a)
                          for j, c in enumerate(_RAMP_COEFFS) if j)
         th[0] *= omega
         th[1:] = f
@@ -251,7 +267,7 @@ def erlang_step_derivatives(tau: np.ndarray, n: int, b: float, orders: int) -> n
     """
     on = tau >= 0.0
     x = b * np.where(on, tau, 0.0)
-    e = libm(math.exp, -x)
+    e = libm("exp", -x)
     scaled = [power(x, i) / math.factorial(i) for i in range(n)]  # x^i / i!
     out = np.empty((orders,) + tau.shape)
     out[0] = gammainc(n, x)
