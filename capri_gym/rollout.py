@@ -47,8 +47,9 @@ BLOCK_BYTES = 64 * 2**20
 def lanes_per_block(n_steps: int, budget: int | None = None) -> int:
     """Lanes per call of the core on the metrics-only path (``run_scenario(traces=False)``).
 
-    As many as keep their traces within ``budget`` bytes (the errors and commands, twice: the
-    lane-vector core's time-major copy), in whole tiles, and at least one tile per thread.
+    As many as keep their traces within ``budget`` bytes (the errors and commands, counted
+    twice: ``compute_metrics``' temporaries are about as large), in whole tiles, and at least
+    one tile per thread.
     ``budget`` defaults to :data:`BLOCK_BYTES`.
     """
     budget = BLOCK_BYTES if budget is None else budget

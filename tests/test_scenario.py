@@ -168,15 +168,14 @@ def test_the_metrics_only_path_gives_the_same_metrics_in_bounded_memory(core, mo
     from capri_gym.rollout import lanes_per_block, run_scenario
 
     s = Scenario(artefacts="paper", sim=SimConfig(T=4.0))
+    budget = 2**20 * 8
+    block = lanes_per_block(s.sim.n_steps, budget)  # at least one tile per thread
+    n = 4 * block + 10  # several blocks, the last one partial, on any thread count
     rng = np.random.default_rng(3)
-    n = 250
     gains = get_controller("pd").spec.paper_values(1) * rng.uniform(0.7, 1.3, (n, 4))
     seeds = np.arange(n) % 7
     whole = run_scenario(s, "pd", gains, seeds, core=core)
-    budget = 2**20 * 8
-    block = lanes_per_block(s.sim.n_steps, budget)
-    assert block < n  # several blocks, one of them partial
-    assert n % block  # the last block is partial
+    per_lane = whole.result.err[0].nbytes + whole.result.cmd[0].nbytes
     monkeypatch.setattr(sys.modules["capri_gym.rollout"], "BLOCK_BYTES", budget)
     tracemalloc.start()
     only = run_scenario(s, "pd", gains, seeds, core=core, traces=False)
@@ -188,7 +187,7 @@ def test_the_metrics_only_path_gives_the_same_metrics_in_bounded_memory(core, mo
         np.testing.assert_array_equal(only.metrics[k], v, err_msg=k)
     np.testing.assert_array_equal(only.result.status, whole.result.status)
     np.testing.assert_array_equal(only.result.t_end, whole.result.t_end)
-    traces = whole.result.err.nbytes + whole.result.cmd.nbytes
-    assert peak < 3 * budget < traces  # one block's traces and its metrics' temporaries
+    # one block's traces and its metrics' temporaries, not the whole batch's traces
+    assert peak < 3 * block * per_lane < n * per_lane
     with pytest.raises(ValueError, match="record_full=True keeps the full traces"):
         run_scenario(s, "pd", gains[:2], seeds[:2], record_full=True, traces=False)

@@ -23,8 +23,8 @@ Layouts (structure of arrays, the lane index last):
   tile's lanes); after each chunk each lane's rows go straight into the result, lane-major as
   :class:`capri_gym.sim.batch.BatchResult` holds them (errors ``(N, n+1, 3)``, commands
   ``(N, n, 2)``, full trace ``(N, n+1, NFULL)`` when asked), at the lane's place in the call.
-  No second copy of the traces and no transpose: a lane that shares its tile's seed also
-  shares its generator objects, so only the lanes that draw get new ones.
+  There is no second copy of the traces and no transpose. A lane that shares its tile's seed
+  also shares its generator objects: only the lanes that draw get new ones.
 
 Compile-time constants of a kernel (:class:`TileSpec`): the controller, its number of gains,
 the RK4 substeps and the delayed substeps, the on/off flags of every artefact stage, motor
@@ -452,7 +452,7 @@ def run_tiles(
         src = _tile_sources(sg)
         out = np.concatenate([lanes, np.full(n_pad - m, -1, dtype=np.int64)])  # result row per lane
         args = (_soa(P[lanes], n_pad), _soa(Pb[lanes], n_pad), _soa(G[lanes], n_pad), o, Ag, ref,
-                _soa(X0[lanes], n_pad), *_generators(sg, np.arange(n_pad) - np.arange(n_pad) % TILE + src),
+                _soa(X0[lanes], n_pad), *_generators(sg, np.arange(n_pad) // TILE * TILE + src),
                 src, n_steps, float(sim.Ts), float(sim.max_angle), float(sim.max_speed), out, err, cmd,
                 full if full is not None else _NO_FULL, status, kend)
         _run_chunks(tile_kernel(spec), n_pad, args, granule=TILE, per_thread=4)
