@@ -144,7 +144,7 @@ def test_the_core_is_checked_and_only_fast_makes_a_study_of_its_own():
     cfg = TuneConfig()
     with pytest.raises(ValueError, match=r"core='simd'; allowed: scalar, exact, fast"):
         cfg.replace(core="simd")
-    # the default study's id is the one it had before the core was a setting (the main job's)
+    # the default config's study id is the one it had before the core was a setting
     assert cfg.run_id("sli", 1) == "tpe-1528a5f1"  # main at 4dcb883
     assert cfg.replace(core="exact").run_id("sli", 1) == cfg.run_id("sli", 1)  # the same bits
     assert cfg.replace(core="fast").run_id("sli", 1) != cfg.run_id("sli", 1)
