@@ -48,6 +48,17 @@ scalar ``sin`` call carrying the call-site attribute ``"vector-function-abi-vari
 vector declaration kept in ``llvm.compiler.used``, the library loaded into the JIT) and are
 faster (3.0 against 4.3 ns per lane for cos and sin, glibc 2.36, AVX2), but they are up to
 3 ulp from libm (36 % bit-exact on |x| <= 64), outside the 1-ulp bar of this mode.
+
+The natural logarithm, :func:`log_poly` (for the Box-Muller step of a counter-based normal
+generator, arguments ``u`` in ``[2**-53, 1]``), follows the same rules: fdlibm's
+``__ieee754_log`` written branch-free, ``x = 2**k (1 + f)`` taken from the bits with integer
+operations (a bitcast intrinsic, not ``frexp``), ``s = f / (2 + f)``, fdlibm's minimax
+polynomial in ``s**2`` and ``k ln 2`` in two parts. Within 1 ulp of glibc's ``log`` on all
+normal positive floats (92.8 % bit-identical for u uniform on (0, 1], 98.7 % for u
+log-uniform down to 2**-53); against the true values (``decimal``, 20 000 points of (0, 1]):
+at most 0.76 ulp (libm: 0.51). No special cases: 0, negatives, inf, nan and subnormals give
+finite wrong values (listed in its docstring). In a lane loop it is 1.1 ns per lane against
+5.0 ns for libm's ``log`` (AVX-512, one thread).
 """
 
 from __future__ import annotations
@@ -57,7 +68,7 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic, overload
 
-__all__ = ["cos_sin_poly", "exp_poly", "select", "XMAX", "EXP_MIN"]
+__all__ = ["cos_sin_poly", "exp_poly", "log_poly", "select", "XMAX", "EXP_MIN"]
 
 def select(c: bool, a: float, b: float) -> float:
     """``a if c else b`` as one LLVM ``select`` instruction (compiled): no branch, no phi."""
@@ -228,3 +239,93 @@ def exp_poly(x: float) -> float:
             1.0 / 362880.0 + r * (1.0 / 3628800.0 + r * (1.0 / 39916800.0 + r * (
                 1.0 / 479001600.0 + r * (1.0 / 6227020800.0)))))))))))))
     return p * _pow2(k)
+
+
+# ---- log -------------------------------------------------------------------------------------
+# log(1+f) = 2 atanh(s) = log(1+s) - log(1-s) = 2s + s*R(s**2), s = f/(2+f); R(z) ~ z*(Lg1 + z*(Lg2
+# + ... + z*Lg7)) on [0, 0.1716**2] (|s| <= (sqrt2-1)/(sqrt2+1) = 0.1716), |error| <= 2**-58.45:
+# fdlibm e_log.c's minimax constants (their hex checked; the error bound recomputed with decimal)
+_LG1 = 6.666666666666735130e-01  # 0x3FE5555555555593
+_LG2 = 3.999999999940941908e-01  # 0x3FD999999997FA04
+_LG3 = 2.857142874366239149e-01  # 0x3FD2492494229359
+_LG4 = 2.222219843214978396e-01  # 0x3FCC71C51D8E78AF
+_LG5 = 1.818357216161805012e-01  # 0x3FC7466496CB03DE
+_LG6 = 1.531383769920937332e-01  # 0x3FC39A09D078C69F
+_LG7 = 1.479819860511658591e-01  # 0x3FC2F112DF3E5244
+_SQRT_HALF_BITS = 0x3FE6A09E667F3BCD  # bits of the double nearest sqrt(2)/2 (just above it)
+
+
+@intrinsic
+def _log_split(typingctx, x):
+    """(k, z) with x = 2**k * z, z in [sqrt(2)/2, sqrt(2)), k as a float; for normal x > 0.
+
+    From the bits: ``t = bits(x) - bits(sqrt(2)/2)`` (wrapping int64 arithmetic); its top 12
+    bits, signed, are ``k`` and ``z`` has the bits ``(t & (2**52 - 1)) + bits(sqrt(2)/2)``. ``k`` is taken
+    with a logical shift of ``t + 1023 * 2**52`` and turned into a float by the exponent trick
+    (``bits(2**52) | (k + 1023)`` is the double ``2**52 + k + 1023``): plain AVX2 integer
+    instructions, where a 64-bit arithmetic shift and an int64-to-double conversion are
+    AVX-512 ones (``vpsraq``, ``vcvtqq2pd``) that LLVM emulates on AVX2. Compiled for
+    haswell (AVX2 only) the lane loop is 4-wide ymm code, on this AVX-512 host 8-wide zmm.
+    """
+    sig = types.UniTuple(types.float64, 2)(types.float64)
+
+    def codegen(context, builder, signature, args):
+        i64 = llvm_ir.IntType(64)
+        f64 = llvm_ir.DoubleType()
+        t = builder.sub(builder.bitcast(args[0], i64), i64(_SQRT_HALF_BITS))
+        z = builder.bitcast(builder.add(builder.and_(t, i64((1 << 52) - 1)), i64(_SQRT_HALF_BITS)), f64)
+        kb = builder.lshr(builder.add(t, i64(1023 << 52)), i64(52))  # k + 1023
+        big = builder.bitcast(builder.or_(kb, i64(0x4330000000000000)), f64)  # 2**52 + k + 1023
+        k = builder.fsub(big, f64(2.0**52 + 1023.0))
+        return context.make_tuple(builder, signature.return_type, [k, z])
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def log_poly(x: float) -> float:
+    """Natural logarithm without a libm call, branch-free, for the fast mode's lane loops.
+
+    Parameters
+    ----------
+    x : float
+        Argument, valid for normal positive finite ``x`` (``2**-1022 <= x <= DBL_MAX``); its
+        intended caller passes ``u = (m + 1) * 2**-53`` in ``[2**-53, 1]`` (Box-Muller).
+
+    Returns
+    -------
+    float
+        log(x), within 1 ulp of glibc's ``log`` for normal positive ``x`` (measured in
+        ``tests/test_trig.py`` on 2.2 million points and 2350 edge cases: at most 1 ulp;
+        bit-identical to libm for 92.8 % of u uniform on (0, 1], 98.7 % of u log-uniform on
+        [2**-53, 1], 99.9 % of all normal floats). ``log_poly(1.0)`` is exactly ``+0.0``.
+        Outside the valid range there is no special case and no error, and the result is
+        finite: 0 and subnormals give a value in ``[-1023 ln 2, -1022 ln 2)`` =
+        [-709.09, -708.40) (0 gives ``-1023 ln 2``, not -inf), +inf gives ``1024 ln 2`` =
+        709.78, a negative normal ``x`` gives ``log|x| + 2048 ln 2`` (not nan), and nan, -inf
+        and -0.0 give finite values (710.19 for the default quiet nan).
+
+    Notes
+    -----
+    fdlibm's ``__ieee754_log`` scheme, without its branches: ``x = 2**k (1 + f)`` with
+    ``1 + f`` in ``[sqrt(2)/2, sqrt(2))`` from the bits (``_log_split``; ``f = z - 1`` is exact),
+    ``s = f / (2 + f)``, ``log(1 + f) = f - (f**2/2 - s (f**2/2 + R(s**2)))`` with fdlibm's
+    minimax ``R`` (Lg1..Lg7), and ``k ln 2`` in two parts (``k * ln2_hi`` exact). fdlibm's
+    branches are dropped, not turned into selects: its ``k == 0`` and ``f == 0`` cases give
+    the same value as the general formula (``k = 0`` adds exact zeros; ``x = 1`` gives
+    ``+0.0``), and its cheaper ``f - s (f - R)`` form for the middle of the interval, tried
+    as a select (for -0.2 <= f <= 0.38), measured no better (same 1-ulp maximum,
+    bit-identical fraction within 0.1 %) and about 20 % slower. Arithmetic, one division and
+    integer bit operations only, so LLVM vectorises it; do not compile callers with
+    ``fastmath`` (it would reassociate the compensated sum).
+    """
+    dk, z = _log_split(x)
+    f = z - 1.0
+    s = f / (2.0 + f)
+    z2 = s * s
+    w = z2 * z2
+    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+    t2 = z2 * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    r = t2 + t1
+    hfsq = 0.5 * f * f
+    return dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
