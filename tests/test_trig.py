@@ -1,4 +1,4 @@
-"""The fast trig mode: cos_sin_poly is within 1 ulp of libm on |x| <= 64 and vectorises."""
+"""The fast mode's kernels: cos_sin_poly, exp_poly and log_poly are within 1 ulp of libm and vectorise."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from llvmlite import binding as llvm
 from numba import njit
 
-from capri_gym.model.trig import EXP_MIN, XMAX, cos_sin_poly, exp_poly
+from capri_gym.model.trig import EXP_MIN, XMAX, cos_sin_poly, exp_poly, log_poly
 
 
 @njit(error_model="numpy", boundscheck=False)
@@ -169,3 +169,99 @@ def test_exp_poly_is_within_one_ulp_of_libm_and_vector_code():
     ir = "\n".join(_exp_lanes.inspect_llvm().values())
     assert re.search(r"fmul <(4|8|16) x double>", ir)
     assert not re.search(r"@(llvm\.)?exp(\.v\d+f64|\.f64)?\(", ir)
+
+
+@njit(cache=False, error_model="numpy", boundscheck=False)
+def _log_lanes(x, out):
+    for i in range(x.shape[0]):
+        out[i] = log_poly(x[i])
+
+
+def _log(x) -> np.ndarray:
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    _log_lanes(x, out)
+    return out
+
+
+def _log_report(name: str, x: np.ndarray) -> tuple[int, float]:
+    d = _ulps(_log(x), np.array([math.log(v) for v in x.tolist()]))
+    exact = float(np.mean(d == 0))
+    print(f"log {name}: {x.size} points; max {d.max()} ulp, {exact:.2%} bit-exact")
+    return int(d.max()), exact
+
+
+def test_log_poly_is_within_one_ulp_of_libm_on_the_unit_interval():
+    """The Box-Muller draws u = (m + 1) 2**-53, uniform in u and log-uniform down to 2**-53."""
+    rng = np.random.default_rng(53)
+    m = rng.integers(0, 2**53, 1_000_000, dtype=np.uint64)
+    u = (m + np.uint64(1)).astype(np.float64) * 2.0**-53  # exact: m + 1 <= 2**53
+    max_u, exact_u = _log_report("u uniform", u)
+    max_l, exact_l = _log_report("u log-uniform", 2.0 ** rng.uniform(-53.0, 0.0, 1_000_000))
+    # the rest of the valid range, all normal positive floats (measured: 99.9 % bit-exact)
+    max_w, exact_w = _log_report("normal floats", 2.0 ** rng.uniform(-1022.0, 1024.0, 200_000))
+    assert max_u <= 1 and max_l <= 1 and max_w <= 1
+    # measured about 93 %, 99 % and 99.9 %: a kernel off by a constant would not be
+    assert exact_u > 0.9 and exact_l > 0.95 and exact_w > 0.95
+
+
+def _log_edge_cases() -> np.ndarray:
+    base = [1.0, 2.0**-53, 0.5, 2.0**-1022, np.finfo(np.float64).max, 1.0 - 2.0**-53]
+    base += [2.0**-k for k in range(0, 61)] + [2.0**k for k in range(1, 1024, 37)]  # powers of two
+    base += [math.sqrt(0.5) * 2.0**-k for k in range(-1, 61)]  # the reduction's threshold, each binade
+    base += [1.0 - 2.0**-k for k in range(1, 54)] + [1.0 + 2.0**-k for k in range(1, 53)]  # near 1
+    out = []
+    for v in base:
+        lo = hi = v
+        for _ in range(4):  # 4 floating-point neighbours either side (positive normals only)
+            lo, hi = math.nextafter(lo, 0.0), math.nextafter(hi, math.inf)
+            out += [lo, hi]
+        out.append(v)
+    x = np.array(out)
+    return x[np.isfinite(x) & (x >= 2.0**-1022)]
+
+
+def test_log_poly_is_within_one_ulp_of_libm_on_the_edge_cases():
+    max_e, _ = _log_report("edge cases", _log_edge_cases())
+    assert max_e <= 1
+
+
+def test_log_poly_of_one_is_zero_and_outside_the_range_as_documented():
+    one = _log(np.array([1.0]))
+    assert one.tobytes() == np.array([0.0]).tobytes()  # +0.0, the sign included
+    assert log_poly(1.0) == 0.0 and math.copysign(1.0, log_poly(1.0)) == 1.0
+    ln2 = math.log(2.0)
+    # no special cases, finite results (the docstring's list): 0 and subnormals are read as
+    # 2**-1023 (1 + mantissa), +inf as 2**1024, a negative x as |x| 2**2048
+    rng = np.random.default_rng(1)
+    sub = rng.integers(1, 2**52, 10_000, dtype=np.int64).view(np.float64)
+    out = _log(np.concatenate([[0.0, 5e-324], sub]))
+    assert np.isclose(out[0], -1023 * ln2, rtol=1e-15, atol=0.0)
+    assert (out >= -1023 * ln2 - 1e-12).all() and (out < -1022 * ln2).all()
+    assert np.isclose(_log(np.array([np.inf]))[0], 1024 * ln2, rtol=1e-15, atol=0.0)
+    assert np.isfinite(_log(np.array([np.nan, -np.nan, -np.inf, -0.0]))).all()
+    neg = -(2.0 ** rng.uniform(-1022.0, 1023.0, 10_000))
+    assert np.allclose(_log(neg), np.log(-neg) + 2048 * ln2, rtol=1e-15, atol=1e-12)
+
+
+def test_log_poly_lanes_have_the_bits_of_scalar_calls():
+    x = 2.0 ** np.random.default_rng(4).uniform(-60.0, 0.0, 259)
+    assert _log(x).tobytes() == np.array([log_poly(v) for v in x.tolist()]).tobytes()
+
+
+@pytest.mark.skipif(not _host_has("avx2"), reason="the host CPU has no AVX2 (no ymm double vectors)")
+def test_log_lane_loop_compiles_to_vector_code_without_log_calls():
+    _log(np.linspace(2.0**-53, 1.0, 256))
+    sig = _log_lanes.signatures[0]
+    ir = _log_lanes.inspect_llvm(sig)
+    asm = _log_lanes.inspect_asm(sig)
+    vec = r"<(4|8|16) x double>"
+    assert re.search(rf"= fdiv {vec}", ir), "no packed double division in the IR"
+    assert re.search(rf"= fmul {vec}", ir) and re.search(rf"= f(add|sub) {vec}", ir)
+    assert re.search(r"= (lshr|sub|and|add) <(4|8|16) x i64>", ir), "the bit split is not vectorised"
+    calls = re.findall(r"call [^@\n]*@([\w.$]+)", ir)
+    logs = [f for f in calls if re.fullmatch(r"(llvm\.)?(log|log2|log10|log1p|frexp)(\.\w+)*|_ZGV\w+", f)]
+    assert logs == [], f"log calls left in the lane loop: {logs}"
+    assert re.search(r"\bvdivpd\s+[^\n]*%[yz]mm", asm), "no ymm/zmm division in the asm"
+    assert re.search(r"\bv(mul|add|sub)pd\s+[^\n]*%[yz]mm", asm), "no ymm/zmm arithmetic in the asm"
+    assert not re.search(r"\bcall\w*\s+[^\n]*\b(log|log2|log10|log1p|frexp)\b", asm)
