@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from capri_gym.artefacts import ArtefactConfig, get_profile
+from capri_gym.artefacts.philox import check_noise
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.controllers.base import GainsLike
 from capri_gym.model.params import PlantParams
@@ -184,6 +185,7 @@ def run_scenario(
     x0: np.ndarray | None = None,
     core: str = "scalar",
     traces: bool = True,
+    noise: str = "pcg64",
 ) -> BatchRollout:
     """Run N lanes of one controller on ``scenario`` in one call of the compiled core.
 
@@ -215,6 +217,11 @@ def run_scenario(
         computed from its traces and the traces dropped, so memory stays bounded whatever N
         (the same metrics, bit for bit: a lane's result does not depend on its batch). The
         result's ``err`` and ``cmd`` are then ``None``; not with ``record_full``.
+    noise
+        The pot and tach noise generator: ``"pcg64"`` (default, capri-artefacts.md section
+        4) or ``"philox"`` (counter-based, :mod:`capri_gym.artefacts.philox`: another random
+        sequence with the same statistics, faster in the lane cores where every lane has its
+        own seed); recorded in the provenance when not the default.
 
     Returns
     -------
@@ -222,12 +229,13 @@ def run_scenario(
     """
     if record_full and not traces:
         raise ValueError("record_full=True keeps the full traces; it cannot go with traces=False")
+    check_noise(noise)
     inputs = scenario.lane_inputs(controller, gains, seeds, x0, check_bounds)
     if traces:
-        res = inputs.run(record_full, core)
+        res = inputs.run(record_full, core, noise)
         metrics = scenario.metrics(res.err, res.cmd, res.status, res.t_end)
     else:
-        metrics, res = _metrics_in_blocks(scenario, inputs, core)
+        metrics, res = _metrics_in_blocks(scenario, inputs, core, noise)
     ctrl, sim, art = inputs.controller, inputs.sim, scenario.artefacts
     provenance = {
         **ctrl.describe(), "trajectory": scenario.reference.describe(), "T": sim.T, "Ts": sim.Ts,
@@ -236,17 +244,19 @@ def run_scenario(
     }
     if core != "scalar":
         provenance["core"] = core
+    if noise != "pcg64":
+        provenance["noise"] = noise
     return BatchRollout(ctrl, inputs.gains, inputs.gains_si, inputs.seeds, metrics, res,
                         scenario.metric_window, provenance)
 
 
-def _metrics_in_blocks(scenario: Scenario, inputs: LaneInputs,
-                       core: str) -> tuple[dict[str, np.ndarray], BatchResult]:
+def _metrics_in_blocks(scenario: Scenario, inputs: LaneInputs, core: str,
+                       noise: str) -> tuple[dict[str, np.ndarray], BatchResult]:
     """The metrics-only path of :func:`run_scenario`: blocks of lanes, traces dropped."""
     n, size = inputs.seeds.shape[0], lanes_per_block(inputs.sim.n_steps)
     parts, status, t_end = [], [], []
     for lo in range(0, n, size):
-        res = inputs.lanes(lo, min(lo + size, n)).run(False, core)
+        res = inputs.lanes(lo, min(lo + size, n)).run(False, core, noise)
         parts.append(scenario.metrics(res.err, res.cmd, res.status, res.t_end))
         status.append(res.status)
         t_end.append(res.t_end)
@@ -282,6 +292,7 @@ def rollout_batch(
     record_full: bool = False,
     check_bounds: bool = True,
     core: str = "scalar",
+    noise: str = "pcg64",
     **options: Any,
 ) -> BatchRollout:
     """Run N lanes of one controller in one call of the compiled core.
@@ -321,8 +332,8 @@ def rollout_batch(
         Keep the full traces (states, measurements, torques, V).
     check_bounds
         Reject gains outside the tuning bounds.
-    core
-        The compiled core, as :func:`run_scenario`.
+    core, noise
+        The compiled core and the noise generator, as :func:`run_scenario`.
     **options
         Controller options (:func:`capri_gym.controllers.get_controller`).
 
@@ -335,7 +346,7 @@ def rollout_batch(
     scenario = keyword_scenario(ctrl, traj, T, None if lanes_x0 is not None else x0, saturation,
                                 artefacts, plant, sim)
     return run_scenario(scenario, ctrl, gains, seeds, record_full, check_bounds,
-                        None if lanes_x0 is None else _lane_states(lanes_x0), core)
+                        None if lanes_x0 is None else _lane_states(lanes_x0), core, noise=noise)
 
 
 def rollout(

@@ -117,7 +117,7 @@ class LaneInputs:
         return dataclasses.replace(self, gains=self.gains[lo:hi], gains_si=self.gains_si[lo:hi],
                                    plants=self.plants[lo:hi], x0=x0, seeds=self.seeds[lo:hi])
 
-    def run(self, record_full: bool = False, core: str = "scalar") -> BatchResult:
+    def run(self, record_full: bool = False, core: str = "scalar", noise: str = "pcg64") -> BatchResult:
         """Run the lanes in one call of the compiled core.
 
         Parameters
@@ -129,14 +129,17 @@ class LaneInputs:
             ``"exact"`` (the lane-vector core, bit-identical to it) or ``"fast"`` (the
             lane-vector core with the vector trig, within 1 ulp per sin/cos):
             :func:`capri_gym.sim.tiles.run_tiles`.
+        noise
+            ``"pcg64"`` (default: each seed's PCG64 streams, capri-artefacts.md section 4) or
+            ``"philox"`` (counter-based, :mod:`capri_gym.artefacts.philox`; every core).
         """
         args = (self.controller.cid, self.gains_si, self.options, self.plants, self.beliefs,
                 self.artefacts, self.ref, self.x0, self.seeds, self.sim, record_full)
         if core == "scalar":
-            return run_batch(*args)
+            return run_batch(*args, noise=noise)
         if core not in CORES:
             raise ValueError(f"core must be one of {CORES}, got {core!r}")
-        return run_tiles(*args, trig=core)
+        return run_tiles(*args, trig=core, noise=noise)
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,8 @@ def test_every_asked_stage_is_measured_in_every_core(row):
 
 
 def test_bad_levels_are_refused_naming_the_range():
-    with pytest.raises(ValueError, match=r"levels must be stage numbers 1 .. 7, got \(0, 8\)"):
-        pp.profile("pd", T=0.05, repeats=1, levels=(0, 8))
+    with pytest.raises(ValueError, match=r"levels must be stage numbers 1 .. 8, got \(0, 9\)"):
+        pp.profile("pd", T=0.05, repeats=1, levels=(0, 9))
 
 
 @pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2", False),

@@ -19,7 +19,10 @@ section 3):
 5. the error and command traces;
 6. the divergence check;
 7. the noise draws: the core's episode loop itself (the full period of the batched evaluator
-   and the env).
+   and the env);
+8. row 7 with the counter-based noise of :mod:`capri_gym.artefacts.philox`
+   (``noise="philox"``) in place of the PCG64 draws: its increment is against row 7, so a
+   negative one is what computing the noise in a vector loop saves over drawing it.
 
 Each row is built twice:
 
@@ -48,7 +51,7 @@ Rows 1-5 of the scalar profile measure on a noise block of zeros, as the lane ro
 (the arithmetic of a stage does not depend on the noise values). The lane loops are compiled
 here without the disk cache, so their assembly can be inspected (:func:`vector_counts`: the
 packed ``vmulpd`` on ymm registers against scalar ``vmulsd``, and the libm calls left), and so
-is row 6's kernel; the tile kernel of row 7 comes from the disk cache (its vector code is
+is row 6's kernel; the tile kernels of rows 7 and 8 come from the disk cache (its vector code is
 checked in ``tests/test_tiles.py``). ``--levels 1 7`` measures only some rows.
 
 All loops, scalar and lane, run interleaved, repeat after repeat, in one process, so that
@@ -118,7 +121,8 @@ from capri_gym.sim.tiles import (
 __all__ = ["STAGES", "COLUMNS", "profile", "vector_counts", "format_markdown", "main"]
 
 STAGES = ("plant alone (open loop)", "+ law on the exact state", "+ measurement", "+ actuator",
-          "+ traces", "+ divergence check", "+ noise draws (= the core's period)")
+          "+ traces", "+ divergence check", "+ noise draws (= the core's period)",
+          "row 7, Philox noise computed instead of drawn (noise='philox')")
 COLUMNS = ("scalar",) + TRIG_MODES
 """The measured cores: the scalar core (ns per period), the lane-vector core in each trig mode
 (ns per lane-period)."""
@@ -158,8 +162,13 @@ def _loop(cid: int, level: int):
     return run
 
 
-def _core(cid: int):
-    """Row 7: one lane of the core's own lanes kernel (episode loop over ``kernels.period``)."""
+_NO_SEEDS = np.zeros(1, dtype=np.uint64)
+"""The core's Philox seeds argument, unused with PCG64 noise."""
+
+
+def _core(cid: int, philox: bool = False):
+    """Rows 7 and 8: one lane of the core's own lanes kernel (episode loop over
+    ``kernels.period``), PCG64 draws or Philox noise (of seed 0)."""
     kernel = lanes_kernel(cid)
     status, t_end = np.zeros(1, dtype=np.int64), np.zeros(1)
 
@@ -170,7 +179,7 @@ def _core(cid: int):
             gens.clear()
             gens[id(gp)], gens[id(gt)] = List([gp]), List([gt])
         kernel(0, 1, P[None], Pb[None], g[None], o, A[None], ref, x0[None], gens[id(gp)],
-               gens[id(gt)], n_steps, substeps, Ts, 20.0, 500.0, err[None], cmd[None],
+               gens[id(gt)], philox, _NO_SEEDS, n_steps, substeps, Ts, 20.0, 500.0, err[None], cmd[None],
                np.empty((1, 1, NFULL)), False, status, t_end)
 
     return run
@@ -287,13 +296,13 @@ def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray,
     Rows 1-5 are :func:`_lane_loop`; row 6 is the tile kernel itself with its noise draws off
     (``TileSpec(draws=False)``: the period, its check and the parking on a noise block of
     zeros), compiled here without the disk cache so that its code can be inspected; row 7 is
-    the tile kernel as the core runs it (from the disk cache).
+    the tile kernel as the core runs it (from the disk cache), row 8 the same with Philox noise.
     """
     XT = np.zeros((CHUNK, kn.NXI, TILE))
     largs = (a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"], XT, a["n"], a["Ts"],
              a["max_angle"], a["max_speed"], a["out"], a["err"], a["cmd"], a["full"])
     kargs = (0, TILE, a["P"], a["Pb"], a["G"], a["o"], a["A"], a["ref"], a["X0"],
-             *_generators(seeds), _tile_sources(seeds),
+             *_generators(seeds), _tile_sources(seeds), seeds.astype(np.uint64),
              a["n"], a["Ts"], a["max_angle"], a["max_speed"], a["out"], a["err"], a["cmd"], a["full"],
              np.zeros(TILE, dtype=np.int64), np.zeros(TILE))
     calls: list[Callable[[], None]] = []
@@ -309,7 +318,7 @@ def _lane_rows(spec: TileSpec, a: dict[str, Any], seeds: np.ndarray,
             calls.append(lambda run=run: run(*kargs))
             loops.append(run)
         else:
-            run = tile_kernel(spec)
+            run = tile_kernel(spec if level == 7 else dataclasses.replace(spec, noise="philox"))
             calls.append(lambda run=run: run(*kargs))
             loops.append(None)  # from the disk cache: no code to inspect
     return calls, loops
@@ -351,7 +360,7 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     T
         Episode length (s).
     levels
-        The rows to measure, 1-based numbers of ``STAGES`` (default: all seven).
+        The rows to measure, 1-based numbers of ``STAGES`` (default: all eight).
 
     Returns
     -------
@@ -374,7 +383,7 @@ def profile(controller: str, artefacts: str = "paper", repeats: int = 9, T: floa
     ref = np.array(inp.ref)
     args = (inp.plants[0], inp.beliefs, inp.gains_si[0], inp.options, inp.artefacts, ref, inp.x0,
             gp, gt, n, sim.substeps, sim.Ts, err, cmd)
-    scalar = [_loop(inp.controller.cid, v) if v < len(STAGES) else _core(inp.controller.cid)
+    scalar = [_loop(inp.controller.cid, v) if v < 7 else _core(inp.controller.cid, v == 8)
               for v in levels]
     calls: dict[str, list[Callable[[], Any]]] = {"scalar": [lambda run=run: run(*args) for run in scalar]}
     lanes = _lane_inputs(controller, artefacts, T)
@@ -444,7 +453,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--T", type=float, default=20.0, help="episode length in s (default: 20)")
     parser.add_argument("--levels", type=int, nargs="+", default=None,
-                        help="rows to measure, 1-7 (default: all)")
+                        help="rows to measure, 1-8 (default: all)")
     parser.add_argument("--out", type=Path, help="also write the table (Markdown) and FILE.json")
     a = parser.parse_args()
     rows = [profile(c, a.profile, a.repeats, a.T, a.levels) for c in a.controllers]

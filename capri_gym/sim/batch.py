@@ -25,6 +25,7 @@ from capri_gym.artefacts.config import (
     auto_substeps,
     streams,
 )
+from capri_gym.artefacts.philox import check_noise
 from capri_gym.controllers.laws import NO
 from capri_gym.model.dynamics import NP, plant_array
 from capri_gym.model.params import PlantParams
@@ -225,6 +226,7 @@ def run_batch(
     seeds: Sequence[int] | np.ndarray,
     sim: SimConfig = SimConfig(),
     record_full: bool = False,
+    noise: str = "pcg64",
 ) -> BatchResult:
     """Run N closed-loop lanes through the compiled core in one call.
 
@@ -250,7 +252,12 @@ def run_batch(
         Sampling and integration settings.
     record_full
         Also return the full trace (states, measurements, torques, V).
+    noise
+        The pot and tach noise: ``"pcg64"`` (default; each seed's PCG64 streams, section 4 of
+        capri-artefacts.md) or ``"philox"`` (counter-based, :mod:`capri_gym.artefacts.philox`:
+        another random sequence, the same statistics).
     """
+    check_noise(noise)
     seeds, ref, G, o, P, Pb, A, X0 = lane_arrays(gains, options, plants, beliefs, artefacts, ref, x0,
                                                  seeds, sim, "run_batch")
     n, n_steps = seeds.shape[0], sim.n_steps
@@ -259,7 +266,10 @@ def run_batch(
     full = np.empty((n, n_steps + 1, core.NFULL)) if record_full else np.empty((1, 1, core.NFULL))
     status = np.zeros(n, dtype=np.int64)
     t_end = np.zeros(n)
-    args = (P, Pb, G, o, A, ref, X0, *_generators(seeds), n_steps, int(sim.substeps), float(sim.Ts),
+    philox = noise == "philox"
+    gens = _generators(seeds[:1]) if philox else _generators(seeds)  # philox: one, unused
+    args = (P, Pb, G, o, A, ref, X0, *gens, philox, seeds.astype(np.uint64), n_steps,
+            int(sim.substeps), float(sim.Ts),
             float(sim.max_angle), float(sim.max_speed), err, cmd, full, bool(record_full),
             status, t_end)
     _run_chunks(core.lanes_kernel(cid), n, args)

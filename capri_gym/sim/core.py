@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from capri_gym.artefacts.philox import TRIG_LIBM, philox_noise
 from capri_gym.controllers.dispatch import cacheable
 from capri_gym.sim.kernels import (
     A_IUNIT,
@@ -60,7 +61,18 @@ def _record(err, full, record_full, k, x, y, r):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts,
+def _noise_row(philox, seed, row, pot_on, tach_on, gp, gt, XI):
+    """Row 0 of ``XI``: the noise block of the run's row ``row`` (0 at reset, k + 1 in period
+    k), drawn from the PCG64 streams in sequence or computed by Philox from (seed, row)."""
+    if philox:
+        (XI[0, 0], XI[0, 1], XI[0, 2], XI[0, 3], XI[0, 4], XI[0, 5],
+         XI[0, 6]) = philox_noise(seed, np.uint64(row), pot_on, tach_on, TRIG_LIBM)
+    else:
+        draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, philox, seed, n_steps, substeps, Ts,
               max_angle, max_speed, err, cmd, full, record_full):
     """One closed-loop episode of one lane; fills the traces, returns (status, t_end).
 
@@ -72,12 +84,12 @@ def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, n_steps, substeps, Ts,
     reset_state(S)
     pot_on, tach_on = A[A_POT_ON] != 0.0, A[A_TACH_ON] != 0.0
     x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5])
-    draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
+    _noise_row(philox, seed, 0, pot_on, tach_on, gp, gt, XI)
     y = measure_once(A, S, x, XI, 0, Ts)
     _record(err, full, record_full, 0, x, y, ref[0])
     iunit = A[A_IUNIT]
     for k in range(n_steps):
-        draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
+        _noise_row(philox, seed, k + 1, pot_on, tach_on, gp, gt, XI)
         code, x, y, u1, u2, tau1, tau2, ta1, ta2, V = period(
             cid, g, o, Pb, P, A, S, x, y, ref[k], 0.0, 0.0, XI, 0, substeps, Ts, max_angle, max_speed)
         if code == NONFINITE_COMMAND:
@@ -111,12 +123,13 @@ def _make_lanes_kernel(cid: int):
     when the law's source is part of the cache key (:func:`capri_gym.controllers.dispatch.cacheable`)."""
 
     @njit(cache=cacheable(cid), nogil=True)
-    def run_lanes(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
-                  max_angle, max_speed, err, cmd, full, record_full, status, t_end):
+    def run_lanes(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, philox, seeds, n_steps,
+                  substeps, Ts, max_angle, max_speed, err, cmd, full, record_full, status, t_end):
         for i in range(lo, hi):
             fi = i if record_full else 0
-            code, te = _run_lane(P[i], Pb[i], cid, G[i], o, A[i], ref, X0[i], gens_pot[i],
-                                 gens_tach[i], n_steps, substeps, Ts, max_angle, max_speed,
+            gi = 0 if philox else i
+            code, te = _run_lane(P[i], Pb[i], cid, G[i], o, A[i], ref, X0[i], gens_pot[gi],
+                                 gens_tach[gi], philox, seeds[i], n_steps, substeps, Ts, max_angle, max_speed,
                                  err[i], cmd[i], full[fi], record_full)
             status[i] = code
             t_end[i] = te
@@ -130,10 +143,12 @@ _LANES_KERNELS: dict[int, Callable[..., None]] = {}
 def lanes_kernel(cid: int) -> Callable[..., None]:
     """The compiled kernel that runs lanes lo .. hi-1 of a batch of controller ``cid``.
 
-    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, n_steps, substeps, Ts,
-    max_angle, max_speed, err, cmd, full, record_full, status, t_end)``; lane i uses row i of
-    every per-lane array. It releases the GIL: :func:`capri_gym.sim.batch.run_batch` runs
-    chunks of lanes on a thread per core.
+    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, philox, seeds, n_steps,
+    substeps, Ts, max_angle, max_speed, err, cmd, full, record_full, status, t_end)``; lane i
+    uses row i of every per-lane array (with ``philox``, the noise of ``seeds[i]`` (uint64) by
+    :mod:`capri_gym.artefacts.philox`, and only entry 0 of the generator lists, unused). It
+    releases the GIL: :func:`capri_gym.sim.batch.run_batch` runs chunks of lanes on a thread
+    per core.
 
     There is one kernel per controller, with the id a compile-time constant, so that only that
     controller's law is typed and compiled into it (:func:`capri_gym.controllers.dispatch.law_of`).

@@ -49,6 +49,7 @@ from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
+from capri_gym.artefacts.philox import TRIG_LANES, TRIG_POLY, check_noise, philox_noise
 from capri_gym.artefacts.stages import (
     A_DAC_ON,
     A_DELAY,
@@ -147,6 +148,9 @@ class TileSpec:
     draws
         Whether the kernel draws its noise (always, but for the period profile's row without
         the draws, ``capri_gym.bench.period_profile``: the noise block then stays zero).
+    noise
+        ``"pcg64"`` (each lane's PCG64 streams, drawn in scalar code) or ``"philox"`` (the
+        counter-based blocks of :mod:`capri_gym.artefacts.philox`, computed in a vector loop).
     """
 
     cid: int
@@ -158,8 +162,10 @@ class TileSpec:
     trig: str = "exact"
     record_full: bool = False
     draws: bool = True
+    noise: str = "pcg64"
 
     def __post_init__(self) -> None:
+        check_noise(self.noise)
         if self.trig not in TRIG_MODES:
             raise ValueError(f"trig mode must be one of {TRIG_MODES}, got {self.trig!r}")
         if len(self.flags) != len(_FLAG_FIELDS):
@@ -216,6 +222,18 @@ def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
                     XT[r, c, j] = XT[r, c, sj]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _philox_tile(seeds, base, row0, cnt, pot_on, tach_on, trig, XT):
+    """Rows row0 .. row0+cnt-1 of every tile lane's Philox noise into ``XT[:cnt, :, j]``: one
+    vector loop over the lanes per row (each number computed from (seed, row), no draws)."""
+    for kk in range(cnt):
+        row = np.uint64(row0 + kk)
+        for j in range(UTILE):
+            xi = philox_noise(seeds[base + j], row, pot_on, tach_on, trig)
+            XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j] = xi[0], xi[1], xi[2], xi[3]
+            XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j] = xi[4], xi[5], xi[6]
+
+
 @njit(cache=True, nogil=True)
 def _blank(err, cmd, full, record_full, out, t0, k_from, n_steps):
     """NaN into the trace rows k_from .. n_steps-1 of the tile at t0 (its lanes all stopped)."""
@@ -256,6 +274,9 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     FRIC = 1.0 if spec.friction else 0.0
     FULL = bool(spec.record_full)
     DRAWS = bool(spec.draws)
+    PHILOX = spec.noise == "philox"
+    NTRIG = TRIG_POLY if spec.trig == "fast" else TRIG_LANES
+    POT, TACH = POT_ON != 0.0, TACH_ON != 0.0
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
     NAN = math.nan
@@ -263,7 +284,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     NTR = 5 + (NFULL if FULL else 0)
 
     @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
-    def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, n_steps, Ts,
+    def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, seeds, n_steps, Ts,
                   max_angle, max_speed, out, err, cmd, full, status, kend):
         A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
              Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
@@ -276,7 +297,9 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
         XD = np.zeros((CHUNK, NXI))
         for t0 in range(lo, hi, TILE):
             base = np.uint64(t0)
-            if DRAWS:
+            if PHILOX:
+                _philox_tile(seeds, base, 0, 1, POT, TACH, NTRIG, XT)
+            elif DRAWS:
                 _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
             for j in range(TILE):
                 i = t0 + j
@@ -292,7 +315,9 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
             k_next = n_steps
             for k0 in range(0, n_steps, CHUNK):
                 cnt = min(CHUNK, n_steps - k0)
-                if DRAWS:
+                if PHILOX:
+                    _philox_tile(seeds, base, k0 + 1, cnt, POT, TACH, NTRIG, XT)
+                elif DRAWS:
                     _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt)
                 for kk in range(cnt):
                     k = k0 + kk
@@ -374,8 +399,8 @@ _NO_FULL = np.empty((1, 1, NFULL))
 def tile_kernel(spec: TileSpec) -> Callable[..., None]:
     """The compiled lane-vector kernel of ``spec`` (compiled on first use, cached on disk).
 
-    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, src, n_steps, Ts, max_angle,
-    max_speed, out, err, cmd, full, status, kend)`` runs the tiles of lanes lo .. hi-1 (lo, hi
+    ``kernel(lo, hi, P, Pb, G, o, A, ref, X0, gens_pot, gens_tach, src, seeds, n_steps, Ts,
+    max_angle, max_speed, out, err, cmd, full, status, kend)`` runs the tiles of lanes lo .. hi-1 (lo, hi
     multiples of ``TILE``) in the layouts of the module docstring, and writes lane i's traces,
     status and end step (periods) into row ``out[i]`` of the results (none for ``out[i] < 0``,
     a padding lane); it releases the GIL.
@@ -417,17 +442,20 @@ def run_tiles(
     sim: SimConfig,
     record_full: bool = False,
     trig: str = "exact",
+    noise: str = "pcg64",
 ) -> BatchResult:
     """:func:`capri_gym.sim.batch.run_batch` on the lane-vector kernels.
 
-    Same arguments and result (a :class:`capri_gym.sim.batch.BatchResult`), plus ``trig``
-    (``"exact"``: bit-identical to ``run_batch``; ``"fast"``: see the module docstring). Lanes
+    Same arguments and result (a :class:`capri_gym.sim.batch.BatchResult`, ``noise`` as
+    there), plus ``trig`` (``"exact"``: bit-identical to ``run_batch`` for either noise;
+    ``"fast"``: see the module docstring). Lanes
     are grouped by artefact array and motor friction (compile-time constants of a kernel) and
     sorted by seed inside a group, so that the lanes of a tile share their noise draws; each
     lane's computation is its own, so its result does not depend on the batch.
     """
     if trig not in TRIG_MODES:
         raise ValueError(f"trig must be one of {TRIG_MODES}, got {trig!r}")
+    check_noise(noise)
     seeds, ref, G, o, P, Pb, A, X0 = lane_arrays(gains, options, plants, beliefs, artefacts, ref, x0,
                                                  seeds, sim, "run_tiles")
     n, n_steps = seeds.shape[0], sim.n_steps
@@ -447,13 +475,16 @@ def run_tiles(
         spec = TileSpec(cid=int(cid), n_gains=G.shape[1], substeps=int(sim.substeps),
                         n_delay=int(Ag[A_DELAY]), flags=tuple(float(Ag[f] != 0.0) for f in _FLAG_FIELDS),
                         friction=bool(P[lanes[0], P_FRIC] != 0.0), trig=trig,
-                        record_full=bool(record_full))
+                        record_full=bool(record_full), noise=noise)
         sg = np.concatenate([seeds[lanes], np.repeat(seeds[lanes[-1]], n_pad - m)])
         src = _tile_sources(sg)
         out = np.concatenate([lanes, np.full(n_pad - m, -1, dtype=np.int64)])  # result row per lane
+        # philox computes every lane's numbers: one unused generator pair stands in (typing)
+        gens = _generators(sg[:1]) if noise == "philox" else _generators(
+            sg, np.arange(n_pad) // TILE * TILE + src)
         args = (_soa(P[lanes], n_pad), _soa(Pb[lanes], n_pad), _soa(G[lanes], n_pad), o, Ag, ref,
-                _soa(X0[lanes], n_pad), *_generators(sg, np.arange(n_pad) // TILE * TILE + src),
-                src, n_steps, float(sim.Ts), float(sim.max_angle), float(sim.max_speed), out, err, cmd,
+                _soa(X0[lanes], n_pad), *gens, src, sg.astype(np.uint64), n_steps, float(sim.Ts),
+                float(sim.max_angle), float(sim.max_speed), out, err, cmd,
                 full if full is not None else _NO_FULL, status, kend)
         _run_chunks(tile_kernel(spec), n_pad, args, granule=TILE, per_thread=4)
     t_end = kend * sim.Ts

@@ -1,0 +1,144 @@
+"""Counter-based noise (capri_gym.artefacts.philox): Philox4x32-10 as published, standard
+normals, a pure function of (seed, row), and the same bits in the scalar and exact lane
+cores; the fast lane core's Philox loop is vector code."""
+
+import re
+
+import numba
+import numpy as np
+import pytest
+from numba.core.caching import NullCache
+from scipy import stats
+from test_tiles import PD, _inputs, _same
+
+from capri_gym import rollout_batch
+from capri_gym.artefacts.philox import TRIG_LIBM, TRIG_POLY, philox4x32, philox_rows
+from capri_gym.artefacts.stages import A_DELAY
+from capri_gym.sim import run_batch, tiles
+from capri_gym.sim.tiles import _FLAG_FIELDS, TileSpec, _make_tile_kernel, run_tiles
+
+M = 0xFFFFFFFF
+KATS = [  # Random123's kat_vectors for philox4x32 with 10 rounds: counter, key, result
+    ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
+    ((M, M, M, M), (M, M), (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD)),
+    ((0x243F6A88, 0x85A308D3, 0x13198A2E, 0x03707344), (0xA4093822, 0x299F31D0),
+     (0xD16CFE09, 0x94FDCCEB, 0x5001E420, 0x24126EA1)),
+]
+
+
+@numba.njit
+def _block(c, k):
+    return philox4x32(c[0], c[1], c[2], c[3], k[0], k[1])
+
+
+@pytest.mark.parametrize("counter, key, expected", KATS)
+def test_philox4x32_10_gives_the_published_known_answers(counter, key, expected):
+    out = _block(np.array(counter, dtype=np.uint64), np.array(key, dtype=np.uint64))
+    assert tuple(int(w) for w in out) == expected
+
+
+def test_rows_are_standard_normals_independent_across_columns_and_periods():
+    n = 200_000
+    x = philox_rows(11, 0, n)
+    assert x.shape == (n, 7)
+    tol = 5.0 / np.sqrt(n)
+    assert np.all(np.abs(x.mean(axis=0)) < tol)
+    assert np.all(np.abs(x.var(axis=0) - 1.0) < 5.0 * np.sqrt(2.0 / n))
+    for c in range(7):
+        assert stats.kstest(x[:, c], "norm").pvalue > 1e-4, c
+    corr = np.corrcoef(np.concatenate([x[1:], x[:-1]], axis=1).T)  # the columns, and lag 1
+    off = corr - np.eye(14)
+    assert np.max(np.abs(off[:7, :7])) < tol and np.max(np.abs(off[:7, 7:])) < tol
+    across = np.array([philox_rows(s, 0, 1)[0] for s in range(3000)])  # row 0 of many seeds
+    assert stats.kstest(across.ravel(), "norm").pvalue > 1e-4
+
+
+def test_a_row_is_a_pure_function_of_its_seed_and_row():
+    whole = philox_rows(7, 0, 15)
+    np.testing.assert_array_equal(philox_rows(7, 5, 10), whole[5:])
+    for other in (philox_rows(8, 0, 15), philox_rows(7 + 2**32, 0, 15)):  # key: both halves
+        assert not np.any(other == whole)
+    assert not np.any(philox_rows(7, 2**32, 1) == whole[0])  # counter: both halves of the row
+
+
+def test_an_off_stage_gives_zeros_and_leaves_the_other_stream_alone():
+    both = philox_rows(3, 0, 50)
+    tach_only = philox_rows(3, 0, 50, (False, True))
+    pot_only = philox_rows(3, 0, 50, (True, False))
+    assert np.all(tach_only[:, 0] == 0.0) and np.all(pot_only[:, 1:] == 0.0)
+    np.testing.assert_array_equal(tach_only[:, 1:], both[:, 1:])
+    np.testing.assert_array_equal(pot_only[:, 0], both[:, 0])
+
+
+def test_the_fast_polynomials_give_the_libm_normals_to_a_few_ulp():
+    libm, poly = philox_rows(5, 0, 50_000, trig=TRIG_LIBM), philox_rows(5, 0, 50_000, trig=TRIG_POLY)
+    assert np.max(np.abs(poly - libm) / np.maximum(1.0, np.abs(libm))) < 8 * np.finfo(float).eps
+    assert np.mean(poly == libm) > 0.5  # mostly the same bits: the same numbers, not others
+
+
+def test_bad_arguments_are_refused_naming_what_is_allowed(plant):
+    with pytest.raises(ValueError, match=r"noise must be one of \('pcg64', 'philox'\), got 'mt'"):
+        run_batch(**_inputs(plant, "paper", T=0.1, n=1), noise="mt")
+    with pytest.raises(ValueError, match="noise must be one of"):
+        run_tiles(**_inputs(plant, "paper", T=0.1, n=1), noise="mt")
+    with pytest.raises(ValueError, match="noise must be one of"):
+        rollout_batch("pd", T=0.1, noise="MT19937")
+    with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2\*\*64\), got -1"):
+        philox_rows(-1, 0, 1)
+
+
+@pytest.mark.parametrize("profile", ["paper", "tach"])
+def test_exact_lanes_equal_the_scalar_core_with_philox_noise_bit_for_bit(plant, profile):
+    kw = dict(_inputs(plant, profile, T=1.0, n=21), seeds=np.arange(21) * 977)
+    for full in (False, True):
+        a = run_batch(**kw, record_full=full, noise="philox")
+        _same(a, run_tiles(**kw, record_full=full, noise="philox"), full)
+    assert not np.array_equal(a.err, run_batch(**kw).err)  # another sequence than PCG64's
+
+
+def test_philox_changes_the_noise_only(plant):
+    kw = _inputs(plant, "ideal", T=1.0, n=5)  # no random stage: nothing to draw
+    _same(run_batch(**kw), run_batch(**kw, noise="philox"))
+    _same(run_tiles(**kw, trig="fast"), run_tiles(**kw, trig="fast", noise="philox"))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_philox_lane_equals_lane_k_of_any_batch(plant, threads):
+    kw = dict(_inputs(plant, "paper", T=0.5, n=40), seeds=np.arange(40) + 2**40)
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        whole = run_tiles(**kw, trig="fast", noise="philox")
+        for n in (1, 5, 17, 40):
+            part = run_tiles(**dict(kw, gains=kw["gains"][-n:], seeds=kw["seeds"][-n:]), trig="fast",
+                             noise="philox")
+            np.testing.assert_array_equal(part.err, whole.err[-n:])
+            np.testing.assert_array_equal(part.cmd, whole.cmd[-n:])
+    finally:
+        numba.set_num_threads(previous)
+
+
+def test_the_fast_philox_kernel_computes_its_noise_in_vector_code(plant, monkeypatch):
+    kw = _inputs(plant, "paper", T=0.1, n=16)
+    A = kw["artefacts"]
+    spec = TileSpec(cid=PD.cid, n_gains=4, substeps=kw["sim"].substeps, n_delay=int(A[A_DELAY]),
+                    flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False,
+                    trig="fast", noise="philox")
+    kernel = _make_tile_kernel(spec)
+    kernel._cache = NullCache()  # compiled here, so that its code is kept
+    monkeypatch.setitem(tiles._KERNELS, spec, kernel)
+    run_tiles(**kw, trig="fast", noise="philox")
+    ir = "\n".join(kernel.inspect_llvm().values())
+    asm = "\n".join(kernel.inspect_asm().values())
+    # Philox's 32 x 32 -> 64-bit products as packed vpmuludq (4 lanes on ymm, 8 on zmm); the
+    # Box-Muller log and cos/sin as polynomials: no call of log, sin, cos or sincos at all
+    assert len(re.findall(r"\bvpmuludq\s+[^\n]*[yz]mm", asm)) >= 40
+    assert re.search(r"mul (nuw )?(nsw )?<(4|8) x i64>", ir)
+    assert not re.search(r"@(llvm\.)?(log|sin|cos|sincos)(\.v\d+f64|\.f64)?\(", ir)
+    assert "standard_normal" not in ir and "random_standard_normal" not in ir
+
+
+def test_rollouts_record_a_noise_other_than_the_default():
+    r = rollout_batch("sli", T=0.2, seeds=[0, 1], core="fast", noise="philox")
+    assert r.provenance["noise"] == "philox" and r.provenance["core"] == "fast"
+    assert "noise" not in rollout_batch("sli", T=0.2, seeds=[0]).provenance
