@@ -1,7 +1,8 @@
 """Counter-based noise (capri_gym.artefacts.philox): Philox4x32-10 as published, standard
-normals, a pure function of (seed, row), and the same bits in the scalar and exact lane
-cores; the fast lane core's Philox loop is vector code."""
+normals, a pure function of (seed, row), the same bits in the scalar and exact lane cores,
+and vector code in both lane cores."""
 
+import math
 import re
 
 import numba
@@ -12,7 +13,7 @@ from scipy import stats
 from test_tiles import PD, _inputs, _same
 
 from capri_gym import rollout_batch
-from capri_gym.artefacts.philox import TRIG_LIBM, TRIG_POLY, philox4x32, philox_rows
+from capri_gym.artefacts.philox import philox4x32, philox_rows
 from capri_gym.artefacts.stages import A_DELAY
 from capri_gym.sim import run_batch, tiles
 from capri_gym.sim.tiles import _FLAG_FIELDS, TileSpec, _make_tile_kernel, run_tiles
@@ -70,10 +71,30 @@ def test_an_off_stage_gives_zeros_and_leaves_the_other_stream_alone():
     np.testing.assert_array_equal(pot_only[:, 0], both[:, 0])
 
 
-def test_the_fast_polynomials_give_the_libm_normals_to_a_few_ulp():
-    libm, poly = philox_rows(5, 0, 50_000, trig=TRIG_LIBM), philox_rows(5, 0, 50_000, trig=TRIG_POLY)
-    assert np.max(np.abs(poly - libm) / np.maximum(1.0, np.abs(libm))) < 8 * np.finfo(float).eps
-    assert np.mean(poly == libm) > 0.5  # mostly the same bits: the same numbers, not others
+_LO, _HI = np.uint64(0xFFFFFFFF), np.uint64(32)
+
+
+@numba.njit
+def _words(seed, row, pair, stream):
+    return philox4x32(row & _LO, row >> _HI, pair, stream, seed & _LO, seed >> _HI)
+
+
+def test_box_muller_by_the_polynomials_gives_libms_normals_to_a_few_ulp():
+    seed, n = 5, 20_000
+    rows = philox_rows(seed, 0, n)
+    ref = np.empty((n, 8))
+    for r in range(n):  # the definition of the module docstring, with libm's log, cos, sin
+        for p, stream in enumerate(((0, 0), (0, 1), (1, 1), (2, 1))):
+            a, b, c, d = (int(w) for w in _words(np.uint64(seed), np.uint64(r), np.uint64(stream[0]),
+                                                 np.uint64(stream[1])))
+            u1 = ((a << 21 | b >> 11) + 1) * 2.0**-53
+            u2 = (c << 21 | d >> 11) * 2.0**-53
+            rho = math.sqrt(-2.0 * math.log(u1))
+            th = 2 * math.pi * u2
+            ref[r, 2 * p], ref[r, 2 * p + 1] = rho * math.cos(th), rho * math.sin(th)
+    want = np.concatenate([ref[:, :1], ref[:, 2:]], axis=1)  # pot: pair 0's first; tach: pairs 1-3
+    assert np.max(np.abs(rows - want) / np.maximum(1.0, np.abs(want))) < 8 * np.finfo(float).eps
+    assert np.mean(rows == want) > 0.5  # mostly libm's very bits: the same numbers, not others
 
 
 def test_bad_arguments_are_refused_naming_what_is_allowed(plant):
@@ -118,24 +139,27 @@ def test_a_philox_lane_equals_lane_k_of_any_batch(plant, threads):
         numba.set_num_threads(previous)
 
 
-def test_the_fast_philox_kernel_computes_its_noise_in_vector_code(plant, monkeypatch):
+@pytest.mark.parametrize("trig", ["exact", "fast"])
+def test_the_lane_kernels_compute_philox_noise_in_vector_code(plant, monkeypatch, trig):
     kw = _inputs(plant, "paper", T=0.1, n=16)
     A = kw["artefacts"]
     spec = TileSpec(cid=PD.cid, n_gains=4, substeps=kw["sim"].substeps, n_delay=int(A[A_DELAY]),
                     flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False,
-                    trig="fast", noise="philox")
+                    trig=trig, noise="philox")
     kernel = _make_tile_kernel(spec)
     kernel._cache = NullCache()  # compiled here, so that its code is kept
     monkeypatch.setitem(tiles._KERNELS, spec, kernel)
-    run_tiles(**kw, trig="fast", noise="philox")
+    run_tiles(**kw, trig=trig, noise="philox")
     ir = "\n".join(kernel.inspect_llvm().values())
     asm = "\n".join(kernel.inspect_asm().values())
     # Philox's 32 x 32 -> 64-bit products as packed vpmuludq (4 lanes on ymm, 8 on zmm); the
-    # Box-Muller log and cos/sin as polynomials: no call of log, sin, cos or sincos at all
+    # Box-Muller log as a polynomial in both modes; no PCG64 draw is left
     assert len(re.findall(r"\bvpmuludq\s+[^\n]*[yz]mm", asm)) >= 40
     assert re.search(r"mul (nuw )?(nsw )?<(4|8) x i64>", ir)
-    assert not re.search(r"@(llvm\.)?(log|sin|cos|sincos)(\.v\d+f64|\.f64)?\(", ir)
-    assert "standard_normal" not in ir and "random_standard_normal" not in ir
+    assert not re.search(r"@(llvm\.)?log(\.v\d+f64|\.f64)?\(", ir)
+    assert "standard_normal" not in ir
+    if trig == "fast":  # and the fast mode has no trig call at all
+        assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v\d+f64|\.f64)?\(", ir)
 
 
 def test_rollouts_record_a_noise_other_than_the_default():

@@ -25,9 +25,11 @@ Definition (for seed ``s``, row ``r`` = 0 for the measurement at reset, ``k + 1`
   in the order of the PCG64 block ([p11', p22'] x [ripple, additive, burst], row-major). A
   stage that is off leaves its columns at 0, as with PCG64.
 
-Trig modes (:data:`TRIG_LIBM`, :data:`TRIG_LANES`, :data:`TRIG_POLY`): the C library's
-``log`` and ``sincos`` (the scalar core and the exact lane core, the same bits) or the
-vector polynomials of :mod:`capri_gym.model.trig` (the fast lane core, within a few ulp).
+The logarithm and the cos/sin of Box-Muller are the vector polynomials of
+:mod:`capri_gym.model.trig` (``log_poly``, ``cos_sin_poly``, each within 1 ulp of libm) in
+every core, not libm's: they are straight-line arithmetic, so the numbers are the same bits in
+the scalar core, the exact and the fast lane core (and on any C library), and the lane loop is
+vector code in both trig modes. The trig mode of a core changes its plant, not its noise.
 """
 
 from __future__ import annotations
@@ -38,19 +40,13 @@ import numpy as np
 from numba import njit
 
 from capri_gym.artefacts.stages import NXI
-from capri_gym.model.dynamics import _llvm_sincos, cos_sin
 from capri_gym.model.trig import cos_sin_poly, log_poly
 
-__all__ = ["NOISES", "philox4x32", "philox_noise", "philox_rows", "TRIG_LIBM", "TRIG_LANES",
-           "TRIG_POLY"]
+__all__ = ["NOISES", "philox4x32", "philox_noise", "philox_rows", "check_noise"]
 
 NOISES = ("pcg64", "philox")
 """The noise generators of the pot and tach streams: PCG64 (the default, capri-artefacts.md
 section 4) and the counter-based Philox4x32-10 of this module."""
-
-TRIG_LIBM, TRIG_LANES, TRIG_POLY = 0, 1, 2
-"""How :func:`philox_noise` takes log and cos/sin: libm ``sincos`` (the scalar core), LLVM's
-``llvm.sincos`` (the exact lane core: the same libm values), the polynomials (fast)."""
 
 _M0 = np.uint64(0xD2511F53)
 _M1 = np.uint64(0xCD9E8D57)
@@ -93,25 +89,18 @@ def philox4x32(c0, c1, c2, c3, k0, k1):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _pair(k0, k1, r0, r1, pair, stream, trig):
+def _pair(k0, k1, r0, r1, pair, stream):
     """The two standard normals of one block (Box-Muller; see the module docstring)."""
     a, b, c, d = philox4x32(r0, r1, pair, stream, k0, k1)
     u1 = (float((a << _S21) | (b >> _S11)) + 1.0) * _TWO_M53
     u2 = float((c << _S21) | (d >> _S11)) * _TWO_M53
-    if trig == TRIG_POLY:
-        rho = math.sqrt(-2.0 * log_poly(u1))
-        cs, sn = cos_sin_poly(_TWO_PI * u2)
-    elif trig == TRIG_LANES:
-        rho = math.sqrt(-2.0 * math.log(u1))
-        cs, sn = _llvm_sincos(_TWO_PI * u2)
-    else:
-        rho = math.sqrt(-2.0 * math.log(u1))
-        cs, sn = cos_sin(_TWO_PI * u2)
+    rho = math.sqrt(-2.0 * log_poly(u1))
+    cs, sn = cos_sin_poly(_TWO_PI * u2)
     return rho * cs, rho * sn
 
 
 @njit(cache=True, nogil=True, inline="always")
-def philox_noise(seed, row, pot_on, tach_on, trig):
+def philox_noise(seed, row, pot_on, tach_on):
     """One row of a run's noise block, [xi_pot, tach x 6]: a pure function of its arguments.
 
     Parameters
@@ -122,8 +111,6 @@ def philox_noise(seed, row, pot_on, tach_on, trig):
         0 for the measurement at reset, k + 1 for control period k.
     pot_on, tach_on : bool
         Whether the potentiometer and tachometer stages are on (an off stage gives zeros).
-    trig : int
-        :data:`TRIG_LIBM`, :data:`TRIG_LANES` or :data:`TRIG_POLY`.
 
     Returns
     -------
@@ -133,26 +120,26 @@ def philox_noise(seed, row, pot_on, tach_on, trig):
     k0, k1 = seed & _MASK, seed >> _S32
     r0, r1 = row & _MASK, row >> _S32
     zero, one = np.uint64(0), np.uint64(1)
-    p0 = _pair(k0, k1, r0, r1, zero, zero, trig)[0] if pot_on else 0.0
+    p0 = _pair(k0, k1, r0, r1, zero, zero)[0] if pot_on else 0.0
     if tach_on:
-        t0, t1 = _pair(k0, k1, r0, r1, zero, one, trig)
-        t2, t3 = _pair(k0, k1, r0, r1, one, one, trig)
-        t4, t5 = _pair(k0, k1, r0, r1, np.uint64(2), one, trig)
+        t0, t1 = _pair(k0, k1, r0, r1, zero, one)
+        t2, t3 = _pair(k0, k1, r0, r1, one, one)
+        t4, t5 = _pair(k0, k1, r0, r1, np.uint64(2), one)
     else:
         t0 = t1 = t2 = t3 = t4 = t5 = 0.0
     return p0, t0, t1, t2, t3, t4, t5
 
 
 @njit(cache=True, nogil=True)
-def _fill_rows(seed, row0, pot_on, tach_on, trig, out):
+def _fill_rows(seed, row0, pot_on, tach_on, out):
     for r in range(out.shape[0]):
-        xi = philox_noise(seed, row0 + np.uint64(r), pot_on, tach_on, trig)
+        xi = philox_noise(seed, row0 + np.uint64(r), pot_on, tach_on)
         for c in range(NXI):
             out[r, c] = xi[c]
 
 
-def philox_rows(seed: int, row0: int, n: int, random_stages: tuple[bool, bool] = (True, True),
-                trig: int = TRIG_LIBM) -> np.ndarray:
+def philox_rows(seed: int, row0: int, n: int,
+                random_stages: tuple[bool, bool] = (True, True)) -> np.ndarray:
     """Rows ``row0 .. row0+n-1`` of run ``seed``'s Philox noise, as an (n, 7) array.
 
     Parameters
@@ -163,17 +150,17 @@ def philox_rows(seed: int, row0: int, n: int, random_stages: tuple[bool, bool] =
         First row (0 = the measurement at reset, k + 1 = period k) and number of rows.
     random_stages
         (pot on, tach on), :attr:`capri_gym.artefacts.ArtefactConfig.random_stages`.
-    trig
-        :data:`TRIG_LIBM` (default; the scalar and exact cores) or :data:`TRIG_POLY` (fast).
+
+    Returns
+    -------
+    numpy.ndarray
+        (n, 7) standard normals, the noise blocks every core uses for these rows.
     """
     for name, v in (("seed", seed), ("row0", row0), ("n", n)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v < 2**64:
             raise ValueError(f"{name} must be an integer in [0, 2**64), got {v!r}")
-    if trig not in (TRIG_LIBM, TRIG_LANES, TRIG_POLY):
-        raise ValueError(f"trig must be one of {TRIG_LIBM}, {TRIG_LANES}, {TRIG_POLY}, got {trig!r}")
     out = np.zeros((int(n), NXI))
-    _fill_rows(np.uint64(seed), np.uint64(row0), bool(random_stages[0]), bool(random_stages[1]),
-               int(trig), out)
+    _fill_rows(np.uint64(seed), np.uint64(row0), bool(random_stages[0]), bool(random_stages[1]), out)
     return out
 
 

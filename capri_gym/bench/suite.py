@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 
 from capri_gym.controllers import reported_controllers
-from capri_gym.sim.tiles import CORES
 
 __all__ = ["run_bench", "format_markdown", "naive_episode"]
 
@@ -128,26 +127,43 @@ def _run(inputs: Any, core: str = "scalar") -> Any:
     return inputs.run(core=core)
 
 
+VARIANTS = (("scalar", "pcg64"), ("exact", "pcg64"), ("fast", "pcg64"), ("exact", "philox"),
+            ("fast", "philox"))
+"""(core, noise) of the side-by-side rows: the three cores on the default PCG64 noise, then
+the lane cores on the counter-based noise (:mod:`capri_gym.artefacts.philox`)."""
+SHARED_SEEDS = 8
+"""The tuner's common random numbers in the side-by-side rows: seeds 0-7 repeated."""
+
+
+def variant_name(core: str, noise: str) -> str:
+    """``core`` on the default noise, ``core+noise`` on another."""
+    return core if noise == "pcg64" else f"{core}+{noise}"
+
+
 def cores_side_by_side(controller: str, n: int, T: float, repeats: int,
-                       profile: str = "paper", n_seeds: int | None = None) -> dict[str, Any]:
-    """Episodes/s of every core (:data:`capri_gym.sim.tiles.CORES`) on the same ``n`` lanes of
-    ``T`` s (seeds as :func:`_batch_inputs`), the cores interleaved in each repeat; medians."""
+                       profile: str = "paper", n_seeds: int | None = None,
+                       variants: Sequence[tuple[str, str]] = VARIANTS) -> dict[str, Any]:
+    """Episodes/s of every (core, noise) of ``variants`` on the same ``n`` lanes of ``T`` s
+    (seeds as :func:`_batch_inputs`), interleaved in each repeat; medians, and the ratio to
+    the first (the scalar core), keyed by :func:`variant_name`."""
     inputs = _batch_inputs(controller, n, T, profile, n_seeds)
-    for core in CORES:
-        _run(_batch_inputs(controller, 16, 0.1, profile), core)  # compile / load
-    times: dict[str, list[float]] = {core: [] for core in CORES}
+    small = _batch_inputs(controller, 16, 0.1, profile)
+    for core, noise in variants:
+        small.run(core=core, noise=noise)  # compile / load
+    names = [variant_name(*v) for v in variants]
+    times: dict[str, list[float]] = {name: [] for name in names}
     for _ in range(repeats):
-        for core in CORES:
+        for name, (core, noise) in zip(names, variants):
             t0 = time.perf_counter()
-            _run(inputs, core)
-            times[core].append(time.perf_counter() - t0)
-    out: dict[str, Any] = {"lanes": n}
-    for core in CORES:
-        wall = statistics.median(times[core])
-        out[core] = {"wall_s": wall, "episodes_per_s": n / (wall * 20.0 / T),
+            inputs.run(core=core, noise=noise)
+            times[name].append(time.perf_counter() - t0)
+    out: dict[str, Any] = {"lanes": n, "seeds": n_seeds or n}
+    for name in names:
+        wall = statistics.median(times[name])
+        out[name] = {"wall_s": wall, "episodes_per_s": n / (wall * 20.0 / T),
                      "ns_per_lane_period": wall / (n * round(T * 1000)) * 1e9}
-    for core in CORES:
-        out[core]["vs_scalar"] = out["scalar"]["wall_s"] / out[core]["wall_s"]
+    for name in names:
+        out[name]["vs_scalar"] = out[names[0]]["wall_s"] / out[name]["wall_s"]
     return out
 
 
@@ -340,8 +356,11 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         row["identity"] = _identity(c, min(T, 5.0))
         if c in TARGETS["batched_episodes_per_s"]:
             n = 64 if quick else 256
-            log(f"[{c}] scalar / exact / fast cores side by side, {n} lanes")
+            log(f"[{c}] scalar / exact / fast cores, PCG64 and Philox noise, side by side, {n} lanes, "
+                "one seed per lane")
             row["cores"] = cores_side_by_side(c, n, T, repeats)
+            log(f"[{c}] the same, seeds 0-{SHARED_SEEDS - 1} repeated (the tuner's common random numbers)")
+            row["cores_shared"] = cores_side_by_side(c, n, T, repeats, n_seeds=SHARED_SEEDS)
         res["controllers"][c] = row
     n_mem = 1024 if quick else 4096
     res["metrics_only"] = {}
@@ -364,8 +383,9 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
     res["summary"] = {
         "single_episode_speedup_vs_naive": {c: ctrls[c]["speedup_single_vs_naive"] for c in ctrls},
         "batched_episodes_per_s": {c: ctrls[c]["batched_episodes_per_s"] for c in ctrls},
-        "lane_core_episodes_per_s": {c: {core: ctrls[c]["cores"][core]["episodes_per_s"]
-                                         for core in CORES} for c in ctrls if "cores" in ctrls[c]},
+        "lane_core_episodes_per_s": {c: {name: ctrls[c]["cores"][name]["episodes_per_s"]
+                                         for name in map(lambda v: variant_name(*v), VARIANTS)}
+                                     for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
         "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
         "tune_gain_vectors_per_s": {core: res["tune"][core]["vectors_per_s"] for core in TUNE_CORES},
@@ -411,13 +431,17 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             lines.append(f"| {c} | batched, {n} lanes | {per * 1e3:.2f} ms | {b['episodes_per_s']:.1f} | "
                          f"{20000 * b['episodes_per_s']:.3g} | {naive / per:.0f}x | {b['peak_mb']:.0f} |")
     lines += ["", "## The lane-vector core against the scalar core (same lanes, interleaved)", "",
-              "| controller | lanes | core | episodes/s (20 s) | ns per lane-period | vs scalar |",
-              "| --- | --- | --- | --- | --- | --- |"]
+              "`core+philox`: the counter-based noise instead of PCG64 (another random sequence, the "
+              "same statistics). Seeds: one per lane, or 0-7 repeated as the tuner's common random "
+              "numbers, where lanes of one seed share their PCG64 draws.", "",
+              "| controller | lanes | seeds | core | episodes/s (20 s) | ns per lane-period | vs scalar |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
     for c, row in res["controllers"].items():
-        for core in CORES if "cores" in row else ():
-            b = row["cores"][core]
-            lines.append(f"| {c} | {row['cores']['lanes']} | {core} | {b['episodes_per_s']:.1f} | "
-                         f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")
+        for key, seeds in (("cores", "one per lane"), ("cores_shared", f"0-{SHARED_SEEDS - 1} repeated")):
+            for name in (variant_name(*v) for v in VARIANTS) if key in row else ():
+                b = row[key][name]
+                lines.append(f"| {c} | {row[key]['lanes']} | {seeds} | {name} | {b['episodes_per_s']:.1f} | "
+                             f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")
     lines += ["", "## The metrics-only path (`run_scenario(traces=False)`): blocks of lanes, traces "
               "dropped", "",
               "| controller | lanes | T (s) | core | lanes per block | peak MB (tracemalloc) "
@@ -460,13 +484,18 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
     for c, goal in TARGETS["batched_episodes_per_s"].items():
         v = res["batched_episodes_per_s"][c]
         lines.append(f"| batched episodes/s, {c} | {v:.0f} | >= {goal:.0f} | {_verdict(v, goal, True)} |")
-        cores = res["controllers"][c]["cores"]
-        v, fast_goal = cores["fast"]["episodes_per_s"], TARGETS["lane_fast_episodes_per_s"][c]
-        lines.append(f"| batched episodes/s, {c}, lane-vector fast, {cores['lanes']} lanes | {v:.0f} | "
-                     f">= {fast_goal:.0f} | {_verdict(v, fast_goal, True)} |")
-        v, ratio_goal = cores["exact"]["vs_scalar"], TARGETS["lane_exact_vs_scalar"]
-        lines.append(f"| lane-vector exact against scalar, {c}, same lanes | {v:.2f}x | "
-                     f">= {ratio_goal:.0f}x | {_verdict(v, ratio_goal, True)} |")
+        fast_goal, ratio_goal = TARGETS["lane_fast_episodes_per_s"][c], TARGETS["lane_exact_vs_scalar"]
+        for key, seeds in (("cores", "one seed per lane"), ("cores_shared", "shared seeds")):
+            cores = res["controllers"][c].get(key)
+            if cores is None:
+                continue
+            for name in ("fast", "fast+philox"):
+                v = cores[name]["episodes_per_s"]
+                lines.append(f"| batched episodes/s, {c}, lane-vector {name}, {cores['lanes']} lanes, "
+                             f"{seeds} | {v:.0f} | >= {fast_goal:.0f} | {_verdict(v, fast_goal, True)} |")
+            v = cores["exact"]["vs_scalar"]
+            lines.append(f"| lane-vector exact against scalar, {c}, same lanes, {seeds} | {v:.2f}x | "
+                         f">= {ratio_goal:.0f}x | {_verdict(v, ratio_goal, True)} |")
     mem = next(iter(res["metrics_only"].values()))
     mem_name = f"metrics-only peak memory, {mem['lanes']} lanes x {mem['T']:g} s"
     rows = [*[(f"{mem_name}, {core}", v, "< 100 MB at 4096 x 20 s", 100.0, False, "{:.0f} MB")

@@ -15,7 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from capri_gym.artefacts.philox import TRIG_LIBM, philox_noise
+from capri_gym.artefacts.philox import philox_noise
 from capri_gym.controllers.dispatch import cacheable
 from capri_gym.sim.kernels import (
     A_IUNIT,
@@ -66,7 +66,7 @@ def _noise_row(philox, seed, row, pot_on, tach_on, gp, gt, XI):
     k), drawn from the PCG64 streams in sequence or computed by Philox from (seed, row)."""
     if philox:
         (XI[0, 0], XI[0, 1], XI[0, 2], XI[0, 3], XI[0, 4], XI[0, 5],
-         XI[0, 6]) = philox_noise(seed, np.uint64(row), pot_on, tach_on, TRIG_LIBM)
+         XI[0, 6]) = philox_noise(seed, np.uint64(row), pot_on, tach_on)
     else:
         draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
 

@@ -18,7 +18,8 @@ Layouts (structure of arrays, the lane index last):
 - the noise of a tile, ``(CHUNK, NXI, TILE)``: ``CHUNK`` periods drawn at a time with the one
   noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
   of one tile that share a seed draw once and share the numbers (the tuner's common random
-  numbers: the same bits as drawing per lane);
+  numbers: the same bits as drawing per lane). With ``noise="philox"`` the block is computed
+  instead, one vector loop over the tile's lanes per period (:mod:`capri_gym.artefacts.philox`);
 - traces: the trace block is time-major (what the vector loop writes, contiguous across the
   tile's lanes); after each chunk each lane's rows go straight into the result, lane-major as
   :class:`capri_gym.sim.batch.BatchResult` holds them (errors ``(N, n+1, 3)``, commands
@@ -49,7 +50,7 @@ from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
-from capri_gym.artefacts.philox import TRIG_LANES, TRIG_POLY, check_noise, philox_noise
+from capri_gym.artefacts.philox import check_noise, philox_noise
 from capri_gym.artefacts.stages import (
     A_DAC_ON,
     A_DELAY,
@@ -223,13 +224,13 @@ def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _philox_tile(seeds, base, row0, cnt, pot_on, tach_on, trig, XT):
+def _philox_tile(seeds, base, row0, cnt, pot_on, tach_on, XT):
     """Rows row0 .. row0+cnt-1 of every tile lane's Philox noise into ``XT[:cnt, :, j]``: one
     vector loop over the lanes per row (each number computed from (seed, row), no draws)."""
     for kk in range(cnt):
         row = np.uint64(row0 + kk)
         for j in range(UTILE):
-            xi = philox_noise(seeds[base + j], row, pot_on, tach_on, trig)
+            xi = philox_noise(seeds[base + j], row, pot_on, tach_on)
             XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j] = xi[0], xi[1], xi[2], xi[3]
             XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j] = xi[4], xi[5], xi[6]
 
@@ -275,7 +276,6 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     FULL = bool(spec.record_full)
     DRAWS = bool(spec.draws)
     PHILOX = spec.noise == "philox"
-    NTRIG = TRIG_POLY if spec.trig == "fast" else TRIG_LANES
     POT, TACH = POT_ON != 0.0, TACH_ON != 0.0
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
@@ -298,7 +298,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
         for t0 in range(lo, hi, TILE):
             base = np.uint64(t0)
             if PHILOX:
-                _philox_tile(seeds, base, 0, 1, POT, TACH, NTRIG, XT)
+                _philox_tile(seeds, base, 0, 1, POT, TACH, XT)
             elif DRAWS:
                 _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
             for j in range(TILE):
@@ -316,7 +316,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
             for k0 in range(0, n_steps, CHUNK):
                 cnt = min(CHUNK, n_steps - k0)
                 if PHILOX:
-                    _philox_tile(seeds, base, k0 + 1, cnt, POT, TACH, NTRIG, XT)
+                    _philox_tile(seeds, base, k0 + 1, cnt, POT, TACH, XT)
                 elif DRAWS:
                     _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt)
                 for kk in range(cnt):
