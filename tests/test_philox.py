@@ -166,3 +166,30 @@ def test_rollouts_record_a_noise_other_than_the_default():
     r = rollout_batch("sli", T=0.2, seeds=[0, 1], core="fast", noise="philox")
     assert r.provenance["noise"] == "philox" and r.provenance["core"] == "fast"
     assert "noise" not in rollout_batch("sli", T=0.2, seeds=[0]).provenance
+
+
+def test_philox_runs_have_the_statistics_of_pcg64_runs(plant):
+    """The same 64 lanes on both noises: the measured link error (pot noise) and the commands
+    (tach noise through the law) agree in mean square within 3 standard errors."""
+    kw = dict(_inputs(plant, "paper", T=1.0, n=64), seeds=np.arange(64))
+    runs = [run_tiles(**kw, trig="fast", noise=noise) for noise in ("pcg64", "philox")]
+    for pick in (lambda r: r.err[:, 100:, 2] - r.err[:, 100:, 1], lambda r: r.cmd[:, 100:, 1]):
+        a, b = (np.mean(pick(r) ** 2, axis=1) for r in runs)  # per lane
+        se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+        assert abs(a.mean() - b.mean()) < 3.0 * se + 1e-12 * a.mean(), (a.mean(), b.mean(), se)
+        assert not np.array_equal(a, b)
+
+
+def test_agreement_candidates_and_the_failure_rule():
+    from capri_gym.bench.agreement import _failures_agree, parse_candidate
+
+    assert parse_candidate("fast") == ("fast", "pcg64")
+    assert parse_candidate("exact:philox") == ("exact", "philox")
+    with pytest.raises(ValueError, match="is the reference exact:pcg64"):
+        parse_candidate("exact")
+    with pytest.raises(ValueError, match=r"core must be one of \('exact', 'fast'\), got 'gpu'"):
+        parse_candidate("gpu:philox")
+    with pytest.raises(ValueError, match="noise must be one of"):
+        parse_candidate("fast:mt")
+    assert _failures_agree(3, 3, True) and not _failures_agree(25, 27, True)
+    assert _failures_agree(25, 27, False) and not _failures_agree(0, 5, False)  # 2 sqrt(5) < 5
