@@ -8,15 +8,13 @@ import re
 import numba
 import numpy as np
 import pytest
-from numba.core.caching import NullCache
 from scipy import stats
-from test_tiles import PD, _inputs, _same
+from test_tiles import _has_avx2, _inputs, _same, compiled_code
 
 from capri_gym import rollout_batch
 from capri_gym.artefacts.philox import philox4x32, philox_rows
-from capri_gym.artefacts.stages import A_DELAY
-from capri_gym.sim import run_batch, tiles
-from capri_gym.sim.tiles import _FLAG_FIELDS, TileSpec, _make_tile_kernel, run_tiles
+from capri_gym.sim import run_batch
+from capri_gym.sim.tiles import run_tiles
 
 M = 0xFFFFFFFF
 KATS = [  # Random123's kat_vectors for philox4x32 with 10 rounds: counter, key, result
@@ -139,19 +137,10 @@ def test_a_philox_lane_equals_lane_k_of_any_batch(plant, threads):
         numba.set_num_threads(previous)
 
 
+@pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
 @pytest.mark.parametrize("trig", ["exact", "fast"])
 def test_the_lane_kernels_compute_philox_noise_in_vector_code(plant, monkeypatch, trig):
-    kw = _inputs(plant, "paper", T=0.1, n=16)
-    A = kw["artefacts"]
-    spec = TileSpec(cid=PD.cid, n_gains=4, substeps=kw["sim"].substeps, n_delay=int(A[A_DELAY]),
-                    flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False,
-                    trig=trig, noise="philox")
-    kernel = _make_tile_kernel(spec)
-    kernel._cache = NullCache()  # compiled here, so that its code is kept
-    monkeypatch.setitem(tiles._KERNELS, spec, kernel)
-    run_tiles(**kw, trig=trig, noise="philox")
-    ir = "\n".join(kernel.inspect_llvm().values())
-    asm = "\n".join(kernel.inspect_asm().values())
+    ir, asm = compiled_code(plant, monkeypatch, trig, noise="philox")
     # Philox's 32 x 32 -> 64-bit products as packed vpmuludq (4 lanes on ymm, 8 on zmm); the
     # Box-Muller log as a polynomial in both modes; no PCG64 draw is left
     assert len(re.findall(r"\bvpmuludq\s+[^\n]*[yz]mm", asm)) >= 40

@@ -88,21 +88,26 @@ def _has_avx2() -> bool:
     return bool(llvm.get_host_cpu_features().get("avx2", False))  # AVX-512 hosts have it too
 
 
-@pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
-@pytest.mark.parametrize("trig", ["exact", "fast"])
-def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
+def compiled_code(plant, monkeypatch, trig: str, noise: str = "pcg64") -> tuple[str, str]:
+    """(LLVM IR, assembly) of the PD tile kernel on the paper artefacts, compiled here (not
+    from the disk cache: the code is only kept then) and run once on 16 lanes."""
     kw = _inputs(plant, "paper", T=0.1, n=16)
     A = kw["artefacts"]
     spec = TileSpec(cid=PD.cid, n_gains=4, substeps=kw["sim"].substeps, n_delay=int(A[A_DELAY]),
                     flags=tuple(float(A[f] != 0.0) for f in _FLAG_FIELDS), friction=False,
-                    trig=trig)
+                    trig=trig, noise=noise)
     kernel = _make_tile_kernel(spec)
-    kernel._cache = NullCache()  # compile here, not from the disk cache: the IR is only kept then
+    kernel._cache = NullCache()
     monkeypatch.setitem(tiles._KERNELS, spec, kernel)
-    run_tiles(**kw, trig=trig)
+    run_tiles(**kw, trig=trig, noise=noise)
     assert kernel.signatures
-    ir = "\n".join(kernel.inspect_llvm().values())
-    asm = "\n".join(kernel.inspect_asm().values())
+    return "\n".join(kernel.inspect_llvm().values()), "\n".join(kernel.inspect_asm().values())
+
+
+@pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
+@pytest.mark.parametrize("trig", ["exact", "fast"])
+def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
+    ir, asm = compiled_code(plant, monkeypatch, trig)
     # the period's arithmetic is vector code (4 lanes per AVX2 instruction, 8 where the host
     # has AVX-512 and LLVM picks zmm): hundreds of packed multiplies
     assert len(re.findall(r"fmul <(4|8) x double>", ir)) > 100
