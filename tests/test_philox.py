@@ -165,7 +165,7 @@ def test_philox_runs_have_the_statistics_of_pcg64_runs(plant):
     for pick in (lambda r: r.err[:, 100:, 2] - r.err[:, 100:, 1], lambda r: r.cmd[:, 100:, 1]):
         a, b = (np.mean(pick(r) ** 2, axis=1) for r in runs)  # per lane
         se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
-        assert abs(a.mean() - b.mean()) < 3.0 * se + 1e-12 * a.mean(), (a.mean(), b.mean(), se)
+        assert abs(a.mean() - b.mean()) < 3.0 * se, (a.mean(), b.mean(), se)
         assert not np.array_equal(a, b)
 
 

@@ -140,6 +140,10 @@ def variant_name(core: str, noise: str) -> str:
     return core if noise == "pcg64" else f"{core}+{noise}"
 
 
+VARIANT_NAMES = tuple(variant_name(*v) for v in VARIANTS)
+"""The keys of :func:`cores_side_by_side`'s rows for :data:`VARIANTS`."""
+
+
 def cores_side_by_side(controller: str, n: int, T: float, repeats: int,
                        profile: str = "paper", n_seeds: int | None = None,
                        variants: Sequence[tuple[str, str]] = VARIANTS) -> dict[str, Any]:
@@ -384,7 +388,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "single_episode_speedup_vs_naive": {c: ctrls[c]["speedup_single_vs_naive"] for c in ctrls},
         "batched_episodes_per_s": {c: ctrls[c]["batched_episodes_per_s"] for c in ctrls},
         "lane_core_episodes_per_s": {c: {name: ctrls[c]["cores"][name]["episodes_per_s"]
-                                         for name in map(lambda v: variant_name(*v), VARIANTS)}
+                                         for name in VARIANT_NAMES}
                                      for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
         "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
@@ -438,7 +442,7 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
               "| --- | --- | --- | --- | --- | --- | --- |"]
     for c, row in res["controllers"].items():
         for key, seeds in (("cores", "one per lane"), ("cores_shared", f"0-{SHARED_SEEDS - 1} repeated")):
-            for name in (variant_name(*v) for v in VARIANTS) if key in row else ():
+            for name in VARIANT_NAMES if key in row else ():
                 b = row[key][name]
                 lines.append(f"| {c} | {row[key]['lanes']} | {seeds} | {name} | {b['episodes_per_s']:.1f} | "
                              f"{b['ns_per_lane_period']:.0f} | {b['vs_scalar']:.2f}x |")

@@ -19,7 +19,7 @@ import numba
 
 def main(argv: list[str] | None = None) -> None:
     """Run the comparison (arguments as the module docstring)."""
-    from capri_gym.bench.suite import VARIANTS, cores_side_by_side, variant_name
+    from capri_gym.bench.suite import VARIANT_NAMES, cores_side_by_side
 
     args = list(sys.argv[1:] if argv is None else argv) + [None] * 6
     controller, profile = args[0] or "sli", args[1] or "paper"
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     numba.set_num_threads(threads)
     res = cores_side_by_side(controller, lanes, T, 5, profile, n_seeds)
     print(f"{controller} {profile}: {lanes} lanes x {T} s, {threads} thread(s), seeds 0-{n_seeds - 1}")
-    for name in (variant_name(*v) for v in VARIANTS):
+    for name in VARIANT_NAMES:
         b = res[name]
         print(f"  {name:12s} {b['episodes_per_s']:8.1f} episodes/s (20 s)  "
               f"{b['ns_per_lane_period']:6.0f} ns/lane-period  {b['vs_scalar']:5.2f}x")
