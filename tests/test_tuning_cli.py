@@ -91,7 +91,7 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--storage", "postgresql+psycopg://nohost"], "allowed forms: sqlite:///PATH.db"),
     (["--bound", "kp1=1:10"], "exclude the paper's gain (paper:1) kp1 = 1500"),
     (["--bound", "kq=1:10"], "unknown gain name(s) in the bounds of controller pd ['kq']"),
-    (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cmaes, random, de"),
+    (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cma, cmaes, random, de"),
     (["--workers", "2", "--storage", "sqlite:///x.db"], "--workers 2 needs a journal or postgresql storage"),
     (["--core", "simd"], "argument --core: invalid choice: 'simd'"),
 ])
@@ -191,7 +191,7 @@ def test_an_interrupted_run_says_what_it_saved_and_a_rerun_completes_it(tmp_path
     """Issue 13 item 12: Ctrl-C keeps the told trials and says how to go on; the rerun of the
     same command runs only the missing ones."""
     import tuning.run
-    from tuning.study import Budget
+    from tuning.engine import Budget
 
     real = tuning.run.run_study
 

@@ -12,10 +12,10 @@ import pytest
 
 from capri_gym.controllers import gain_spec
 from tuning.config import TuneConfig
+from tuning.engine import Budget, Job, derived_seed, prepare_study, run_job
 from tuning.objective import Objective, ObjectiveConfig, aggregate, lane_costs
 from tuning.space import SearchSpace, parse_bound
 from tuning.storage import parse_storage
-from tuning.study import Budget, Job, derived_seed, prepare_study, run_job
 
 
 def _metrics(n: int, err2: float = 10.0, diverged=None, t_end=None) -> dict[str, np.ndarray]:

@@ -24,8 +24,8 @@ from pathlib import Path
 import optuna
 import pytest
 
+from tuning.engine.loops import Heartbeat as _Heartbeat
 from tuning.storage import open_storage, parse_storage
-from tuning.study.loops import Heartbeat as _Heartbeat
 
 COMPLETE = (optuna.trial.TrialState.COMPLETE,)
 

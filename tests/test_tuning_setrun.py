@@ -29,19 +29,19 @@ def test_pareto_front_keeps_the_non_dominated_points() -> None:
 
 def test_best_rule_prefers_points_no_worse_than_the_paper_else_the_knee() -> None:
     study = _study([(1, 5), (2, 2), (3, 1.5), (5, 1)])
-    best, rule = select_best(study, [4.0, 2.0])  # no worse than 2 on the 2nd: trials 1, 2, 3 -> lowest 1st
+    best, rule = select_best(study.trials, [4.0, 2.0])  # no worse than 2 on the 2nd: 1, 2, 3 -> lowest 1st
     assert best.number == 1 and "no worse than the paper" in rule
-    best, rule = select_best(study, [4.0, 0.5])  # none has 2nd <= 0.5: knee = min over max ratio
+    best, rule = select_best(study.trials, [4.0, 0.5])  # none has 2nd <= 0.5: knee = min over max ratio
     # ratios: (0.25, 10), (0.5, 4), (0.75, 3), (1.25, 2) -> max 10, 4, 3, 2 -> trial 3
     assert best.number == 3 and rule.startswith("knee")
 
 
 def test_best_rule_with_constraints() -> None:
     study = _study([1.0, 2.0, 3.0], constraints=[0.5, -0.1, 0.0], directions=1)
-    best, rule = select_best(study, [10.0])
+    best, rule = select_best(study.trials, [10.0])
     assert best.number == 1 and "feasible" in rule
     study = _study([1.0, 2.0], constraints=[0.5, 0.2], directions=1)
-    best, rule = select_best(study, [10.0])
+    best, rule = select_best(study.trials, [10.0])
     assert best.number == 1 and "violation" in rule
 
 

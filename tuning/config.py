@@ -24,11 +24,12 @@ from tuning.trainset import RobustConfig, parse_constraint, parse_objectives
 
 __all__ = ["TuneConfig", "SAMPLERS", "load_tune_config", "RUNTIME_KEYS"]
 
-SAMPLERS = ("tpe", "cmaes", "random", "de", "nsga2")
-"""Optuna TPE (default; multi-objective TPE with --objectives), NSGA-II, Optuna CMA-ES (``cmaes``
-package), random, scipy DE + local polish."""
+SAMPLERS = ("tpe", "cma", "cmaes", "random", "de", "nsga2")
+"""Optuna TPE (multi-objective TPE with --objectives), the engine's CMA-ES with a start point and
+IPOP restarts (``cma``, :mod:`tuning.engine.cma`), NSGA-II, Optuna's CMA-ES sampler (``cmaes``),
+random, scipy DE + local polish."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
-                "heartbeat_interval", "grace_period", "max_retry")
+                "heartbeat_interval", "grace_period", "max_retry", "restarts")
 """Settings that do not change the study (not part of the run id)."""
 _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
                   "robust_config", "objectives", "constraints")
@@ -107,6 +108,13 @@ class TuneConfig:
         the single weighted objective).
     constraints
         ``METRIC<=VALUE`` strings, through Optuna's ``constraints_func``.
+    restarts
+        Independent searches of the same problem, each with its own sampler seed, run together
+        (one batched call per round); the result is the best restart, and every restart's
+        best is re-evaluated on held-out seeds for the spread. A budget setting: raising it
+        adds restarts to the same run.
+    cma_sigma0
+        ``sampler: cma``: the initial step in unit-cube coordinates (1 = the whole box).
     core
         The compiled core that runs the lanes (:data:`capri_gym.sim.tiles.CORES`):
         ``scalar`` (default), ``exact`` (the lane-vector core, bit-identical to it, so the
@@ -151,12 +159,14 @@ class TuneConfig:
     objectives: tuple[str, ...] = ()
     constraints: tuple[str, ...] = ()
     core: str = "scalar"
+    restarts: int = 1
+    cma_sigma0: float = 0.25
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; allowed: {', '.join(SAMPLERS)}")
         for name in ("trials", "batch_size", "seeds", "substeps", "workers", "de_popsize",
-                     "heartbeat_interval", "grace_period"):
+                     "heartbeat_interval", "grace_period", "restarts"):
             v, low = getattr(self, name), 0 if name == "trials" else 1
             if name == "substeps" and v is None:
                 continue
@@ -164,6 +174,9 @@ class TuneConfig:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time budget must be > 0 s, got {self.time_budget!r}")
+        if isinstance(self.cma_sigma0, bool) or not isinstance(self.cma_sigma0, (int, float)) \
+                or not 0 < self.cma_sigma0 <= 1:
+            raise ValueError(f"cma_sigma0 must be in (0, 1] (unit-cube coordinates), got {self.cma_sigma0!r}")
         if self.core not in CORES:
             raise ValueError(f"core={self.core!r}; allowed: {', '.join(CORES)}")
         if self.de_polish not in ("powell", "nelder-mead"):
@@ -213,6 +226,19 @@ class TuneConfig:
         """The noise seeds of the objective."""
         return tuple(range(self.seed_base, self.seed_base + self.seeds))
 
+    @property
+    def held_out_seeds(self) -> tuple[int, ...]:
+        """As many noise seeds as the study's, after them: every reported number is on these,
+        which the search never saw."""
+        start = max(self.seed_list) + 1
+        return tuple(range(start, start + len(self.seed_list)))
+
+    @property
+    def report_core(self) -> str:
+        """The core of every reported number: the search's, unless it searched on ``fast``
+        (statistically equal), whose winners are re-evaluated on ``exact`` (the spec's bits)."""
+        return "exact" if self.core == "fast" else self.core
+
     def replace(self, **changes: Any) -> TuneConfig:
         """A copy with settings changed (validated)."""
         check_keys(changes, [f.name for f in dataclasses.fields(self)], "tuning setting(s)")
@@ -241,7 +267,8 @@ class TuneConfig:
         plain = not self.extended  # a plain study's id ignores the transfer settings: old ids stay
         key = {k: v for k, v in self.to_dict().items()
                if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)
-               and not (k == "core" and v in _SAME_BITS)}
+               and not (k == "core" and v in _SAME_BITS)
+               and not (k == "cma_sigma0" and self.sampler != "cma")}  # a setting of cma only
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

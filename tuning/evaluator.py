@@ -56,6 +56,10 @@ class Setting:
         ``plant=...`` for another true plant, the belief staying the controller's)."""
         return dataclasses.replace(self, scenario=self.scenario.replace(**changes))
 
+    def with_core(self, core: str) -> Setting:
+        """The same setting run on another compiled core."""
+        return self if core == self.core else dataclasses.replace(self, core=core)
+
     def with_traj(self, traj: Any) -> Setting:
         """The same setting on another trajectory."""
         return self.replace(trajectory=traj)

@@ -40,20 +40,24 @@ def atomic_write_text(path: Path, text: str) -> Path:
     return path
 
 
-def write_trials_csv(study: optuna.Study, names: Sequence[str], path: Path) -> Path:
-    """One row per trial: number, state, value, origin, worker, gains, criteria."""
-    header = ["number", "state", "value", "origin", "worker", *names, *_CSV_CRITERIA]
+def write_trials_csv(studies: optuna.Study | Sequence[optuna.Study], names: Sequence[str],
+                     path: Path) -> Path:
+    """One row per trial of every restart: restart, number, state, value, origin, worker, gains,
+    criteria."""
+    studies = [studies] if isinstance(studies, optuna.Study) else list(studies)
+    header = ["restart", "number", "state", "value", "origin", "worker", *names, *_CSV_CRITERIA]
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
-        for t in study.get_trials(deepcopy=False):
-            crit = t.user_attrs.get("criteria") or {}
-            value = "" if t.values is None else " ".join(repr(v) for v in t.values)  # several: objectives
-            w.writerow([t.number, t.state.name, value,
-                        t.user_attrs.get("origin", ""), t.user_attrs.get("worker", ""),
-                        *[repr(t.params[n]) if n in t.params else "" for n in names],
-                        *["" if crit.get(k) is None else crit[k] for k in _CSV_CRITERIA]])
+        for r, study in enumerate(studies):
+            for t in study.get_trials(deepcopy=False):
+                crit = t.user_attrs.get("criteria") or {}
+                value = "" if t.values is None else " ".join(repr(v) for v in t.values)  # several: objectives
+                w.writerow([r, t.number, t.state.name, value,
+                            t.user_attrs.get("origin", ""), t.user_attrs.get("worker", ""),
+                            *[repr(t.params[n]) if n in t.params else "" for n in names],
+                            *["" if crit.get(k) is None else crit[k] for k in _CSV_CRITERIA]])
     os.replace(tmp, path)
     return path
 

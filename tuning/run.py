@@ -22,6 +22,7 @@ adds trials beyond what is stored (:func:`plan_budget`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import importlib.util
@@ -44,15 +45,23 @@ from capri_gym.sim import SimConfig
 from capri_gym.trajectories import make_reference, paper_trajectory
 from tuning import report
 from tuning.config import TuneConfig
+from tuning.engine import Budget, Job, prepare_restarts, run_study
 from tuning.evaluator import Setting
 from tuning.objective import Objective
+from tuning.restarts import plot_restarts, restart_bests, spread
 from tuning.space import SearchSpace
-from tuning.storage import StorageSpec, check_nothing_lost, check_study_file, exclusive, parse_storage
-from tuning.study import Budget, Job, prepare_study, run_study
+from tuning.storage import (
+    StorageSpec,
+    check_nothing_lost,
+    check_study_file,
+    exclusive,
+    parse_storage,
+    run_lock,
+)
 from tuning.transfer import traj_label, transfer_matrix
 
 __all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains", "stage1_line",
-           "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete"]
+           "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete", "make_job"]
 
 
 COMPILE_NOTICE = ("compiling the simulation kernels (first run only, ~15-40 s; later runs load them "
@@ -104,12 +113,14 @@ def resolve_traj(text: Any) -> int | str:
                      f"(.yaml/.json)")
 
 
-def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig) -> Setting:
-    """The controller on ``traj`` with the configured artefacts and sampling."""
+def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig,
+                 core: str | None = None) -> Setting:
+    """The controller on ``traj`` with the configured artefacts and sampling, on ``core``
+    (default: the search core ``cfg.core``; reported numbers use ``cfg.report_core``)."""
     ctrl = get_controller(controller)
     return Setting.create(ctrl, Scenario(artefacts=get_profile(cfg.artefacts),
                                          sim=SimConfig(T=cfg.T, substeps=cfg.substeps), trajectory=traj),
-                          cfg.core)
+                          cfg.core if core is None else core)
 
 
 def paper_gains(controller: Controller, traj: Any) -> tuple[str, np.ndarray]:
@@ -256,59 +267,84 @@ def tune(
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
     check_run_storage(storage_spec, run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    stage1, stage1_info = stage1_gains(ctrl, cfg, space)
-    log(stage1_line(ctrl.name, stage1_info, paper_label))
-    study_name = f"{ctrl.name}-{traj_label(traj)}-{run_id}"
-    config = {"run_id": run_id, "controller": ctrl.name, "trajectory": traj, "tune": cfg.to_dict(),
-              "search_space": space.describe(), "seeds": list(cfg.seed_list),
-              "setting": setting.describe(), "stage1": stage1_info, "storage": storage_spec.redacted(),
-              "study_name": study_name, "paper_gains": {paper_label: space.params(paper)},
-              "initial": [o for o, _ in stage1] + [paper_label] + [o for o, _ in extra],
-              "extra_initial": [(o, [float(v) for v in g]) for o, g in extra]}
-    objective = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
-    job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
-              (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
-              cfg.grace_period, cfg.max_retry)
-    storage = open_run_storage(job, run_dir)
-    write_command(run_dir, command)
-    with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
-        prepare_study(storage, study_name, space, [*stage1, (paper_label, paper), *extra])
-    write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
-    write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
-                                                       command=list(command)))
-    added, study = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {traj_label(traj)}", log)
-    best = _write_best(run_dir, study, space, objective, ctrl, cfg, traj, (paper_label, paper), run_id)
-    for line in bound_warnings(best):
-        log(line)
-    report.write_trials_csv(study, space.names, run_dir / "trials.csv")
-    result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
-    if cfg.plots:
-        report.plot_history(study, best["paper_objective"], run_dir / "history.png",
-                            f"{ctrl.name} {traj_label(traj)}: {len(study.trials)} trials")
-    if cfg.transfer_trajectories:
-        result.transfer = _transfer(setting, cfg, objective, space, best, paper_label, paper, out, command,
-                                    run_dir, log)
-    return result
+    with run_lock(run_dir) if not storage_spec.shared else contextlib.nullcontext():
+        run_dir.mkdir(parents=True, exist_ok=True)
+        stage1, stage1_info = stage1_gains(ctrl, cfg, space)
+        log(stage1_line(ctrl.name, stage1_info, paper_label))
+        study_name = f"{ctrl.name}-{traj_label(traj)}-{run_id}"
+        config = {"run_id": run_id, "controller": ctrl.name, "trajectory": traj, "tune": cfg.to_dict(),
+                  "search_space": space.describe(), "seeds": list(cfg.seed_list),
+                  "setting": setting.describe(), "stage1": stage1_info, "storage": storage_spec.redacted(),
+                  "study_name": study_name, "paper_gains": {paper_label: space.params(paper)},
+                  "initial": [o for o, _ in stage1] + [paper_label] + [o for o, _ in extra],
+                  "extra_initial": [(o, [float(v) for v in g]) for o, g in extra]}
+        objective = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
+        reported = Objective(setting.with_core(cfg.report_core).evaluate, cfg.seed_list, cfg.T, cfg.objective)
+        job = make_job(cfg, objective, space, storage_spec, study_name)
+        storage = open_run_storage(job, run_dir)
+        write_command(run_dir, command)
+        with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
+            prepare_restarts(storage, study_name, space, [*stage1, (paper_label, paper), *extra], 1,
+                             cfg.restarts)
+        write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
+        write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
+                                                           command=list(command)))
+        what = f"{ctrl.name} on {traj_label(traj)}"
+        added, studies = run_budget(job, storage, cfg, more, run_dir, what, log)
+        best = _write_best(run_dir, studies, space, reported, ctrl, cfg, traj, (paper_label, paper), run_id)
+        for line in bound_warnings(best):
+            log(line)
+        report.write_trials_csv(studies, space.names, run_dir / "trials.csv")
+        result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
+        if cfg.plots:
+            winner = studies[best["restarts"]["winner"]]
+            report.plot_history(winner, best["paper_objective"], run_dir / "history.png",
+                                f"{ctrl.name} {traj_label(traj)}: {len(winner.trials)} trials of the best "
+                                "restart")
+            plot_restarts(studies, best["paper_objective"], run_dir / "restarts.png",
+                          f"{ctrl.name} {traj_label(traj)}: {len(studies)} restart(s)")
+        if cfg.transfer_trajectories:
+            result.transfer = _transfer(setting, cfg, reported, space, best, paper_label, paper, out, command,
+                                        run_dir, log)
+        return result
 
 
-def plan_budget(cfg: TuneConfig, more: int | None, n_stored: int) -> tuple[Budget | None, str]:
+def make_job(cfg: TuneConfig, objective: Any, space: SearchSpace, storage: StorageSpec, study_name: str,
+             constrained: bool = False) -> Job:
+    """The engine's job of a run: the problem (objective, space) with the settings' search."""
+    return Job(objective, space, storage, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
+               (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
+               cfg.grace_period, cfg.max_retry, constrained=constrained, restarts=cfg.restarts,
+               trials=cfg.trials, sigma0=cfg.cma_sigma0)
+
+
+def plan_budget(cfg: TuneConfig, more: int | None,
+                n_stored: int | Sequence[int]) -> tuple[Budget | None, str]:
     """This invocation's budget and the line that says it.
 
-    ``cfg.trials`` is the study's target total of completed trials: a new study runs all of
-    them, a resumed one what is missing, a complete one nothing (``None``: only report) unless
-    ``more`` asks for more; ``cfg.time_budget`` (s) runs for that long in any case.
+    ``cfg.trials`` is each restart's target total of completed trials: a new study runs all
+    of them, a resumed one what is missing (a restart added by a larger ``restarts`` runs all
+    of its own), a complete one nothing (``None``: only report) unless ``more`` asks for
+    more; ``cfg.time_budget`` (s) runs for that long in any case. ``n_stored``: completed
+    trials of each restart (one number: one restart).
     """
-    resumed = f"resumes {n_stored} stored trials" if n_stored else "new study"
+    stored = [int(n_stored)] if isinstance(n_stored, (int, np.integer)) else [int(n) for n in n_stored]
+    total = sum(stored)
+    each = "" if len(stored) == 1 else " per restart"
+    many = "" if len(stored) == 1 else f"{len(stored)} restarts, "
+    resumed = f"{many}resumes {total} stored trials" if total else f"{many}new study"
     if cfg.time_budget is not None:
         return Budget(None, cfg.time_budget), f"{resumed}, tuning for {cfg.time_budget:g} s"
     if more is not None:
-        return (Budget(more) if more > 0 else None), f"{resumed}, {more} more (target {n_stored + more})"
-    missing = cfg.trials - n_stored
-    if missing <= 0:
-        return None, (f"complete: {n_stored}/{cfg.trials} trials, use --more N to add N trials; "
+        target = f"target {stored[0] + more}" if len(stored) == 1 else f"{more} more each"
+        return (Budget(more) if more > 0 else None), f"{resumed}, {more} more{each} ({target})"
+    missing = [max(0, cfg.trials - n) for n in stored]
+    if not any(missing):
+        done = f"{stored[0]}/{cfg.trials}" if len(stored) == 1 else f"{total}/{cfg.trials * len(stored)}"
+        return None, (f"complete: {done} trials, use --more N to add N trials{each}; "
                       "reporting on the stored study")
-    return Budget(missing), f"{resumed}, {missing} to run (target {cfg.trials})"
+    return (Budget(missing[0] if len(missing) == 1 else tuple(missing)),
+            f"{resumed}, {sum(missing)} to run (target {cfg.trials}{each})")
 
 
 def bound_warnings(best: Mapping[str, Any]) -> list[str]:
@@ -349,7 +385,7 @@ def open_run_storage(job: Job, run_dir: Path) -> optuna.storages.BaseStorage:
 
 
 def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, more: int | None,
-               run_dir: Path, what: str, log: Any = print) -> tuple[int, optuna.Study]:
+               run_dir: Path, what: str, log: Any = print) -> tuple[int, list[optuna.Study]]:
     """Run what the budget asks for (:func:`plan_budget`), saying so first.
 
     Parameters
@@ -371,8 +407,8 @@ def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, 
 
     Returns
     -------
-    (added, study)
-        Trials added now, and the study (with at least one completed trial).
+    (added, studies)
+        Trials added now, and every restart's study (at least one completed trial in all).
 
     Raises
     ------
@@ -381,7 +417,7 @@ def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, 
     ValueError
         The study has no completed trial to report on.
     """
-    budget, plan = plan_budget(cfg, more, n_complete(storage, job.study_name))
+    budget, plan = plan_budget(cfg, more, [n_complete(storage, name) for name in job.study_names()])
     log(f"{what}: run {run_dir}: {plan}")
     if budget is not None and _numba_cache.is_cold():
         log(COMPILE_NOTICE)
@@ -389,12 +425,12 @@ def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, 
         added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
                                                    desc=f"tune {what}")
     except KeyboardInterrupt:
-        n = n_complete(storage, job.study_name)
+        n = sum(n_complete(storage, name) for name in job.study_names())
         raise KeyboardInterrupt(f"{n} trials saved in {run_dir}; rerun the same command to resume") from None
-    study = optuna.load_study(study_name=job.study_name, storage=storage)
-    if not study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+    studies = [optuna.load_study(study_name=name, storage=storage) for name in job.study_names()]
+    if not any(s.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)) for s in studies):
         raise ValueError(f"no completed trial in {run_dir} to report on; allowed: --trials N with N > 0")
-    return added, study
+    return added, studies
 
 
 def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:
@@ -406,17 +442,30 @@ def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:
     return len(storage.get_all_trials(study_id, deepcopy=False))
 
 
-def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objective: Objective,
+def _lowest(done: Sequence[optuna.trial.FrozenTrial]) -> tuple[optuna.trial.FrozenTrial, str]:
+    return min(done, key=lambda t: t.value), "lowest objective"
+
+
+def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpace, objective: Objective,
                 ctrl: Controller, cfg: TuneConfig, traj: Any, paper_set: tuple[str, np.ndarray],
                 run_id: str) -> dict[str, Any]:
-    """Re-evaluate the best trial's gains beside the paper's on the same seeds -> best.json."""
+    """The winning restart's best gains re-evaluated beside the paper's on the same seeds, on
+    the reporting core, and every restart's best on held-out seeds (the spread) -> best.json."""
     paper_label, paper = paper_set
-    trial = study.best_trial
+    bests = restart_bests(studies, _lowest)
+    ran = [r for r, b in enumerate(bests) if b is not None]
+    winner = min(ran, key=lambda r: bests[r][0].value)
+    trial = bests[winner][0]
     gains = space.vector(trial.params)
     ev = evaluate_gains(objective, {"tuned": gains, paper_label: paper})
     tuned, pap = ev["tuned"], ev[paper_label]
-    held = tuple(range(max(cfg.seed_list) + 1, max(cfg.seed_list) + 1 + len(cfg.seed_list)))
-    hv = evaluate_gains(dataclasses.replace(objective, seeds=held), {"tuned": gains, paper_label: paper})
+    held = cfg.held_out_seeds
+    each = {f"restart {r}": space.vector(bests[r][0].params) for r in ran}
+    hv = evaluate_gains(dataclasses.replace(objective, seeds=held), {**each, paper_label: paper})
+    restarts = spread(space, np.array(list(each.values())), [bests[r][0].value for r in ran],
+                      [hv[k]["objective"] for k in each], ran.index(winner))
+    restarts["winner"] = winner
+    restarts["ran"] = ran
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
         "objective": tuned["objective"], "criteria": tuned["criteria"],
@@ -427,12 +476,15 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
         "improvement": 1.0 - tuned["objective"] / pap["objective"],
         "trial": trial.number, "trial_value": trial.value,
         "origin": trial.user_attrs.get("origin", cfg.sampler),
-        "n_trials": len(study.trials),
-        "n_complete": len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))),
+        "n_trials": sum(len(s.trials) for s in studies),
+        "n_complete": sum(len(s.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+                          for s in studies),
         "seeds": list(cfg.seed_list), "objective_config": cfg.objective.to_dict(),
-        "held_out": {"seeds": list(held), "objective": hv["tuned"]["objective"],
+        "held_out": {"seeds": list(held), "objective": hv[f"restart {winner}"]["objective"],
                      "paper_objective": hv[paper_label]["objective"],
                      "note": "the same objective on noise seeds the study never saw"},
+        "restarts": restarts,
+        "cores": {"search": cfg.core, "reported": cfg.report_core},
         "trajectory": traj, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
         "controller_options": ctrl.describe(),
         "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),
@@ -451,7 +503,9 @@ def _jsonable(data: Any) -> Any:
 def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: SearchSpace,
               best: Mapping[str, Any], paper_label: str, paper: np.ndarray, out: Path,
               command: Sequence[str], run_dir: Path, log: Any) -> dict[str, Any]:
-    """Stage 3: frozen gains on every trajectory, optionally re-tuned on the others."""
+    """Stage 3: frozen gains on every trajectory, optionally re-tuned on the others, on the
+    held-out noise seeds (``objective`` is the reporting one)."""
+    objective = dataclasses.replace(objective, seeds=cfg.held_out_seeds)
     ctrl, traj = setting.controller, setting.scenario.trajectory
     tuned = space.vector(best["gains"])
     trajs = [resolve_traj(t) for t in cfg.transfer_trajectories]
@@ -471,20 +525,22 @@ def _transfer(setting: Setting, cfg: TuneConfig, objective: Objective, space: Se
             own["retuned"] = space.vector(sub.best["gains"])
             retuned[traj_label(t)] = str(sub.run_dir)
         per_traj[t] = own
-    matrix = transfer_matrix(setting, {"tuned": tuned, paper_label: paper}, trajs, objective, per_traj)
-    data = {"controller": ctrl.name, "tuned_on": traj_label(traj), "seeds": list(cfg.seed_list),
+    matrix = transfer_matrix(setting.with_core(cfg.report_core), {"tuned": tuned, paper_label: paper}, trajs,
+                             objective, per_traj)
+    data = {"controller": ctrl.name, "tuned_on": traj_label(traj), "seeds": list(cfg.held_out_seeds),
+            "note": "noise seeds the study never saw",
             "rows": {"tuned": "best gains of this run, frozen", paper_label: "the paper's gains, frozen",
                      "paper": "the paper's gains for that trajectory",
                      "retuned": "re-tuned on that trajectory (--retune)"},
             "matrix": matrix, "retune_runs": retuned,
-            "provenance": provenance(seeds=list(cfg.seed_list), run_dir=str(run_dir))}
+            "provenance": provenance(seeds=list(cfg.held_out_seeds), run_dir=str(run_dir))}
     write_json(run_dir / "transfer.json", data)
     if cfg.plots:
         title = f"{ctrl.name}: objective of frozen gains (tuned on {traj_label(traj)})"
         report.plot_transfer(matrix, run_dir / "transfer.png", title)
         sets = report.time_series_sets(ctrl, trajs, tuned, paper_label, paper)
-        report.plot_time_series(setting, sets, cfg.seed_list[0], run_dir / "time_series.png",
-                                f"{ctrl.name}: tuned ({traj_label(traj)}) vs paper gains, seed "
-                                f"{cfg.seed_list[0]}")
+        seed = cfg.held_out_seeds[0]
+        report.plot_time_series(setting.with_core(cfg.report_core), sets, seed, run_dir / "time_series.png",
+                                f"{ctrl.name}: tuned ({traj_label(traj)}) vs paper gains, seed {seed}")
     return matrix
 

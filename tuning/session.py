@@ -40,7 +40,7 @@ __all__ = ["TuneOptions", "OPTION_KEYS", "controllers_named", "train_specs", "me
 
 OPTION_KEYS = ("sampler", "trials", "time_budget", "seeds", "artefacts", "retune", "workers", "storage",
                "T", "batch_size", "sampler_seed", "members", "family_seed", "train_aggregation", "robust",
-               "core")
+               "core", "restarts")
 """Settings of :class:`tuning.config.TuneConfig` that a command line may set directly."""
 
 
@@ -189,7 +189,8 @@ def merged_config(options: TuneOptions, controllers: Sequence[str] = (),
     for key, value in options.settings.items():
         if key not in allowed:
             raise ValueError(f"--{key.replace('_', '-')} cannot change a resumed run's settings; "
-                             "allowed with --resume RUN_DIR: --trials, --time-budget, --workers, --storage")
+                             "allowed with --resume RUN_DIR: --trials, --more, --time-budget, --restarts, "
+                             "--workers, --storage")
         changes[key] = value
     if options.settings.get("time_budget") is None and options.settings.get("trials") is not None:
         changes["time_budget"] = None

@@ -22,6 +22,7 @@ never saw, with ``columns = {"train": [...], "test": [...]}`` and the generalisa
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -38,11 +39,14 @@ from capri_gym.provenance import provenance, to_jsonable, write_json
 from capri_gym.trajectories import paper_trajectory
 from tuning import report
 from tuning.config import TuneConfig
+from tuning.engine import prepare_restarts
 from tuning.evaluator import Setting
 from tuning.objective import Objective
+from tuning.restarts import plot_restarts, restart_bests, spread
 from tuning.run import (
     RunResult,
     check_run_storage,
+    make_job,
     make_setting,
     open_run_storage,
     paper_gains,
@@ -53,8 +57,7 @@ from tuning.run import (
     write_command,
 )
 from tuning.space import SearchSpace
-from tuning.storage import exclusive
-from tuning.study import Job, prepare_study
+from tuning.storage import exclusive, run_lock
 from tuning.trainset import (
     RobustConfig,
     SetObjective,
@@ -72,8 +75,7 @@ __all__ = ["tune_set", "build_objective", "select_best", "held_out_seeds", "pare
 
 def held_out_seeds(cfg: TuneConfig) -> tuple[int, ...]:
     """As many noise seeds as the study's, after them: never seen by the study."""
-    start = max(cfg.seed_list) + 1
-    return tuple(range(start, start + len(cfg.seed_list)))
+    return cfg.held_out_seeds
 
 
 def build_objective(base: Setting, items: Sequence[TrainItem], cfg: TuneConfig,
@@ -108,11 +110,12 @@ def pareto_front(trials: Sequence[optuna.trial.FrozenTrial]) -> list[optuna.tria
     return keep
 
 
-def select_best(study: optuna.Study, paper_values: Sequence[float]) -> tuple[optuna.trial.FrozenTrial, str]:
-    """The trial ``best.json`` reports and the rule that chose it (module docstring)."""
-    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+def select_best(done: Sequence[optuna.trial.FrozenTrial],
+                paper_values: Sequence[float]) -> tuple[optuna.trial.FrozenTrial, str]:
+    """Of completed trials, the one ``best.json`` reports and the rule that chose it (module
+    docstring)."""
     feasible = [t for t in done if _feasible(t)]
-    if len(study.directions) == 1:
+    if len(done[0].values) == 1:
         if feasible:
             return min(feasible, key=lambda t: t.value), "lowest objective among feasible trials"
         return (min(done, key=lambda t: sum(max(0.0, c) for c in t.user_attrs["criteria"]["constraints"])),
@@ -187,10 +190,11 @@ def _test_items(cfg: TuneConfig, train: Sequence[TrainItem]) -> list[TrainItem]:
     return out
 
 
-def write_pareto(study: optuna.Study, space: SearchSpace, names: Sequence[str], paper: Sequence[float],
-                 best: optuna.trial.FrozenTrial, run_dir: Path, title: str, plots: bool) -> list[dict]:
-    """``pareto.csv`` (the front) and ``pareto.png`` (every trial, the front, paper, best)."""
-    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+def write_pareto(done: Sequence[optuna.trial.FrozenTrial], space: SearchSpace, names: Sequence[str],
+                 paper: Sequence[float], best: optuna.trial.FrozenTrial, run_dir: Path, title: str,
+                 plots: bool) -> list[dict]:
+    """``pareto.csv`` (the front of the completed trials ``done``) and ``pareto.png`` (every
+    trial, the front, paper, best)."""
     front = pareto_front([t for t in done if _feasible(t)] or done)
     rows = [{"number": t.number, **dict(zip(names, t.values)), "feasible": _feasible(t),
              **{f"gain_{k}": v for k, v in t.params.items()}} for t in front]
@@ -260,63 +264,85 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         raise ValueError(f"--resume: no run to resume at {run_dir}; allowed: an existing run "
                          f"(run the same command without --resume to start it)")
     objective = build_objective(base, items, cfg, paper)
+    reported = build_objective(base.with_core(cfg.report_core), items, cfg, paper)
     storage_spec = storage_for(cfg, run_dir)
     check_run_storage(storage_spec, run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    write_command(run_dir, command)
-    stage1, stage1_info = stage1_gains(ctrl, cfg, space)
-    study_name = f"{ctrl.name}-{label}-{run_id}"
-    job = Job(objective, space, storage_spec, study_name, cfg.sampler, cfg.sampler_seed, cfg.batch_size,
-              (cfg.de_popsize, cfg.de_polish, cfg.de_polish_fraction), cfg.heartbeat_interval,
-              cfg.grace_period, cfg.max_retry, constrained=bool(cfg.constraints))
-    storage = open_run_storage(job, run_dir)
-    with exclusive(storage_spec):
-        prepare_study(storage, study_name, space, [*stage1, (paper_label, paper)], len(objective.metrics))
-    write_json(run_dir / "config.json", {
-        "run_id": run_id, "controller": ctrl.name, "trajectory": label, "train": list(specs),
-        "train_members": [{"label": i.label, "definition": _definition(i)} for i in items],
-        "tune": cfg.to_dict(), "search_space": space.describe(), "seeds": list(cfg.seed_list),
-        "objective": objective.describe(), "setting": base.describe(), "stage1": stage1_info,
-        "storage": storage_spec.redacted(), "study_name": study_name,
-        "paper_gains": {paper_label: space.params(paper)},
-        "initial": [o for o, _ in stage1] + [paper_label], "extra_initial": []})
-    write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
-                                                       command=list(command)))
-    added, study = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {label}", log)
-    best = _write_best(run_dir, study, space, objective, ctrl, cfg, label, items, (paper_label, paper),
-                       run_id)
-    report.write_trials_csv(study, space.names, run_dir / "trials.csv")
-    result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
-    columns = {"train": items, "test": _test_items(cfg, items)}
-    data = transfer_columns(base, cfg, columns, {"tuned": space.vector(best["gains"])}, paper_label, paper,
-                            held_out_seeds(cfg))
-    write_json(run_dir / "transfer.json", {"controller": ctrl.name, "tuned_on": label,
-                                           "seeds": list(held_out_seeds(cfg)), **data,
-                                           "note": "noise seeds the study never saw",
-                                           "provenance": provenance(seeds=list(held_out_seeds(cfg)),
-                                                                    run_dir=str(run_dir))})
-    result.transfer = data["matrix"]
-    if cfg.plots:
-        report.plot_transfer(data["matrix"], run_dir / "transfer.png",
-                             f"{ctrl.name}: objective of frozen gains (tuned on {label})")
-    return result
+    with run_lock(run_dir) if not storage_spec.shared else contextlib.nullcontext():
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_command(run_dir, command)
+        stage1, stage1_info = stage1_gains(ctrl, cfg, space)
+        study_name = f"{ctrl.name}-{label}-{run_id}"
+        job = make_job(cfg, objective, space, storage_spec, study_name, constrained=bool(cfg.constraints))
+        storage = open_run_storage(job, run_dir)
+        with exclusive(storage_spec):
+            prepare_restarts(storage, study_name, space, [*stage1, (paper_label, paper)],
+                             len(objective.metrics), cfg.restarts)
+        write_json(run_dir / "config.json", {
+            "run_id": run_id, "controller": ctrl.name, "trajectory": label, "train": list(specs),
+            "train_members": [{"label": i.label, "definition": _definition(i)} for i in items],
+            "tune": cfg.to_dict(), "search_space": space.describe(), "seeds": list(cfg.seed_list),
+            "objective": objective.describe(), "setting": base.describe(), "stage1": stage1_info,
+            "storage": storage_spec.redacted(), "study_name": study_name,
+            "paper_gains": {paper_label: space.params(paper)},
+            "initial": [o for o, _ in stage1] + [paper_label], "extra_initial": []})
+        write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
+                                                           command=list(command)))
+        added, studies = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {label}", log)
+        best = _write_best(run_dir, studies, space, reported, ctrl, cfg, label, items, (paper_label, paper),
+                           run_id)
+        report.write_trials_csv(studies, space.names, run_dir / "trials.csv")
+        result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
+        columns = {"train": items, "test": _test_items(cfg, items)}
+        data = transfer_columns(base.with_core(cfg.report_core), cfg, columns,
+                                {"tuned": space.vector(best["gains"])}, paper_label, paper,
+                                held_out_seeds(cfg))
+        write_json(run_dir / "transfer.json", {"controller": ctrl.name, "tuned_on": label,
+                                               "seeds": list(held_out_seeds(cfg)), **data,
+                                               "note": "noise seeds the study never saw",
+                                               "provenance": provenance(seeds=list(held_out_seeds(cfg)),
+                                                                        run_dir=str(run_dir))})
+        result.transfer = data["matrix"]
+        if cfg.plots:
+            report.plot_transfer(data["matrix"], run_dir / "transfer.png",
+                                 f"{ctrl.name}: objective of frozen gains (tuned on {label})")
+            if not objective.multi:
+                plot_restarts(studies, best["paper_objective"], run_dir / "restarts.png",
+                              f"{ctrl.name} on {label}: {len(studies)} restart(s)")
+        return result
 
 
 def _definition(item: TrainItem) -> Any:
     return item.traj if isinstance(item.traj, (int, str)) else item.traj.describe()
 
 
-def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objective: SetObjective,
+def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpace, objective: SetObjective,
                 ctrl: Controller, cfg: TuneConfig, label: str, items: Sequence[TrainItem],
                 paper_set: tuple[str, np.ndarray], run_id: str) -> dict[str, Any]:
+    """best.json: the winner over the restarts (single objective: each restart's best by
+    :func:`select_best`, the lowest; several objectives: :func:`select_best` on the front of
+    every restart's trials together), re-evaluated on the reporting core, and every
+    restart's best on held-out seeds (the spread)."""
     paper_label, paper = paper_set
     ev = _evaluate(objective, {paper_label: paper})
     paper_values = [ev[paper_label]["objectives"][k] for k in objective.metrics]
-    trial, rule = select_best(study, paper_values)
+    bests = restart_bests(studies, lambda done: select_best(done, paper_values))
+    ran = [r for r, b in enumerate(bests) if b is not None]
+    if objective.multi:
+        done = [t for s in studies for t in s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
+        trial, rule = select_best(done, paper_values)
+        winner = next(r for r, s in enumerate(studies)
+                      if any(t._trial_id == trial._trial_id for t in s.trials))
+    else:
+        winner = min(ran, key=lambda r: (not _feasible(bests[r][0]), bests[r][0].value))
+        trial, rule = bests[winner]
     gains = space.vector(trial.params)
     ev = _evaluate(objective, {"tuned": gains, paper_label: paper})
+    each = {f"restart {r}": space.vector(bests[r][0].params) for r in ran}
     held = _evaluate(dataclasses.replace(objective, seeds=held_out_seeds(cfg)),
-                     {"tuned": gains, paper_label: paper})
+                     {"tuned": gains, **each, paper_label: paper})
+    restarts = spread(space, np.array(list(each.values())), [bests[r][0].values[0] for r in ran],
+                      [held[k]["objective"] for k in each], ran.index(winner) if winner in ran else 0)
+    restarts["winner"], restarts["ran"] = winner, ran
     tuned, pap = ev["tuned"], ev[paper_label]
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
@@ -326,8 +352,9 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
         "paper_criteria": pap["criteria"],
         "improvement": 1.0 - tuned["objective"] / pap["objective"],
         "rule": rule, "trial": trial.number, "trial_values": list(trial.values),
-        "origin": trial.user_attrs.get("origin", cfg.sampler), "n_trials": len(study.trials),
-        "n_complete": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))),
+        "origin": trial.user_attrs.get("origin", cfg.sampler),
+        "n_trials": sum(len(s.trials) for s in studies),
+        "n_complete": sum(len(s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) for s in studies),
         "seeds": list(cfg.seed_list), "objective_config": cfg.objective.to_dict(),
         "study_objective": objective.describe(), "train": [i.label for i in items],
         "held_out": {"seeds": list(held_out_seeds(cfg)), "objective": held["tuned"]["objective"],
@@ -335,12 +362,15 @@ def _write_best(run_dir: Path, study: optuna.Study, space: SearchSpace, objectiv
                      "paper_objective": held[paper_label]["objective"],
                      "paper_objectives": held[paper_label]["objectives"],
                      "note": "the same objective on noise seeds the study never saw"},
+        "restarts": restarts,
+        "cores": {"search": cfg.core, "reported": cfg.report_core},
         "trajectory": label, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
         "controller_options": ctrl.describe(),
         "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),
     }
     if objective.multi:
-        best["pareto"] = write_pareto(study, space, objective.metrics, paper_values, trial, run_dir,
-                                      f"{ctrl.name} on {label}: {len(study.trials)} trials", cfg.plots)
+        merged = [t for s in studies for t in s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
+        best["pareto"] = write_pareto(merged, space, objective.metrics, paper_values, trial, run_dir,
+                                      f"{ctrl.name} on {label}: {len(merged)} trials", cfg.plots)
     report.atomic_write_text(run_dir / "best.json", json.dumps(to_jsonable(best), indent=2) + "\n")
     return best

@@ -33,10 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import optuna
-from optuna.trial import TrialState
 
-__all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER", "recover_dead_local_trials",
-           "ALLOWED_FORMS", "exclusive", "check_study_file", "check_nothing_lost"]
+__all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER",
+           "ALLOWED_FORMS", "exclusive", "check_study_file", "check_nothing_lost", "run_lock",
+           "RunBusy"]
 
 ALLOWED_FORMS = ("sqlite:///PATH.db", "journal:///PATH (relative PATH; four slashes for an absolute one)",
                  "postgresql+psycopg://USER[:PASSWORD]@HOST[:PORT]/DB",
@@ -289,38 +289,42 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def recover_dead_local_trials(study: optuna.Study, max_retry: int = 2, only_process: bool = False,
-                              grace_period: float = 60.0) -> list[int]:
-    """Fail the RUNNING trials of dead processes on this host and re-queue their parameters.
+class RunBusy(ValueError):
+    """Another process holds the run directory (its message is the one line to print)."""
 
-    A trial counts as dead when its ``worker`` attribute names this host and a pid that no
-    longer runs. A trial without the attribute (its process died between creating it and
-    naming itself) counts as dead when this process is the study's only one
-    (``only_process``, the default SQLite study) or when it started more than
-    ``grace_period`` seconds ago. The parameters of a dead trial go back into the queue
-    (with ``retry_of``), at most ``max_retry`` times along one chain.
 
-    Returns
-    -------
-    list of int
-        Numbers of the trials failed.
+@contextlib.contextmanager
+def run_lock(run_dir: Path, what: str = "tuned") -> Iterator[None]:
+    """Hold ``<run_dir>/.lock`` (an exclusive ``flock``) for the block.
+
+    Two processes started on one new run directory raced to create the SQLite study's tables
+    (``table studies already exists``, an 87-line traceback). The second now stops at once.
+    The lock dies with its process, so a killed run leaves nothing to clean up.
+
+    Raises
+    ------
+    RunBusy
+        Another process holds it: one line naming it (host:pid and since when).
     """
-    host = socket.gethostname()
-    now = datetime.datetime.now()
-    failed = []
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        worker = str(t.user_attrs.get("worker", ""))
-        name, _, pid = worker.rpartition(":")
-        if not worker:
-            old = t.datetime_start is not None and (now - t.datetime_start).total_seconds() > grace_period
-            if not (only_process or old):
-                continue
-        elif name != host or not pid.isdigit() or _pid_alive(int(pid)):
-            continue
-        study.tell(t.number, state=TrialState.FAIL)
-        failed.append(t.number)
-        retries = int(t.user_attrs.get("retries", 0))
-        if t.params and retries < max_retry:
-            keep = {k: v for k, v in t.user_attrs.items() if k in ("origin",)}
-            study.enqueue_trial(t.params, user_attrs={**keep, "retry_of": t.number, "retries": retries + 1})
-    return failed
+    import fcntl
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fh = (run_dir / ".lock").open("a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "another process"
+        fh.close()
+        raise RunBusy(f"{run_dir} is being {what} by {holder}; wait for it to end and rerun this command "
+                      "to resume, or share one study between processes with --workers N") from None
+    try:
+        stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{WORKER} (since {stamp})\n")
+        fh.flush()
+        yield
+    finally:
+        fcntl.flock(fh, fcntl.LOCK_UN)
+        fh.close()

@@ -51,8 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--constraint", action="append", default=None, metavar="METRIC<=VALUE",
                         help="e.g. saturation<=0.01 (Optuna constraints); repeatable")
     parser.add_argument("--sampler", default=None,
-                        help="tpe (default; multi-objective TPE with --objectives), nsga2, cmaes, random, "
-                             "de")
+                        help="tpe (multi-objective TPE with --objectives), cma (CMA-ES from the start gains "
+                             "with IPOP restarts), nsga2, cmaes (Optuna's), random, de")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--trials", type=int, default=None,
                         help="the study's target total of trials (default 192): a rerun runs only what is "
@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="add N trials to those stored (a complete study goes on)")
     budget.add_argument("--time-budget", type=float, default=None, metavar="S",
                         help="seconds of tuning instead of a trial count")
+    parser.add_argument("--restarts", type=int, default=None, metavar="R",
+                        help="independent searches with their own sampler seeds, run together; the result "
+                             "is the best, with the spread of all on held-out seeds (more adds restarts)")
     parser.add_argument("--seeds", type=int, default=None, metavar="K",
                         help="noise seeds per trial, the same for every trial (default 4)")
     parser.add_argument("--artefacts", default=None, metavar="PROFILE",

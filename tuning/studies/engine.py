@@ -4,7 +4,7 @@ A study's unit of work is a *cell*: one point x controller x trajectory x artefa
 :func:`run_cell` evaluates it through the batched evaluator (:meth:`Scenario.lane_inputs`,
 one compiled ``run_batch`` call per batch of lanes):
 
-1. with ``gains.retune``: the tuner (:func:`tuning.study.optimize`, batch ask/tell) re-tunes
+1. with ``gains.retune``: the tuning engine (:func:`tuning.engine.run_job`) re-tunes
    the gains at the point on the tuning seeds, starting from the paper's gains and from the
    gains tuned at the nearest point already done (both enqueued as the first trials);
 2. the frozen paper gains and the re-tuned gains on the evaluation seeds, in ONE call of
@@ -41,11 +41,11 @@ from capri_gym import __version__
 from capri_gym.metrics import METRIC_NAMES
 from capri_gym.provenance import git_commit, to_jsonable
 from capri_gym.scenario import Scenario
+from tuning.engine import Budget, Job, prepare_study, run_job
 from tuning.objective import Objective
 from tuning.space import SearchSpace
 from tuning.storage import open_storage, parse_storage
 from tuning.studies.spec import Point, Retune, StudySpec
-from tuning.study import Budget, make_sampler, optimize, prepare_study
 
 __all__ = [
     "Cell",
@@ -59,10 +59,13 @@ __all__ = [
     "ENGINE_VERSION",
     "log_run",
     "run_log",
+    "tune_seeds_for",
 ]
 
-ENGINE_VERSION = 1
-"""Bumped when a cell's computation changes meaning; part of every cell hash."""
+ENGINE_VERSION = 2
+"""Bumped when a cell's computation changes meaning; part of every cell hash (2: the re-tuning
+goes through the tuning engine, TPE's start-up phase sized to the cell's budget, tuning
+seeds apart from the evaluation seeds)."""
 
 _KEEP = tuple(m for m in METRIC_NAMES)
 
@@ -242,7 +245,7 @@ def _task(spec: StudySpec, cell: Cell, start: np.ndarray | None) -> tuple[CellTa
     scenario = Scenario().replace(**cell.overrides)
     rnd = _random(scenario)
     seeds = spec.seeds if rnd else (0,)
-    tune_seeds = () if spec.retune is None else (tuple(range(spec.retune.seeds)) if rnd else (0,))
+    tune_seeds = () if spec.retune is None else tune_seeds_for(spec.seeds, spec.retune.seeds) if rnd else (0,)
     describe = {
         "engine": ENGINE_VERSION,
         "package": _version(),
@@ -267,6 +270,13 @@ def _task(spec: StudySpec, cell: Cell, start: np.ndarray | None) -> tuple[CellTa
         f"{spec.name}-{digest[:16]}",
     )
     return task, digest
+
+
+def tune_seeds_for(evaluation: tuple[int, ...], n: int) -> tuple[int, ...]:
+    """``n`` tuning seeds after every evaluation seed: a cell is re-tuned on seeds it is never
+    evaluated on (a deterministic profile has one seed, 0, for both: nothing random to hold out)."""
+    start = max(evaluation) + 1
+    return tuple(range(start, start + n))
 
 
 def _version() -> str:
@@ -315,7 +325,8 @@ def _metrics(scenario: Scenario, res: Any) -> dict[str, np.ndarray]:
 
 
 def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, Any]]:
-    """Re-tune at the point with the tuner (batch ask/tell on one Optuna study)."""
+    """Re-tune at the point through the tuning engine (:func:`tuning.engine.run_job`), from
+    the frozen gains and the nearest tuned neighbour (enqueued)."""
     import optuna
 
     r = task.retune
@@ -333,17 +344,16 @@ def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, A
         initial.append(("neighbour", np.array(task.start)))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     if r.storage is None:
-        storage: Any = optuna.storages.InMemoryStorage()
+        spec, storage = None, optuna.storages.InMemoryStorage()
     else:
-        storage = open_storage(parse_storage(r.storage))
+        spec = parse_storage(r.storage)
+        storage = open_storage(spec)
     study = prepare_study(storage, task.name, space, initial)
-    done = len(study.get_trials(deepcopy=False))
-    left = max(0, r.trials - done)
-    x0 = space.params(space.clip(frozen))
-    sampler = make_sampler(r.sampler, 0, r.batch_size, x0)
-    study = optuna.load_study(study_name=task.name, storage=storage, sampler=sampler)
+    left = max(0, r.trials - len(study.get_trials(deepcopy=False)))
     if left:
-        optimize(study, objective, space, Budget(left), r.batch_size)
+        job = Job(objective, space, spec, task.name, r.sampler, 0, r.batch_size, trials=r.trials)
+        run_job(job, Budget(left), storage=storage)
+    study = optuna.load_study(study_name=task.name, storage=storage)
     best = study.best_trial
     info = {
         "trials": len(study.trials),

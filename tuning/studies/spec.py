@@ -159,7 +159,7 @@ class Sweep:
 
 @dataclass(frozen=True)
 class Retune:
-    """Budget and settings of the re-tuning at every point (the tuner of :mod:`tuning.study`).
+    """Budget and settings of the re-tuning at every point (the tuner of :mod:`tuning.engine`).
 
     Attributes
     ----------
@@ -168,7 +168,8 @@ class Retune:
     batch_size
         Trials asked at once (one batched evaluator call of batch x seeds lanes).
     seeds
-        Tuning seeds 0..seeds-1 (deterministic profiles use seed 0 only).
+        Number of tuning seeds, taken after the evaluation seeds (never one of them;
+        deterministic profiles use seed 0 only).
     sampler
         ``tpe``, ``cmaes`` or ``random``.
     storage

@@ -13,14 +13,24 @@ Enqueued trials (stage-1 and paper gains) are evaluated first by every sampler. 
 criteria are stored as its user attribute ``criteria`` (one write per trial). With
 ``workers`` > 1 the budget is split between processes that share the storage.
 
-Modules: :mod:`~tuning.study.setup` (budget, samplers, creating the study),
-:mod:`~tuning.study.loops` (the batch ask/tell loop and scipy DE) and
-:mod:`~tuning.study.workers` (a worker's job, worker processes, progress bar).
+Modules: :mod:`~tuning.engine.setup` (budget, samplers, creating the study),
+:mod:`~tuning.engine.loops` (the batch ask/tell loop and scipy DE) and
+:mod:`~tuning.engine.workers` (a worker's job, worker processes, progress bar).
 """
 
-from tuning.study.loops import optimize, optimize_de
-from tuning.study.setup import Budget, derived_seed, make_sampler, prepare_study, trial_constraints
-from tuning.study.workers import Job, run_job, run_study
+from tuning.engine.loops import optimize, optimize_de
+from tuning.engine.setup import (
+    Budget,
+    derived_seed,
+    make_sampler,
+    prepare_restarts,
+    prepare_study,
+    restart_names,
+    startup_trials,
+    trial_constraints,
+)
+from tuning.engine.workers import Job, best_value, run_job, run_study
 
-__all__ = ["Budget", "Job", "make_sampler", "derived_seed", "prepare_study", "run_job", "run_study",
-           "optimize", "optimize_de", "trial_constraints"]
+__all__ = ["Budget", "Job", "make_sampler", "derived_seed", "prepare_study", "prepare_restarts",
+           "restart_names", "startup_trials", "run_job", "run_study", "best_value", "optimize",
+           "optimize_de", "trial_constraints"]

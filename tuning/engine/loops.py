@@ -9,20 +9,22 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import optuna
 from optuna.trial import TrialState
 
+from tuning.engine.cma import CmaLane
+from tuning.engine.setup import STORES_CONSTRAINTS, Budget
 from tuning.objective import Objective, ObjectiveResult
 from tuning.space import SearchSpace
 from tuning.storage import WORKER
-from tuning.study.setup import STORES_CONSTRAINTS, Budget
 
-__all__ = ["OnBatch", "Heartbeat", "optimize", "optimize_de", "best_unit_points"]
+__all__ = ["OnBatch", "CmaStart", "Heartbeat", "optimize", "optimize_de", "best_unit_points"]
 
-OnBatch = Callable[[int, optuna.Study], None]
-"""Called after each batch with (trials told, the study they went to)."""
+OnBatch = Callable[[int, Sequence[optuna.Study]], None]
+"""Called after each round with (trials told, every restart's study)."""
 
 
 class Heartbeat:
@@ -93,43 +95,117 @@ _FINISHED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
 _WAITING = (TrialState.WAITING,)
 
 
-def optimize(study: optuna.Study, objective: Objective, space: SearchSpace, budget: Budget,
-             batch_size: int, on_batch: OnBatch | None = None, heartbeat: bool = False,
-             in_memory: Callable[[], optuna.samplers.BaseSampler] | None = None) -> int:
-    """Batch ask/tell until the budget ends; returns the number of trials told.
+def _tell(target: optuna.Study, trial: optuna.Trial, cost: Any, crit: dict) -> None:
+    trial.set_user_attr("criteria", crit)
+    if STORES_CONSTRAINTS:
+        for i, c in enumerate(crit.get("constraints", ())):
+            trial.set_constraint(f"c{i}", c)
+    target.tell(trial, cost.tolist() if np.ndim(cost) else float(cost))
 
-    ``in_memory``: a sampler factory; once no enqueued trial waits in the study (those are
-    asked from the study itself), sample with a new sampler from an in-memory mirror of the
-    study (:class:`_Mirror`). A sampler serves one study only, hence the factory.
+
+class _Lane:
+    """One restart inside a round: its study, and where it samples from (Optuna, possibly
+    on an in-memory mirror, or the engine's CMA-ES)."""
+
+    def __init__(self, study: optuna.Study, restart: int, sampler: Callable[[], Any] | None,
+                 cma: CmaStart | None) -> None:
+        self.study, self.restart, self.done = study, restart, 0
+        self._sampler, self._cma_start = sampler, cma
+        self.mirror: _Mirror | None = None
+        self.cma: CmaLane | None = None
+        self.pending: list[Any] = []
+        self.kind = ""
+
+    def ask(self, k: int, space: SearchSpace, distributions: dict) -> np.ndarray:
+        """``k`` (or, for CMA-ES, at most a generation of) gain vectors to evaluate now."""
+        waiting = len(self.study.get_trials(deepcopy=False, states=_WAITING))
+        if waiting or (self._sampler is None and self._cma_start is None):
+            # the enqueued trials first, from the study (with an Optuna sampler the rest of
+            # the batch too, as the study's own sampler draws it); CMA-ES starts after them
+            self.kind = "study"
+            n = min(k, waiting) if self._cma_start is not None and waiting else k
+            self.pending = [_ask(self.study, distributions) for _ in range(n)]
+            return np.array([space.vector(t.params) for t in self.pending])
+        if self._cma_start is not None:
+            if self.cma is None:
+                self.cma = CmaLane.load(self.study) or self._cma_start(self.study)
+            self.kind = "cma"
+            self.pending = list(self.cma.ask(min(k, self.cma.popsize)))
+            return space.from_unit(np.array(self.pending))
+        if self.mirror is None:
+            self.mirror = _Mirror(self.study, self._sampler())
+        self.kind = "mirror"
+        self.pending = [_ask(self.mirror.memory, distributions) for _ in range(k)]
+        return np.array([space.vector(t.params) for t in self.pending])
+
+    def tell(self, gains: np.ndarray, costs: np.ndarray, criteria: Sequence[dict],
+             space: SearchSpace, distributions: dict) -> None:
+        """Record the evaluated batch in the study (one batch = one write per trial)."""
+        if self.kind == "cma":
+            self.study.add_trials([
+                optuna.trial.create_trial(params=space.params(g), distributions=distributions, value=float(c),
+                                          user_attrs={"criteria": cr, "worker": WORKER, "origin": "cma",
+                                                      "cma_run": self.cma.runs})
+                for g, c, cr in zip(gains, costs, criteria)])
+            self.cma.tell(np.array(self.pending), costs)
+            self.cma.save(self.study)
+        else:
+            target = self.mirror.memory if self.kind == "mirror" else self.study
+            for trial, cost, crit in zip(self.pending, costs, criteria):
+                _tell(target, trial, cost, crit)
+            if self.kind == "mirror":
+                self.mirror.flush()
+        self.done += len(gains)
+
+
+CmaStart = Callable[[optuna.Study], CmaLane]
+"""Starts a restart's CMA-ES lane from its study (at the best completed trial)."""
+
+
+def optimize(studies: optuna.Study | Sequence[optuna.Study], objective: Objective, space: SearchSpace,
+             budget: Budget, batch_size: int, on_batch: OnBatch | None = None, heartbeat: bool = False,
+             in_memory: Sequence[Callable[[], optuna.samplers.BaseSampler]] | None = None,
+             cma: Sequence[CmaStart] | None = None) -> int:
+    """Rounds of batch ask/tell over every restart's study until the budget ends; returns the
+    number of trials told.
+
+    In each round every restart with budget left asks its batch, and ALL of them are
+    evaluated in one call of the objective (restarts x batch x seeds lanes), then told.
+    Enqueued trials are asked from the study itself; after them a restart samples with
+    ``in_memory[r]()`` from an in-memory mirror of its study (:class:`_Mirror`; a sampler
+    serves one study only, hence the factory), or with its CMA-ES lane (``cma[r]``, one
+    generation per batch); with neither, from the study (shared storages, where the other
+    workers' trials must be seen).
     """
+    studies = [studies] if isinstance(studies, optuna.Study) else list(studies)
     distributions = space.distributions()
-    done = 0
-    mirror: _Mirror | None = None
-    while (k := budget.next_batch(done, batch_size)) > 0:
-        if heartbeat:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                optuna.storages.fail_stale_trials(study)
-        if in_memory is not None and mirror is None and not study.get_trials(deepcopy=False,
-                                                                             states=_WAITING):
-            mirror = _Mirror(study, in_memory())
-        target = study if mirror is None else mirror.memory
-        trials = [_ask(target, distributions) for _ in range(k)]
-        gains = np.array([space.vector(t.params) for t in trials])
-        with Heartbeat(study, trials, heartbeat):
+    lanes = [_Lane(s, r, None if in_memory is None else in_memory[r], None if cma is None else cma[r])
+             for r, s in enumerate(studies)]
+    while True:
+        asked: list[tuple[_Lane, np.ndarray]] = []
+        for lane in lanes:
+            k = budget.next_batch(lane.done, batch_size, lane.restart)
+            if k <= 0:
+                continue
+            if heartbeat:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    optuna.storages.fail_stale_trials(lane.study)
+            asked.append((lane, lane.ask(k, space, distributions)))
+        if not asked:
+            break
+        gains = np.concatenate([g for _, g in asked])
+        trials = [t for lane, _ in asked if lane.kind != "cma" for t in lane.pending]
+        with Heartbeat(studies[0], trials, heartbeat):
             result = objective(gains)
-        for trial, cost, crit in zip(trials, result.costs, result.criteria):
-            trial.set_user_attr("criteria", crit)
-            if STORES_CONSTRAINTS:
-                for i, c in enumerate(crit.get("constraints", ())):
-                    trial.set_constraint(f"c{i}", c)
-            target.tell(trial, cost.tolist() if np.ndim(cost) else float(cost))
-        if mirror is not None:
-            mirror.flush()
-        done += k
+        i = 0
+        for lane, g in asked:
+            n = len(g)
+            lane.tell(g, np.asarray(result.costs[i:i + n]), result.criteria[i:i + n], space, distributions)
+            i += n
         if on_batch is not None:
-            on_batch(k, target)
-    return done
+            on_batch(len(gains), studies)
+    return sum(lane.done for lane in lanes)
 
 
 class _Stop(Exception):
@@ -179,7 +255,7 @@ def optimize_de(study: optuna.Study, objective: Objective, space: SearchSpace, b
             for g, c, cr in zip(gains, result.costs, result.criteria)])
         done += len(gains)
         if on_batch is not None:
-            on_batch(len(gains), study)
+            on_batch(len(gains), [study])
         return result.costs
 
     total = None if budget.trials is None else budget.trials

@@ -1,0 +1,211 @@
+"""Convergence of the tuning engine: best-so-far against trials, over restarts, per controller.
+
+``python -m tuning.convergence [CONTROLLER ...] --samplers tpe cma --restarts 5 --trials 512``
+tunes each controller on trajectory 1 (the main job's problem: paper profile, 4 noise seeds,
+20 s) with R independent restarts of each sampler, through the engine, and writes to
+``--out`` (default ``results/tuning/convergence``):
+
+- ``curves.csv``: controller, sampler, restart, trials, best so far (search seeds and core);
+- ``convergence.json``: per controller and sampler, the best so far at 16, 32, 64, ... trials
+  (median, min and max over the restarts), every restart's final best on held-out seeds on
+  the reporting core, and the budget rule's answer;
+- ``convergence.png``: one panel per controller, median and range band per sampler;
+- ``README.md``: the table and the rule.
+
+The budget rule: the default budget of a controller is the smallest trial count n of the
+doubling grid at which doubling to 2n lowers the median best-so-far by less than 2 %; a
+sampler whose curves never meet it within the run says so (``None``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+
+from capri_gym.controllers import controller_names, get_controller
+from capri_gym.provenance import provenance, write_json
+from tuning.config import TuneConfig
+from tuning.engine import Budget, Job, prepare_restarts, run_job
+from tuning.objective import Objective
+from tuning.run import make_setting, paper_gains, stage1_gains
+from tuning.space import SearchSpace
+
+__all__ = ["curves", "budget_rule", "run", "main"]
+
+GAIN = 0.02
+"""Doubling the budget must lower the median best by less than this (2 %)."""
+
+
+def curves(studies: Sequence[optuna.Study]) -> np.ndarray:
+    """(R, N) best so far of each restart after 1 .. N trials (in evaluation order)."""
+    rows = []
+    for s in studies:
+        v = [t.value for t in s.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+        rows.append(np.minimum.accumulate(np.asarray(v, dtype=float)))
+    n = min(len(r) for r in rows)
+    return np.array([r[:n] for r in rows])
+
+
+def checkpoints(n: int, first: int = 16) -> list[int]:
+    """16, 32, 64, ... up to ``n``."""
+    out, k = [], first
+    while k <= n:
+        out.append(k)
+        k *= 2
+    return out
+
+
+def budget_rule(c: np.ndarray, first: int = 16, gain: float = GAIN) -> int | None:
+    """The smallest n of the doubling grid where the median best at 2n is more than
+    ``1 - gain`` of the median at n (``None``: not reached within the curves)."""
+    med = np.median(c, axis=0)
+    for n in checkpoints(c.shape[1] // 2, first):
+        if med[2 * n - 1] > (1 - gain) * med[n - 1]:
+            return n
+    return None
+
+
+def _problem(controller: str, cfg: TuneConfig) -> tuple[Objective, Objective, SearchSpace, list]:
+    setting = make_setting(controller, 1, cfg)
+    ctrl = setting.controller
+    space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(ctrl.name))
+    stage1, _ = stage1_gains(ctrl, cfg, space)
+    label, paper = paper_gains(ctrl, 1)
+    search = Objective(setting.evaluate, cfg.seed_list, cfg.T, cfg.objective)
+    held = Objective(setting.with_core(cfg.report_core).evaluate, cfg.held_out_seeds, cfg.T, cfg.objective)
+    return search, held, space, [*stage1, (label, paper)]
+
+
+def run(controller: str, sampler: str, cfg: TuneConfig) -> dict[str, Any]:
+    """R restarts of ``sampler`` on ``controller``, trajectory 1: curves and held-out finals."""
+    cfg = cfg.replace(sampler=sampler)
+    search, held, space, initial = _problem(controller, cfg)
+    storage = optuna.storages.InMemoryStorage()
+    name = f"convergence-{controller}-{sampler}"
+    prepare_restarts(storage, name, space, initial, 1, cfg.restarts)
+    job = Job(search, space, None, name, sampler, cfg.sampler_seed, cfg.batch_size, restarts=cfg.restarts,
+              trials=cfg.trials, sigma0=cfg.cma_sigma0)
+    t0 = time.perf_counter()
+    run_job(job, Budget(cfg.trials), storage=storage)
+    wall = time.perf_counter() - t0
+    studies = [optuna.load_study(study_name=n, storage=storage) for n in job.study_names()]
+    c = curves(studies)
+    finals = np.array([space.vector(s.best_trial.params) for s in studies])
+    h = held(finals).costs
+    grid = checkpoints(c.shape[1])
+    return {
+        "controller": controller, "sampler": sampler, "restarts": cfg.restarts, "trials": int(c.shape[1]),
+        "wall_s": wall, "curves": c.tolist(),
+        "checkpoints": {str(n): {"median": float(np.median(c[:, n - 1])), "min": float(c[:, n - 1].min()),
+                                 "max": float(c[:, n - 1].max())} for n in grid},
+        "held_out": {"values": [float(v) for v in h], "min": float(h.min()), "median": float(np.median(h)),
+                     "max": float(h.max()), "max_over_min": float(h.max() / h.min())},
+        "final_gains": [space.params(g) for g in finals],
+        "budget": budget_rule(c),
+    }
+
+
+def _plot(results: Sequence[dict[str, Any]], path: Path) -> None:
+    from tuning.report import _pyplot
+
+    plt = _pyplot()
+    names = list(dict.fromkeys(r["controller"] for r in results))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for i, r in enumerate(x for x in results if x["controller"] == name):
+            c = np.array(r["curves"])
+            n = np.arange(1, c.shape[1] + 1)
+            ax.fill_between(n, c.min(axis=0), c.max(axis=0), color=f"C{i}", alpha=0.2)
+            ax.plot(n, np.median(c, axis=0), color=f"C{i}", label=f"{r['sampler']} (median, range of "
+                                                                  f"{r['restarts']})")
+            if r["budget"]:
+                ax.axvline(r["budget"], color=f"C{i}", ls=":", lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("trials per restart")
+        ax.set_ylabel("best objective so far")
+        ax.set_title(name.upper())
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) -> str:
+    rows = ["| controller | sampler | trials | best so far at 64 / 128 / 256 / ... (median [min, max]) | "
+            "budget by the rule | held-out final: min / median / max (max/min) | wall (s) |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        cps = "; ".join(f"{n}: {v['median']:.4g} [{v['min']:.4g}, {v['max']:.4g}]"
+                        for n, v in r["checkpoints"].items() if int(n) >= 64)
+        h = r["held_out"]
+        rows.append(f"| {r['controller']} | {r['sampler']} | {r['trials']} | {cps} | {r['budget']} | "
+                    f"{h['min']:.4g} / {h['median']:.4g} / {h['max']:.4g} ({h['max_over_min']:.3f}) | "
+                    f"{r['wall_s']:.0f} |")
+    return "\n".join([
+        "# Convergence of the tuning engine", "",
+        f"    {command}", "",
+        f"Each controller tuned on trajectory 1 ({cfg.artefacts} profile, noise seeds {list(cfg.seed_list)}, "
+        f"T = {cfg.T:g} s, search core `{cfg.core}`), {results[0]['restarts']} restarts per sampler, each "
+        "with its own sampler seed, started from the stage-1 and paper gains. Best so far is on the "
+        f"search seeds; the held-out finals are each restart's best gains on seeds "
+        f"{list(cfg.held_out_seeds)} on the `{cfg.report_core}` core.", "",
+        f"Budget rule: the smallest n of 16, 32, 64, ... at which doubling to 2n lowers the median best "
+        f"by less than {100 * GAIN:g} %.", "",
+        *rows, "", "![curves](convergence.png)", "",
+    ])
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (module docstring)."""
+    p = argparse.ArgumentParser(prog="python -m tuning.convergence", description=__doc__.splitlines()[0])
+    p.add_argument("controllers", nargs="*", default=None, help="default: every controller")
+    p.add_argument("--samplers", nargs="+", default=["tpe", "cma"])
+    p.add_argument("--restarts", type=int, default=5)
+    p.add_argument("--trials", type=int, default=512)
+    p.add_argument("--core", default="fast")
+    p.add_argument("--sampler-seed", type=int, default=0)
+    p.add_argument("--out", default="results/tuning/convergence")
+    args = p.parse_args(argv)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    names = args.controllers or list(controller_names())
+    for n in names:
+        get_controller(n)
+    cfg = TuneConfig(restarts=args.restarts, trials=args.trials, core=args.core,
+                     sampler_seed=args.sampler_seed, progress=False, plots=False)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for name in names:
+        for sampler in args.samplers:
+            r = run(name, sampler, cfg)
+            results.append(r)
+            h = r["held_out"]
+            print(f"{name} {sampler}: budget {r['budget']}, final best on held-out seeds {h['min']:.4g} / "
+                  f"{h['median']:.4g} / {h['max']:.4g}, {r['wall_s']:.0f} s", flush=True)
+    command = " ".join(["python -m tuning.convergence", *(sys.argv[1:] if argv is None else argv)])
+    with (out / "curves.csv").open("w") as fh:
+        fh.write("controller,sampler,restart,trials,best_so_far\n")
+        for r in results:
+            for k, row in enumerate(r["curves"]):
+                for n, v in enumerate(row, 1):
+                    fh.write(f"{r['controller']},{r['sampler']},{k},{n},{v!r}\n")
+    summary = [{k: v for k, v in r.items() if k != "curves"} for r in results]
+    write_json(out / "convergence.json", {"results": summary, "rule": {"gain": GAIN, "first": 16},
+                                          "config": cfg.to_dict(), "command": command,
+                                          "provenance": provenance(seeds=list(cfg.seed_list))})
+    _plot(results, out / "convergence.png")
+    (out / "README.md").write_text(_readme(results, cfg, command))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
