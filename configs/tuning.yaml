@@ -2,10 +2,13 @@
 # lists the ones a user is most likely to change, at their default values). Unknown keys are
 # errors. Command-line options override this file.
 
-# Budget of one invocation (rerunning the same command resumes the study and adds as many).
-sampler: tpe            # tpe | cmaes | random | de
-trials: 192             # new trials per invocation (or time_budget: seconds)
-batch_size: 16          # trials asked at once, evaluated in one batched call
+# Budget: each restart's target total of trials (a rerun completes what is missing; --more N
+# adds N). null: the controller's entry of budgets (192 without one).
+sampler: tpe            # tpe | cma | cmaes | random | de
+trials: null
+budgets: {}
+restarts: 1             # independent searches, run together; the best is reported with the spread
+batch_size: 16          # trials asked at once per restart, evaluated in one batched call
 
 # Common random numbers: every trial runs on noise seeds seed_base .. seed_base + seeds - 1.
 seeds: 4

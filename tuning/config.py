@@ -29,7 +29,7 @@ SAMPLERS = ("tpe", "cma", "cmaes", "random", "de", "nsga2")
 IPOP restarts (``cma``, :mod:`tuning.engine.cma`), NSGA-II, Optuna's CMA-ES sampler (``cmaes``),
 random, scipy DE + local polish."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
-                "heartbeat_interval", "grace_period", "max_retry", "restarts")
+                "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets")
 """Settings that do not change the study (not part of the run id)."""
 _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
                   "robust_config", "objectives", "constraints")
@@ -37,6 +37,8 @@ _SAME_BITS = ("scalar", "exact")
 """Cores whose results are bit-identical (one study)."""
 
 
+DEFAULT_TRIALS = 192
+"""Trials per restart of a controller without an entry in ``budgets``."""
 MAX_T = 3600.0
 """Longest episode (s) a study may use."""
 MAX_BATCH_GIB = 4.0
@@ -55,9 +57,12 @@ class TuneConfig:
     sampler_seed
         Seed of the sampler (re-derived on resume from it and the trials already done).
     trials, time_budget
-        The study's target total of completed trials (a rerun runs only what is missing; 0:
-        only report on the trials so far), or seconds of tuning in this invocation
-        (``time_budget`` wins when set).
+        Each restart's target total of completed trials (a rerun runs only what is missing; 0:
+        only report on the trials so far; ``None``: the controller's entry of ``budgets``), or
+        seconds of tuning in this invocation (``time_budget`` wins when set).
+    budgets
+        {controller: trials} defaults for ``trials`` (``results/tuning/convergence``: where
+        doubling the budget gains < 2 %); a controller without one gets :data:`DEFAULT_TRIALS`.
     batch_size
         Trials asked at once and evaluated in one batched call (x ``seeds`` lanes).
     seeds, seed_base
@@ -124,7 +129,8 @@ class TuneConfig:
 
     sampler: str = "tpe"
     sampler_seed: int = 0
-    trials: int = 192
+    trials: int | None = None
+    budgets: dict[str, int] = field(default_factory=dict)
     time_budget: float | None = None
     batch_size: int = 16
     seeds: int = 4
@@ -168,10 +174,13 @@ class TuneConfig:
         for name in ("trials", "batch_size", "seeds", "substeps", "workers", "de_popsize",
                      "heartbeat_interval", "grace_period", "restarts"):
             v, low = getattr(self, name), 0 if name == "trials" else 1
-            if name == "substeps" and v is None:
+            if name in ("substeps", "trials") and v is None:
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        for name, n in self.budgets.items():
+            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                raise ValueError(f"budgets.{name} must be an integer >= 1, got {n!r}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time budget must be > 0 s, got {self.time_budget!r}")
         if isinstance(self.cma_sigma0, bool) or not isinstance(self.cma_sigma0, (int, float)) \
@@ -225,6 +234,13 @@ class TuneConfig:
     def seed_list(self) -> tuple[int, ...]:
         """The noise seeds of the objective."""
         return tuple(range(self.seed_base, self.seed_base + self.seeds))
+
+    def for_controller(self, controller: str) -> TuneConfig:
+        """These settings with ``trials`` resolved for ``controller`` (its ``budgets`` entry,
+        else :data:`DEFAULT_TRIALS`, unless ``trials`` was set)."""
+        if self.trials is not None:
+            return self
+        return dataclasses.replace(self, trials=int(self.budgets.get(controller, DEFAULT_TRIALS)))
 
     @property
     def held_out_seeds(self) -> tuple[int, ...]:

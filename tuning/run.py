@@ -256,6 +256,7 @@ def tune(
     """
     setting = make_setting(controller, traj, cfg)
     ctrl = setting.controller
+    cfg = cfg.for_controller(ctrl.name)
     space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(ctrl.name))
     paper_label, paper = paper_gains(ctrl, traj)
     space.check_contains(paper, f"the paper's gain ({paper_label})")

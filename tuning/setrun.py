@@ -252,6 +252,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
     items = resolve_train(specs, cfg.members, cfg.family_seed, cfg.T)
     base = make_setting(controller, items[0].traj, cfg)
     ctrl = base.controller
+    cfg = cfg.for_controller(ctrl.name)
     space = SearchSpace.from_spec(ctrl.spec, cfg.bounds.get(ctrl.name))
     single = len(items) == 1 and isinstance(items[0].traj, int)
     paper_label, paper = (paper_gains(ctrl, items[0].traj) if single

@@ -82,6 +82,8 @@ def print_run_summary(result: RunResult, out: Any = print) -> None:
     h = b.get("held_out")
     if h:
         out(f"  on held-out seeds {h['seeds']}: tuned {_g(h['objective'])}, paper {_g(h['paper_objective'])}")
+    if spread_text(b):
+        out(f"  {spread_text(b)}")
     for line in report.text_table(criteria_changes(b)).splitlines():
         out(f"  {line}")
     for line in bound_warnings(b):
@@ -105,6 +107,19 @@ def run_files(run_dir: Path) -> list[str]:
         if Path(run_dir).is_dir() else set()
     names -= {"study.db-wal", "study.db-shm"}
     return sorted(names | {"summary.md"})
+
+
+def spread_text(b: Mapping[str, Any]) -> str:
+    """The restarts' spread in one sentence (empty for one restart)."""
+    r = b.get("restarts") or {}
+    if r.get("restarts", 1) < 2:
+        return ""
+    h = r["held_out"]
+    wide = [f"{n} {g['min']:.4g}-{g['max']:.4g}" for n, g in r["gains"].items() if g["max_over_min"] > 1.1]
+    return (f"{r['restarts']} restarts (best: restart {r['winner']}); each restart's best on the held-out "
+            f"seeds: min {_g(h['min'])}, median {_g(h['median'])}, max {_g(h['max'])} (max/min "
+            f"{h['max_over_min']:.3f})" + (f"; gains that differ by more than 10 %: {', '.join(wide)}"
+                                          if wide else "") + ".")
 
 
 def _held_out_text(b: Mapping[str, Any]) -> str:
@@ -138,6 +153,7 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         f"**{_g(b['objective'])}**, the paper's gains ({b['paper_label']}) **{_g(b['paper_objective'])}**: "
         f"{100 * b['improvement']:.1f} % lower." + _held_out_text(b),
         "",
+        *([spread_text(b), ""] if spread_text(b) else []),
         report.markdown_table([["gain", *b["gains"]], ["tuned", *(f"{v:.4g}" for v in b["gains"].values())],
                                [b["paper_label"], *(f"{v:.4g}" for v in b["paper_gains"].values())]]),
         "Criteria on the tuning trajectory (means over the seeds; err in 1e-4 rad^2 s, currents in A, "
