@@ -92,9 +92,12 @@ def test_tpe_start_up_is_sized_to_the_budget():
 def test_budget_rule_picks_where_doubling_gains_under_two_percent():
     n = np.arange(1, 257)
     c = np.vstack([10 + 100 / n, 10 + 90 / n])  # halves its excess with every doubling
-    assert budget_rule(c) is None  # 10 + 100/128 -> 10 + 100/256 is 3.6 % ... then < 2 % past the grid
+    assert budget_rule(c) is None  # 10 + 100/128 -> 10 + 100/256 is still 3.6 %
     flat = np.vstack([np.full(256, 5.0), np.full(256, 5.0)])
     assert budget_rule(flat) == 16
+    plateau = flat.copy()
+    plateau[:, 100:] = 4.0  # flat from 16 to 64, then 20 % lower: 16 is not converged, 128 is
+    assert budget_rule(plateau) == 128
 
 
 def test_seeds_are_kept_apart():

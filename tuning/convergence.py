@@ -13,13 +13,17 @@ tunes each controller on trajectory 1 (the main job's problem: paper profile, 4 
 - ``README.md``: the table and the rule.
 
 The budget rule: the default budget of a controller is the smallest trial count n of the
-doubling grid at which doubling to 2n lowers the median best-so-far by less than 2 %; a
-sampler whose curves never meet it within the run says so (``None``).
+doubling grid from which doubling, and every further doubling measured, lowers the median
+best-so-far by less than 2 % in all (the median at the end of the curves within 2 % of the
+median at n, n at most half the curves' length); a sampler whose curves never meet it within
+the run says so (``None``). ``--report-only`` recomputes the tables, the rule and the figure
+from the committed ``curves.csv`` and ``convergence.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -63,11 +67,13 @@ def checkpoints(n: int, first: int = 16) -> list[int]:
 
 
 def budget_rule(c: np.ndarray, first: int = 16, gain: float = GAIN) -> int | None:
-    """The smallest n of the doubling grid where the median best at 2n is more than
-    ``1 - gain`` of the median at n (``None``: not reached within the curves)."""
+    """The smallest n of the doubling grid from which doubling, and every further doubling
+    the curves measured, lowers the median best by less than ``gain`` in all: the median at
+    the curves' end is more than ``1 - gain`` of the median at n, n at most half the curves
+    (``None``: not reached). A plateau followed by a later drop does not count as converged."""
     med = np.median(c, axis=0)
     for n in checkpoints(c.shape[1] // 2, first):
-        if med[2 * n - 1] > (1 - gain) * med[n - 1]:
+        if med[-1] > (1 - gain) * med[n - 1]:
             return n
     return None
 
@@ -157,10 +163,37 @@ def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) ->
         "with its own sampler seed, started from the stage-1 and paper gains. Best so far is on the "
         f"search seeds; the held-out finals are each restart's best gains on seeds "
         f"{list(cfg.held_out_seeds)} on the `{cfg.report_core}` core.", "",
-        f"Budget rule: the smallest n of 16, 32, 64, ... at which doubling to 2n lowers the median best "
-        f"by less than {100 * GAIN:g} %.", "",
+        f"Budget rule: the smallest n of 16, 32, 64, ... from which doubling, and every further doubling "
+        f"measured (up to the curves' end), lowers the median best by less than {100 * GAIN:g} % in all.", "",
         *rows, "", "![curves](convergence.png)", "",
     ])
+
+
+def _write(out: Path, results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) -> None:
+    summary = [{k: v for k, v in r.items() if k != "curves"} for r in results]
+    write_json(out / "convergence.json", {"results": summary, "rule": {"gain": GAIN, "first": 16},
+                                          "config": cfg.to_dict(), "command": command,
+                                          "provenance": provenance(seeds=list(cfg.seed_list))})
+    _plot(results, out / "convergence.png")
+    (out / "README.md").write_text(_readme(results, cfg, command))
+
+
+def _report_only(out: Path) -> int:
+    data = json.loads((out / "convergence.json").read_text())
+    rows: dict[tuple[str, str], dict[int, list[float]]] = {}
+    with (out / "curves.csv").open() as fh:
+        next(fh)
+        for line in fh:
+            c, s, r, _, v = line.strip().split(",")
+            rows.setdefault((c, s), {}).setdefault(int(r), []).append(float(v))
+    results = []
+    for r in data["results"]:
+        curves_ = np.array([v for _, v in sorted(rows[(r["controller"], r["sampler"])].items())])
+        results.append({**r, "curves": curves_.tolist(), "budget": budget_rule(curves_)})
+    cfg = TuneConfig().replace(**{k: v for k, v in data["config"].items()})
+    _write(out, results, cfg, data["command"])
+    print(f"rewrote {out} from its curves")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -173,7 +206,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--core", default="fast")
     p.add_argument("--sampler-seed", type=int, default=0)
     p.add_argument("--out", default="results/tuning/convergence")
+    p.add_argument("--report-only", action="store_true",
+                   help="rewrite the report from the curves.csv and convergence.json in --out")
     args = p.parse_args(argv)
+    if args.report_only:
+        return _report_only(Path(args.out))
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     names = args.controllers or list(controller_names())
     for n in names:
@@ -197,12 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for k, row in enumerate(r["curves"]):
                 for n, v in enumerate(row, 1):
                     fh.write(f"{r['controller']},{r['sampler']},{k},{n},{v!r}\n")
-    summary = [{k: v for k, v in r.items() if k != "curves"} for r in results]
-    write_json(out / "convergence.json", {"results": summary, "rule": {"gain": GAIN, "first": 16},
-                                          "config": cfg.to_dict(), "command": command,
-                                          "provenance": provenance(seeds=list(cfg.seed_list))})
-    _plot(results, out / "convergence.png")
-    (out / "README.md").write_text(_readme(results, cfg, command))
+    _write(out, results, cfg, command)
     print(f"wrote {out}")
     return 0
 
