@@ -3,12 +3,20 @@
 # errors. Command-line options override this file.
 
 # Budget: each restart's target total of trials (a rerun completes what is missing; --more N
-# adds N). null: the controller's entry of budgets (192 without one).
-sampler: tpe            # tpe | cma | cmaes | random | de
+# adds N). null: the controller's entry of budgets. The budgets are the convergence rule's
+# answer for CMA-ES (results/tuning/convergence: the smallest n from which doubling lowers the
+# median best over 5 restarts by < 2 %); c1 and c2 did not converge within the 768 trials
+# measured, so they get the largest budget measured.
+sampler: cma            # cma | tpe | cmaes | random | de (the curves favour cma from 384 trials)
 trials: null
-budgets: {}
-restarts: 1             # independent searches, run together; the best is reported with the spread
-batch_size: 16          # trials asked at once per restart, evaluated in one batched call
+budgets: {pd: 192, sli: 384, spb: 384, c1: 768, c2: 768, c3: 384, c4: 384}
+restarts: 4             # independent searches, run together; the best is reported with the spread
+cma_startup: 16         # cma: uniform random points per restart before CMA-ES starts at the best
+batch_size: 16          # trials asked at once per restart (cma: one generation), evaluated in one call
+
+# The search runs on the fast lane core (statistically equal to exact: results/core); the best
+# gains and every reported number are re-evaluated on the exact core (the spec's bits).
+core: fast              # scalar | exact | fast
 
 # Common random numbers: every trial runs on noise seeds seed_base .. seed_base + seeds - 1.
 seeds: 4

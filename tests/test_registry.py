@@ -145,7 +145,8 @@ def test_controller_policy_drives_the_env_like_the_rollout(eighth):
 
 def test_tune_tunes_it_with_a_stage1_from_its_pole_structure(eighth, tmp_path):
     args = ["tune", "--controller", NAME, "--traj", "1", "--T", "1", "--seeds", "1", "--batch-size", "2",
-            "--trials", "2", "--transfer", "1", "--no-plots", "--no-progress", "--out", str(tmp_path)]
+            "--trials", "2", "--transfer", "1", "--no-plots", "--no-progress", "--core", "scalar",
+            "--out", str(tmp_path)]  # the registry, not the lane core (a kernel compile per law)
     assert main(args) == 0
     (run,) = (tmp_path / NAME / "traj1").glob("*/best.json")
     best = json.loads(run.read_text())

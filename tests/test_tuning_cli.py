@@ -25,7 +25,8 @@ from tuning.run import make_setting
 from tuning.storage import open_storage, parse_storage
 
 TINY = ["tune", "--controller", "pd", "--traj", "1", "--T", "2", "--seeds", "1", "--batch-size", "2",
-        "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1"]
+        "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1", "--restarts", "1"]
+"""One restart: these tests are about one study's resume protocol (restarts: test_restarts_...)."""
 COMPLETE = (optuna.trial.TrialState.COMPLETE,)
 
 
@@ -66,6 +67,27 @@ def test_rerunning_the_same_command_resumes_and_trial_counts_add_up(tmp_path, ca
     assert len(list((tmp_path / "pd" / "traj1").iterdir())) == 1
 
 
+def test_restarts_add_up_per_restart_and_more_restarts_extend_the_run(tmp_path, capsys):
+    args = [*TINY[:-2], "--trials", "4", "--out", str(tmp_path)]
+    assert main([*args, "--restarts", "2"]) == 0
+    run = _run_dir(tmp_path)
+    out = capsys.readouterr().out
+    assert f"pd on traj1: run {run}: 2 restarts, new study, 8 to run (target 4 per restart)" in out
+    assert main([*args, "--restarts", "2"]) == 0
+    assert "complete: 8/8 trials, use --more N to add N trials per restart" in capsys.readouterr().out
+    assert main([*args, "--restarts", "3"]) == 0  # the same run: restarts are a budget setting
+    assert "3 restarts, resumes 8 stored trials, 4 to run (target 4 per restart)" in capsys.readouterr().out
+    assert _run_dir(tmp_path) == run
+    best = json.loads((run / "best.json").read_text())
+    r = best["restarts"]
+    assert r["restarts"] == 3 and len(r["held_out"]["values"]) == 3 and r["ran"] == [0, 1, 2]
+    assert r["held_out"]["min"] <= best["held_out"]["objective"] <= r["held_out"]["max"]
+    assert set(r["gains"]) == set(best["gains"])
+    rows = (run / "trials.csv").read_text().splitlines()
+    assert rows[0].startswith("restart,number") and len(rows) == 1 + 12
+    assert "3 restarts (best: restart" in (run / "summary.md").read_text()
+
+
 def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     assert main([*TINY, "--trials", "4", "--seeds", "2", "--out", str(tmp_path)]) == 0
     run = _run_dir(tmp_path)
@@ -92,7 +114,9 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--bound", "kp1=1:10"], "exclude the paper's gain (paper:1) kp1 = 1500"),
     (["--bound", "kq=1:10"], "unknown gain name(s) in the bounds of controller pd ['kq']"),
     (["--sampler", "bayes"], "unknown sampler 'bayes'; allowed: tpe, cma, cmaes, random, de"),
-    (["--workers", "2", "--storage", "sqlite:///x.db"], "--workers 2 needs a journal or postgresql storage"),
+    (["--workers", "2", "--storage", "sqlite:///x.db", "--sampler", "tpe"],
+     "--workers 2 needs a journal or postgresql storage"),
+    (["--workers", "2"], "sampler 'cma' with workers=2 needs restarts >= 2 (each worker runs whole"),
     (["--core", "simd"], "argument --core: invalid choice: 'simd'"),
 ])
 def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
@@ -136,7 +160,7 @@ def test_a_gains_file_of_another_controller_exits_2(tmp_path, capsys):
 
 
 def test_two_journal_workers_share_one_study_without_duplicates(tmp_path):
-    args = [*TINY, "--trials", "8", "--workers", "2", "--out", str(tmp_path)]
+    args = [*TINY, "--sampler", "tpe", "--trials", "8", "--workers", "2", "--out", str(tmp_path)]
     assert main(args) == 0
     run = _run_dir(tmp_path)
     assert (run / "journal.log").is_file() and not (run / "study.db").exists()
@@ -214,7 +238,7 @@ def test_an_interrupted_run_says_what_it_saved_and_a_rerun_completes_it(tmp_path
 def test_tune_all_writes_one_summary_table(tmp_path):
     args = ["tune", "--controller", "all", "--traj", "1", "--T", "1", "--seeds", "1", "--batch-size", "2",
             "--trials", "2", "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1",
-            "--out", str(tmp_path)]
+            "--core", "scalar", "--out", str(tmp_path)]  # the table, not the core: no lane kernel x 7
     assert main(args) == 0
     text = (tmp_path / "all" / "traj1" / "summary.md").read_text()
     for name in ("pd", "sli", "spb", "c1", "c2", "c3", "c4"):

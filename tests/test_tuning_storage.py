@@ -11,7 +11,7 @@ from capri_gym.cli import main
 from tuning.storage import check_study_file, parse_storage
 
 TINY = ["tune", "--controller", "pd", "--traj", "1", "--T", "2", "--seeds", "1", "--batch-size", "2",
-        "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1", "--trials", "2"]
+        "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1", "--trials", "2", "--restarts", "1"]
 
 
 def _snapshot(run: Path) -> dict[str, bytes]:

@@ -28,6 +28,8 @@ SAMPLERS = ("tpe", "cma", "cmaes", "random", "de", "nsga2")
 """Optuna TPE (multi-objective TPE with --objectives), the engine's CMA-ES with a start point and
 IPOP restarts (``cma``, :mod:`tuning.engine.cma`), NSGA-II, Optuna's CMA-ES sampler (``cmaes``),
 random, scipy DE + local polish."""
+MULTI_SAMPLERS = ("tpe", "nsga2", "random")
+"""Samplers that take several objectives or constraints (``--objectives``, ``--constraint``)."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
                 "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets")
 """Settings that do not change the study (not part of the run id)."""
@@ -118,8 +120,10 @@ class TuneConfig:
         (one batched call per round); the result is the best restart, and every restart's
         best is re-evaluated on held-out seeds for the spread. A budget setting: raising it
         adds restarts to the same run.
-    cma_sigma0
-        ``sampler: cma``: the initial step in unit-cube coordinates (1 = the whole box).
+    cma_sigma0, cma_startup
+        ``sampler: cma``: the initial step in unit-cube coordinates (1 = the whole box), and
+        the uniform random points each restart evaluates (after the stage-1 and paper gains)
+        before CMA-ES starts at the best of them.
     core
         The compiled core that runs the lanes (:data:`capri_gym.sim.tiles.CORES`):
         ``scalar`` (default), ``exact`` (the lane-vector core, bit-identical to it, so the
@@ -167,13 +171,14 @@ class TuneConfig:
     core: str = "scalar"
     restarts: int = 1
     cma_sigma0: float = 0.25
+    cma_startup: int = 0
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; allowed: {', '.join(SAMPLERS)}")
         for name in ("trials", "batch_size", "seeds", "substeps", "workers", "de_popsize",
-                     "heartbeat_interval", "grace_period", "restarts"):
-            v, low = getattr(self, name), 0 if name == "trials" else 1
+                     "heartbeat_interval", "grace_period", "restarts", "cma_startup"):
+            v, low = getattr(self, name), 0 if name in ("trials", "cma_startup") else 1
             if name in ("substeps", "trials") and v is None:
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
@@ -186,6 +191,11 @@ class TuneConfig:
         if isinstance(self.cma_sigma0, bool) or not isinstance(self.cma_sigma0, (int, float)) \
                 or not 0 < self.cma_sigma0 <= 1:
             raise ValueError(f"cma_sigma0 must be in (0, 1] (unit-cube coordinates), got {self.cma_sigma0!r}")
+        if self.sampler == "cma" and self.workers > self.restarts:
+            raise ValueError(f"sampler 'cma' with workers={self.workers} needs restarts >= {self.workers} "
+                             f"(each worker runs whole restarts), got restarts={self.restarts}; allowed: "
+                             f"--restarts {self.workers} or more, or another sampler (tpe, random) to share "
+                             "one study between workers")
         if self.core not in CORES:
             raise ValueError(f"core={self.core!r}; allowed: {', '.join(CORES)}")
         if self.de_polish not in ("powell", "nelder-mead"):
@@ -218,7 +228,7 @@ class TuneConfig:
             parse_objectives(self.objectives)
         for c in self.constraints:
             parse_constraint(c)
-        if (self.objectives or self.constraints) and self.sampler not in ("tpe", "nsga2", "random"):
+        if (self.objectives or self.constraints) and self.sampler not in MULTI_SAMPLERS:
             raise ValueError(f"sampler {self.sampler!r} takes neither several objectives nor constraints; "
                              "allowed with --objectives/--constraint: tpe, nsga2, random")
         if self.sampler == "nsga2" and not self.objectives:
@@ -241,6 +251,14 @@ class TuneConfig:
         if self.trials is not None:
             return self
         return dataclasses.replace(self, trials=int(self.budgets.get(controller, DEFAULT_TRIALS)))
+
+    @property
+    def startup(self) -> int:
+        """Random start points enqueued per restart: ``cma_startup`` with ``cma`` (else 0), at
+        most a quarter of each restart's trials (a small budget stays mostly CMA-ES)."""
+        if self.sampler != "cma":
+            return 0
+        return self.cma_startup if self.trials is None else min(self.cma_startup, self.trials // 4)
 
     @property
     def held_out_seeds(self) -> tuple[int, ...]:
@@ -284,7 +302,7 @@ class TuneConfig:
         key = {k: v for k, v in self.to_dict().items()
                if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)
                and not (k == "core" and v in _SAME_BITS)
-               and not (k == "cma_sigma0" and self.sampler != "cma")}  # a setting of cma only
+               and not (k in ("cma_sigma0", "cma_startup") and self.sampler != "cma")}  # of cma only
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

@@ -13,7 +13,8 @@ tunes each controller on trajectory 1 (the main job's problem: paper profile, 4 
 - ``README.md``: the table and the rule.
 
 The budget rule: the default budget of a controller is the smallest trial count n of the
-doubling grid from which doubling, and every further doubling measured, lowers the median
+half-octave grid 16, 24, 32, 48, ... from which doubling, and every further doubling
+measured, lowers the median
 best-so-far by less than 2 % in all (the median at the end of the curves within 2 % of the
 median at n, n at most half the curves' length); a sampler whose curves never meet it within
 the run says so (``None``). ``--report-only`` recomputes the tables, the rule and the figure
@@ -41,7 +42,7 @@ from tuning.objective import Objective
 from tuning.run import make_setting, paper_gains, stage1_gains
 from tuning.space import SearchSpace
 
-__all__ = ["curves", "budget_rule", "run", "main"]
+__all__ = ["curves", "checkpoints", "checkpoint_stats", "budget_rule", "run", "main"]
 
 GAIN = 0.02
 """Doubling the budget must lower the median best by less than this (2 %)."""
@@ -58,16 +59,19 @@ def curves(studies: Sequence[optuna.Study]) -> np.ndarray:
 
 
 def checkpoints(n: int, first: int = 16) -> list[int]:
-    """16, 32, 64, ... up to ``n``."""
+    """The half-octave grid 16, 24, 32, 48, 64, 96, ... up to ``n``."""
     out, k = [], first
     while k <= n:
         out.append(k)
+        if k * 3 // 2 <= n:
+            out.append(k * 3 // 2)
         k *= 2
     return out
 
 
 def budget_rule(c: np.ndarray, first: int = 16, gain: float = GAIN) -> int | None:
-    """The smallest n of the doubling grid from which doubling, and every further doubling
+    """The smallest n of the half-octave grid (:func:`checkpoints`) from which doubling, and
+    every further doubling
     the curves measured, lowers the median best by less than ``gain`` in all: the median at
     the curves' end is more than ``1 - gain`` of the median at n, n at most half the curves
     (``None``: not reached). A plateau followed by a later drop does not count as converged."""
@@ -76,6 +80,12 @@ def budget_rule(c: np.ndarray, first: int = 16, gain: float = GAIN) -> int | Non
         if med[-1] > (1 - gain) * med[n - 1]:
             return n
     return None
+
+
+def checkpoint_stats(c: np.ndarray) -> dict[str, dict[str, float]]:
+    """{n: median, min and max over the restarts of the best after n trials} on the grid."""
+    return {str(n): {"median": float(np.median(c[:, n - 1])), "min": float(c[:, n - 1].min()),
+                     "max": float(c[:, n - 1].max())} for n in checkpoints(c.shape[1])}
 
 
 def _problem(controller: str, cfg: TuneConfig) -> tuple[Objective, Objective, SearchSpace, list]:
@@ -95,7 +105,7 @@ def run(controller: str, sampler: str, cfg: TuneConfig) -> dict[str, Any]:
     search, held, space, initial = _problem(controller, cfg)
     storage = optuna.storages.InMemoryStorage()
     name = f"convergence-{controller}-{sampler}"
-    prepare_restarts(storage, name, space, initial, 1, cfg.restarts)
+    prepare_restarts(storage, name, space, initial, 1, cfg.restarts, cfg.startup, cfg.sampler_seed)
     job = Job(search, space, None, name, sampler, cfg.sampler_seed, cfg.batch_size, restarts=cfg.restarts,
               trials=cfg.trials, sigma0=cfg.cma_sigma0)
     t0 = time.perf_counter()
@@ -105,12 +115,10 @@ def run(controller: str, sampler: str, cfg: TuneConfig) -> dict[str, Any]:
     c = curves(studies)
     finals = np.array([space.vector(s.best_trial.params) for s in studies])
     h = held(finals).costs
-    grid = checkpoints(c.shape[1])
     return {
         "controller": controller, "sampler": sampler, "restarts": cfg.restarts, "trials": int(c.shape[1]),
         "wall_s": wall, "curves": c.tolist(),
-        "checkpoints": {str(n): {"median": float(np.median(c[:, n - 1])), "min": float(c[:, n - 1].min()),
-                                 "max": float(c[:, n - 1].max())} for n in grid},
+        "checkpoints": checkpoint_stats(c),
         "held_out": {"values": [float(v) for v in h], "min": float(h.min()), "median": float(np.median(h)),
                      "max": float(h.max()), "max_over_min": float(h.max() / h.min())},
         "final_gains": [space.params(g) for g in finals],
@@ -145,12 +153,12 @@ def _plot(results: Sequence[dict[str, Any]], path: Path) -> None:
 
 
 def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) -> str:
-    rows = ["| controller | sampler | trials | best so far at 64 / 128 / 256 / ... (median [min, max]) | "
+    rows = ["| controller | sampler | trials | best so far at 64 / 128 / 256 / 384 (median [min, max]) | "
             "budget by the rule | held-out final: min / median / max (max/min) | wall (s) |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         cps = "; ".join(f"{n}: {v['median']:.4g} [{v['min']:.4g}, {v['max']:.4g}]"
-                        for n, v in r["checkpoints"].items() if int(n) >= 64)
+                        for n, v in r["checkpoints"].items() if int(n) in (64, 128, 256, 384, 512))
         h = r["held_out"]
         rows.append(f"| {r['controller']} | {r['sampler']} | {r['trials']} | {cps} | {r['budget']} | "
                     f"{h['min']:.4g} / {h['median']:.4g} / {h['max']:.4g} ({h['max_over_min']:.3f}) | "
@@ -163,7 +171,8 @@ def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) ->
         "with its own sampler seed, started from the stage-1 and paper gains. Best so far is on the "
         f"search seeds; the held-out finals are each restart's best gains on seeds "
         f"{list(cfg.held_out_seeds)} on the `{cfg.report_core}` core.", "",
-        f"Budget rule: the smallest n of 16, 32, 64, ... from which doubling, and every further doubling "
+        f"Budget rule: the smallest n of 16, 24, 32, 48, 64, ... from which doubling, and every further "
+        "doubling "
         f"measured (up to the curves' end), lowers the median best by less than {100 * GAIN:g} % in all.", "",
         *rows, "", "![curves](convergence.png)", "",
     ])
@@ -189,7 +198,8 @@ def _report_only(out: Path) -> int:
     results = []
     for r in data["results"]:
         curves_ = np.array([v for _, v in sorted(rows[(r["controller"], r["sampler"])].items())])
-        results.append({**r, "curves": curves_.tolist(), "budget": budget_rule(curves_)})
+        results.append({**r, "curves": curves_.tolist(), "budget": budget_rule(curves_),
+                        "checkpoints": checkpoint_stats(curves_)})
     cfg = TuneConfig().replace(**{k: v for k, v in data["config"].items()})
     _write(out, results, cfg, data["command"])
     print(f"rewrote {out} from its curves")
@@ -204,6 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--restarts", type=int, default=5)
     p.add_argument("--trials", type=int, default=512)
     p.add_argument("--core", default="fast")
+    p.add_argument("--cma-startup", type=int, default=0)
     p.add_argument("--sampler-seed", type=int, default=0)
     p.add_argument("--out", default="results/tuning/convergence")
     p.add_argument("--report-only", action="store_true",
@@ -216,7 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in names:
         get_controller(n)
     cfg = TuneConfig(restarts=args.restarts, trials=args.trials, core=args.core,
-                     sampler_seed=args.sampler_seed, progress=False, plots=False)
+                     sampler_seed=args.sampler_seed, cma_startup=args.cma_startup, progress=False,
+                     plots=False)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     results = []

@@ -286,7 +286,7 @@ def tune(
         write_command(run_dir, command)
         with exclusive(storage_spec):  # one worker enqueues the initial trials of a new shared study
             prepare_restarts(storage, study_name, space, [*stage1, (paper_label, paper), *extra], 1,
-                             cfg.restarts)
+                             cfg.restarts, cfg.startup, cfg.sampler_seed)
         write_json(run_dir / "config.json", config)  # after the study exists: config.json marks a run
         write_json(run_dir / "provenance.json", provenance(run_id=run_id, seeds=list(cfg.seed_list),
                                                            command=list(command)))

@@ -25,7 +25,7 @@ from capri_gym.controllers import controller_names, get_controller
 from capri_gym.provenance import provenance
 from capri_gym.trajectories import paper_trajectory
 from capri_gym.trajectories.families import parse_family_spec
-from tuning.config import RUNTIME_KEYS, TuneConfig, load_tune_config
+from tuning.config import MULTI_SAMPLERS, RUNTIME_KEYS, TuneConfig, load_tune_config
 from tuning.objective import Objective
 from tuning.run import RunResult, make_setting, paper_gains, resolve_traj, tune
 from tuning.setrun import tune_set
@@ -207,6 +207,9 @@ def merged_config(options: TuneOptions, controllers: Sequence[str] = (),
         if not options.stage1:
             changes["stage1"] = False
         changes.update(_transfer_changes(options, cfg))
+        several = changes.get("objectives", cfg.objectives) or changes.get("constraints", cfg.constraints)
+        if several and "sampler" not in options.settings and cfg.sampler not in MULTI_SAMPLERS:
+            changes["sampler"] = "tpe"  # the default cma takes one objective and no constraints
     changes["progress"] = options.progress
     changes["plots"] = options.plots
     return cfg.replace(**changes)

@@ -277,7 +277,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         storage = open_run_storage(job, run_dir)
         with exclusive(storage_spec):
             prepare_restarts(storage, study_name, space, [*stage1, (paper_label, paper)],
-                             len(objective.metrics), cfg.restarts)
+                             len(objective.metrics), cfg.restarts, cfg.startup, cfg.sampler_seed)
         write_json(run_dir / "config.json", {
             "run_id": run_id, "controller": ctrl.name, "trajectory": label, "train": list(specs),
             "train_members": [{"label": i.label, "definition": _definition(i)} for i in items],

@@ -92,10 +92,15 @@ class CmaLane:
                                        seed=int(self.rng.integers(2**31)),
                                        population_size=2 * self.popsize)
 
-    def save(self, study: optuna.Study) -> None:
-        """Store the state as the study's user attribute :data:`STATE_ATTR`."""
+    def state(self) -> str:
+        """The state now, as the text :meth:`save` stores (taken at once: the lane goes on)."""
         blob = pickle.dumps((self.optimizer, self.runs, self.rng, self.sigma0))
-        study.set_user_attr(STATE_ATTR, base64.b64encode(blob).decode("ascii"))
+        return base64.b64encode(blob).decode("ascii")
+
+    def save(self, study: optuna.Study, state: str | None = None) -> None:
+        """Store the state (or one taken earlier by :meth:`state`) as the study's user
+        attribute :data:`STATE_ATTR`."""
+        study.set_user_attr(STATE_ATTR, self.state() if state is None else state)
 
     @classmethod
     def load(cls, study: optuna.Study) -> CmaLane | None:

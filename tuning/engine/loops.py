@@ -23,8 +23,10 @@ from tuning.storage import WORKER
 
 __all__ = ["OnBatch", "CmaStart", "Heartbeat", "optimize", "optimize_de", "best_unit_points"]
 
-OnBatch = Callable[[int, Sequence[optuna.Study]], None]
-"""Called after each round with (trials told, every restart's study)."""
+OnBatch = Callable[[int, Sequence[float]], None]
+"""Called after each round with (trials told, their single-objective costs: empty for several
+objectives). The caller keeps the best so far: reading it back from the storage every round
+would read every trial through the ORM, O(trials) per round."""
 
 
 class Heartbeat:
@@ -86,9 +88,15 @@ class _Mirror:
 
     def flush(self) -> None:
         """Add the trials told since the last flush to the study."""
+        self.flush_later()()
+
+    def flush_later(self) -> Callable[[], None]:
+        """The trials told since the last flush, taken now; adding them to the study is the
+        returned call (the engine's writer makes it in the background)."""
         trials = self.memory.get_trials(deepcopy=False)[self._copied:]
-        self.study.add_trials(trials)
         self._copied += len(trials)
+        study = self.study
+        return lambda: study.add_trials(trials)
 
 
 _FINISHED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
@@ -103,6 +111,11 @@ def _tell(target: optuna.Study, trial: optuna.Trial, cost: Any, crit: dict) -> N
     target.tell(trial, cost.tolist() if np.ndim(cost) else float(cost))
 
 
+def _single(costs: Any) -> list[float]:
+    c = np.asarray(costs, dtype=float)
+    return c.tolist() if c.ndim == 1 else []
+
+
 class _Lane:
     """One restart inside a round: its study, and where it samples from (Optuna, possibly
     on an in-memory mirror, or the engine's CMA-ES)."""
@@ -115,16 +128,20 @@ class _Lane:
         self.cma: CmaLane | None = None
         self.pending: list[Any] = []
         self.kind = ""
+        # enqueued trials exist only from the study's preparation or a recovery at start, so
+        # they are counted once (reading the study every round costs O(trials) on SQLite)
+        self.waiting = len(study.get_trials(deepcopy=False, states=_WAITING))
 
     def ask(self, k: int, space: SearchSpace, distributions: dict) -> np.ndarray:
         """``k`` (or, for CMA-ES, at most a generation of) gain vectors to evaluate now."""
-        waiting = len(self.study.get_trials(deepcopy=False, states=_WAITING))
+        waiting = self.waiting
         if waiting or (self._sampler is None and self._cma_start is None):
             # the enqueued trials first, from the study (with an Optuna sampler the rest of
             # the batch too, as the study's own sampler draws it); CMA-ES starts after them
             self.kind = "study"
             n = min(k, waiting) if self._cma_start is not None and waiting else k
             self.pending = [_ask(self.study, distributions) for _ in range(n)]
+            self.waiting = max(0, waiting - n)
             return np.array([space.vector(t.params) for t in self.pending])
         if self._cma_start is not None:
             if self.cma is None:
@@ -139,23 +156,75 @@ class _Lane:
         return np.array([space.vector(t.params) for t in self.pending])
 
     def tell(self, gains: np.ndarray, costs: np.ndarray, criteria: Sequence[dict],
-             space: SearchSpace, distributions: dict) -> None:
-        """Record the evaluated batch in the study (one batch = one write per trial)."""
-        if self.kind == "cma":
-            self.study.add_trials([
-                optuna.trial.create_trial(params=space.params(g), distributions=distributions, value=float(c),
-                                          user_attrs={"criteria": cr, "worker": WORKER, "origin": "cma",
-                                                      "cma_run": self.cma.runs})
-                for g, c, cr in zip(gains, costs, criteria)])
-            self.cma.tell(np.array(self.pending), costs)
-            self.cma.save(self.study)
-        else:
-            target = self.mirror.memory if self.kind == "mirror" else self.study
-            for trial, cost, crit in zip(self.pending, costs, criteria):
-                _tell(target, trial, cost, crit)
-            if self.kind == "mirror":
-                self.mirror.flush()
+             space: SearchSpace, distributions: dict) -> Callable[[], None] | None:
+        """Tell the evaluated batch to the sampler; returns what is left to write to the study
+        (the trials, then the CMA-ES state), or ``None`` when it is written already."""
         self.done += len(gains)
+        if self.kind == "cma":
+            trials = [optuna.trial.create_trial(params=space.params(g), distributions=distributions,
+                                                value=float(c), user_attrs={"criteria": cr,
+                                                                            "origin": f"cma:{self.cma.runs}"})
+                      for g, c, cr in zip(gains, costs, criteria)]
+            self.cma.tell(np.array(self.pending), costs)
+            state, lane, study = self.cma.state(), self.cma, self.study
+
+            def write() -> None:
+                study.add_trials(trials)
+                lane.save(study, state)
+
+            return write
+        target = self.mirror.memory if self.kind == "mirror" else self.study
+        for trial, cost, crit in zip(self.pending, costs, criteria):
+            _tell(target, trial, cost, crit)
+        return self.mirror.flush_later() if self.kind == "mirror" else None
+
+
+class _Writer:
+    """Writes each round's trials to the study storage in one background thread while the
+    next round is evaluated.
+
+    On SQLite, Optuna's ``add_trial`` costs about 20 ms of ORM work per trial (profile of the
+    main job: 11 s of 35 s for 512 trials), as long as the simulation of a 16-trial batch. The
+    simulation threads release the GIL, so the writes overlap them. Rounds are written in
+    order, one at a time: a killed run loses at most the round being written and the round
+    being evaluated; its CMA-ES state is stored after the trials it has seen.
+    """
+
+    def __init__(self, enabled: bool) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="capri-writer") if enabled else None
+        self._future: Any = None
+
+    def submit(self, jobs: Sequence[Callable[[], None]]) -> None:
+        """Write ``jobs`` (in order) after the previous round's."""
+        if not jobs:
+            return
+        if self._pool is None:
+            for job in jobs:
+                job()
+            return
+        self.wait()
+
+        def run() -> None:
+            for job in jobs:
+                job()
+
+        self._future = self._pool.submit(run)
+
+    def wait(self) -> None:
+        """Until every round is written (re-raises a write's error)."""
+        if self._future is not None:
+            future, self._future = self._future, None
+            future.result()
+
+    def close(self) -> None:
+        """Wait, then stop the thread."""
+        try:
+            self.wait()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown()
 
 
 CmaStart = Callable[[optuna.Study], CmaLane]
@@ -165,7 +234,7 @@ CmaStart = Callable[[optuna.Study], CmaLane]
 def optimize(studies: optuna.Study | Sequence[optuna.Study], objective: Objective, space: SearchSpace,
              budget: Budget, batch_size: int, on_batch: OnBatch | None = None, heartbeat: bool = False,
              in_memory: Sequence[Callable[[], optuna.samplers.BaseSampler]] | None = None,
-             cma: Sequence[CmaStart] | None = None) -> int:
+             cma: Sequence[CmaStart] | None = None, background: bool = False) -> int:
     """Rounds of batch ask/tell over every restart's study until the budget ends; returns the
     number of trials told.
 
@@ -175,12 +244,24 @@ def optimize(studies: optuna.Study | Sequence[optuna.Study], objective: Objectiv
     ``in_memory[r]()`` from an in-memory mirror of its study (:class:`_Mirror`; a sampler
     serves one study only, hence the factory), or with its CMA-ES lane (``cma[r]``, one
     generation per batch); with neither, from the study (shared storages, where the other
-    workers' trials must be seen).
+    workers' trials must be seen). ``background``: write each round's trials in a background
+    thread while the next round is evaluated (:class:`_Writer`; a study one process owns).
     """
     studies = [studies] if isinstance(studies, optuna.Study) else list(studies)
     distributions = space.distributions()
     lanes = [_Lane(s, r, None if in_memory is None else in_memory[r], None if cma is None else cma[r])
              for r, s in enumerate(studies)]
+    writer = _Writer(background)
+    try:
+        return _rounds(lanes, writer, objective, space, budget, batch_size, on_batch, heartbeat,
+                       distributions, studies)
+    finally:
+        writer.close()
+
+
+def _rounds(lanes: Sequence[_Lane], writer: _Writer, objective: Objective, space: SearchSpace,
+            budget: Budget, batch_size: int, on_batch: OnBatch | None, heartbeat: bool, distributions: dict,
+            studies: Sequence[optuna.Study]) -> int:
     while True:
         asked: list[tuple[_Lane, np.ndarray]] = []
         for lane in lanes:
@@ -198,13 +279,17 @@ def optimize(studies: optuna.Study | Sequence[optuna.Study], objective: Objectiv
         trials = [t for lane, _ in asked if lane.kind != "cma" for t in lane.pending]
         with Heartbeat(studies[0], trials, heartbeat):
             result = objective(gains)
-        i = 0
+        i, writes = 0, []
         for lane, g in asked:
             n = len(g)
-            lane.tell(g, np.asarray(result.costs[i:i + n]), result.criteria[i:i + n], space, distributions)
+            write = lane.tell(g, np.asarray(result.costs[i:i + n]), result.criteria[i:i + n], space,
+                              distributions)
+            if write is not None:
+                writes.append(write)
             i += n
+        writer.submit(writes)
         if on_batch is not None:
-            on_batch(len(gains), studies)
+            on_batch(len(gains), _single(result.costs))
     return sum(lane.done for lane in lanes)
 
 
@@ -255,7 +340,7 @@ def optimize_de(study: optuna.Study, objective: Objective, space: SearchSpace, b
             for g, c, cr in zip(gains, result.costs, result.criteria)])
         done += len(gains)
         if on_batch is not None:
-            on_batch(len(gains), [study])
+            on_batch(len(gains), _single(result.costs))
         return result.costs
 
     total = None if budget.trials is None else budget.trials

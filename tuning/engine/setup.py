@@ -142,8 +142,15 @@ def prepare_study(storage: optuna.storages.BaseStorage, study_name: str, space: 
 
 def prepare_restarts(storage: optuna.storages.BaseStorage, study_name: str, space: SearchSpace,
                      initial: Sequence[tuple[str, np.ndarray]], n_objectives: int = 1,
-                     restarts: int = 1) -> list[optuna.Study]:
+                     restarts: int = 1, startup: int = 0, seed: int = 0) -> list[optuna.Study]:
     """:func:`prepare_study` for every restart (:func:`restart_names`): each restart is an
-    independent study that starts from the same enqueued ``initial`` gains."""
-    return [prepare_study(storage, name, space, initial, n_objectives)
-            for name in restart_names(study_name, restarts)]
+    independent study that starts from the same enqueued ``initial`` gains, then (``startup``
+    > 0) from ``startup`` points drawn uniformly in the unit cube from the stream
+    ``default_rng([seed, r])`` of restart r (origin ``startup``): the engine's CMA-ES starts at
+    the best of them all, so restarts do not all begin in the basin nearest the paper's gains."""
+    out = []
+    for r, name in enumerate(restart_names(study_name, restarts)):
+        drawn = space.from_unit(np.random.default_rng([int(seed), r]).uniform(size=(startup, space.size)))
+        out.append(prepare_study(storage, name, space, [*initial, *(("startup", g) for g in drawn)],
+                                 n_objectives))
+    return out

@@ -130,7 +130,8 @@ def run_job(job: Job, budget: Budget, worker: int = 0, on_batch: OnBatch | None 
                                   job.trials)) for s in seeds]
     cma = [_cma_start(job, s) for s in seeds] if job.sampler == "cma" else None
     return optimize(studies, job.objective, job.space, sub, job.batch_size, on_batch,
-                    heartbeat=kind == "postgresql", in_memory=mirror, cma=cma)
+                    heartbeat=kind == "postgresql", in_memory=mirror, cma=cma,
+                    background=not shared and kind != "memory")
 
 
 def _worker_main(job: Job, budget: Budget, worker: int, restarts: Sequence[int] | None) -> None:
@@ -168,11 +169,14 @@ def run_study(job: Job, budget: Budget, workers: int = 1, progress: bool = True,
     """
     bar = _progress(_total(budget, job.restarts), desc, progress)
 
-    def on_batch(k: int, studies: Sequence[optuna.Study]) -> None:
+    best = [None if workers > 1 else best_value(_load(job))]
+
+    def on_batch(k: int, costs: Sequence[float]) -> None:
         bar.update(k)
-        best = best_value(studies)
-        if best is not None:
-            bar.set_postfix(best=f"{best:.5g}", refresh=False)
+        if costs:
+            best[0] = min(costs) if best[0] is None else min(best[0], min(costs))
+        if best[0] is not None:
+            bar.set_postfix(best=f"{best[0]:.5g}", refresh=False)
 
     try:
         if workers == 1:
@@ -180,6 +184,11 @@ def run_study(job: Job, budget: Budget, workers: int = 1, progress: bool = True,
         return _run_workers(job, budget, workers, bar)
     finally:
         bar.close()
+
+
+def _load(job: Job) -> list[optuna.Study]:
+    storage = job.open()
+    return [optuna.load_study(study_name=n, storage=storage) for n in job.study_names()]
 
 
 def _shares(job: Job, budget: Budget, workers: int) -> list[tuple[Budget, list[int] | None]]:
