@@ -147,3 +147,29 @@ def test_two_processes_started_at_once_on_one_new_run_directory(tmp_path):
     study = optuna.load_study(study_name=cfg["study_name"], storage=f"sqlite:///{run / 'study.db'}")
     done = study.get_trials(states=COMPLETE)
     assert len(done) == 24 and len({tuple(t.params.values()) for t in done}) == 24
+
+
+def test_the_default_budgets_and_sampler_are_the_convergence_rules_answer():
+    """configs/tuning.yaml holds what results/tuning/convergence measured, not a guess: the
+    rule recomputed from the committed curves gives the committed defaults."""
+    import csv
+
+    from tuning.config import load_tune_config
+    from tuning.convergence import defaults
+
+    folder = ROOT / "results" / "tuning" / "convergence"
+    data = json.loads((folder / "convergence.json").read_text())
+    curves: dict[tuple[str, str], dict[int, list[float]]] = {}
+    with (folder / "curves.csv").open() as fh:
+        for row in csv.DictReader(fh):
+            lane = curves.setdefault((row["controller"], row["sampler"]), {})
+            lane.setdefault(int(row["restart"]), []).append(float(row["best_so_far"]))
+    results = []
+    for r in data["results"]:
+        c = np.array([v for _, v in sorted(curves[(r["controller"], r["sampler"])].items())])
+        results.append({**r, "curves": c.tolist(), "budget": budget_rule(c)})
+    answer = defaults(results)
+    assert answer == data["defaults"]
+    cfg = load_tune_config()
+    assert cfg.budgets == {c: d["budget"] for c, d in answer.items()}
+    assert {d["sampler"] for d in answer.values()} == {cfg.sampler}

@@ -88,6 +88,21 @@ def checkpoint_stats(c: np.ndarray) -> dict[str, dict[str, float]]:
                      "max": float(c[:, n - 1].max())} for n in checkpoints(c.shape[1])}
 
 
+def defaults(results: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per controller, the sampler the curves favour (the lower median best at the curves'
+    end) and its budget by the rule; a curve that never meets the rule gets its own length,
+    marked ``converged: False``. ``configs/tuning.yaml`` holds these (a test compares them)."""
+    out: dict[str, dict[str, Any]] = {}
+    for name in dict.fromkeys(r["controller"] for r in results):
+        rs = [r for r in results if r["controller"] == name]
+        best = min(rs, key=lambda r: float(np.median(np.asarray(r["curves"])[:, -1])))
+        out[name] = {"sampler": best["sampler"], "budget": best["budget"] or best["trials"],
+                     "converged": best["budget"] is not None,
+                     "median_end": {r["sampler"]: float(np.median(np.asarray(r["curves"])[:, -1]))
+                                    for r in rs}}
+    return out
+
+
 def _problem(controller: str, cfg: TuneConfig) -> tuple[Objective, Objective, SearchSpace, list]:
     setting = make_setting(controller, 1, cfg)
     ctrl = setting.controller
@@ -131,8 +146,12 @@ def _plot(results: Sequence[dict[str, Any]], path: Path) -> None:
 
     plt = _pyplot()
     names = list(dict.fromkeys(r["controller"] for r in results))
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    cols = min(4, len(names))
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.6 * rows), squeeze=False)
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for ax, name in zip(axes.flat, names):
         for i, r in enumerate(x for x in results if x["controller"] == name):
             c = np.array(r["curves"])
             n = np.arange(1, c.shape[1] + 1)
@@ -170,17 +189,28 @@ def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) ->
         f"T = {cfg.T:g} s, search core `{cfg.core}`), {results[0]['restarts']} restarts per sampler, each "
         "with its own sampler seed, started from the stage-1 and paper gains. Best so far is on the "
         f"search seeds; the held-out finals are each restart's best gains on seeds "
-        f"{list(cfg.held_out_seeds)} on the `{cfg.report_core}` core.", "",
+        f"{list(cfg.held_out_seeds)} on the `{cfg.report_core}` core. CMA-ES random start points per "
+        f"restart: {cfg.cma_startup} (`startup_sli/` compares 0 and 16 on SLI with 8 restarts).", "",
         f"Budget rule: the smallest n of 16, 24, 32, 48, 64, ... from which doubling, and every further "
         "doubling "
         f"measured (up to the curves' end), lowers the median best by less than {100 * GAIN:g} % in all.", "",
         *rows, "", "![curves](convergence.png)", "",
+        "## The defaults this gives (`configs/tuning.yaml`)", "",
+        "The sampler with the lower median best at the curves' end, and its budget by the rule (a "
+        "curve that never meets the rule: its length, marked not converged):", "",
+        "| controller | sampler | budget (trials per restart) | converged by the rule | "
+        "median best at the end |",
+        "| --- | --- | --- | --- | --- |",
+        *[f"| {c} | {d['sampler']} | {d['budget']} | {'yes' if d['converged'] else '**no**'} | "
+          + ", ".join(f"{s} {v:.4g}" for s, v in d["median_end"].items()) + " |"
+          for c, d in defaults(results).items()], "",
     ])
 
 
 def _write(out: Path, results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) -> None:
     summary = [{k: v for k, v in r.items() if k != "curves"} for r in results]
     write_json(out / "convergence.json", {"results": summary, "rule": {"gain": GAIN, "first": 16},
+                                          "defaults": defaults(results),
                                           "config": cfg.to_dict(), "command": command,
                                           "provenance": provenance(seeds=list(cfg.seed_list))})
     _plot(results, out / "convergence.png")
