@@ -81,16 +81,23 @@ def plot_history(study: optuna.Study, paper_objective: float | None, path: Path,
     if len(v):
         ax.scatter(n, v, s=8, alpha=0.5, label="trial")
         ax.step(n, np.minimum.accumulate(v), where="post", color="C1", label="best so far")
+    return finish_objective_plot(fig, ax, path, title, "trial", "objective", paper_objective, "C3")
+
+
+def finish_objective_plot(fig: Any, ax: Any, path: Path, title: str, xlabel: str, ylabel: str,
+                          paper_objective: float | None, paper_color: str = "C3", **legend: Any) -> Path:
+    """An objective-against-trials figure's common end: the paper gains' line, log scale,
+    labels, legend, saved to ``path`` (PNG) and closed."""
     if paper_objective is not None:
-        ax.axhline(paper_objective, color="C3", ls="--", lw=1, label="paper gains")
+        ax.axhline(paper_objective, color=paper_color, ls="--", lw=1, label="paper gains")
     ax.set_yscale("log")
-    ax.set_xlabel("trial")
-    ax.set_ylabel("objective")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend()
+    ax.legend(**legend)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _pyplot().close(fig)
     return path
 
 

@@ -77,7 +77,7 @@ def spread(space: SearchSpace, gains: np.ndarray, search: Sequence[float], held_
 def plot_restarts(studies: Sequence[optuna.Study], paper_objective: float | None, path: Any,
                   title: str) -> Any:
     """Best so far against trials, one line per restart (the spread of the search)."""
-    from tuning.report import _pyplot
+    from tuning.report import _pyplot, finish_objective_plot
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -87,14 +87,6 @@ def plot_restarts(studies: Sequence[optuna.Study], paper_objective: float | None
         if len(v):
             ax.step(np.arange(1, len(v) + 1), np.minimum.accumulate(v), where="post", lw=1.2,
                     label=f"restart {r}")
-    if paper_objective is not None:
-        ax.axhline(paper_objective, color="k", ls="--", lw=1, label="paper gains")
-    ax.set_yscale("log")
-    ax.set_xlabel("trials of the restart")
-    ax.set_ylabel("best objective so far (search seeds)")
-    ax.set_title(title)
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return finish_objective_plot(fig, ax, path, title, "trials of the restart",
+                                 "best objective so far (search seeds)", paper_objective, "k",
+                                 fontsize=7, ncol=2)

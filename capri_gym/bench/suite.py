@@ -274,7 +274,7 @@ def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
 
     with tempfile.TemporaryDirectory() as out:
         argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cmaes", "--seeds", "1",
-                "--trials", str(trials), "--core", core, "--out", out]
+                "--restarts", "1", "--trials", str(trials), "--core", core, "--out", out]  # one study
         t0 = time.perf_counter()
         code = main(argv)
         wall = time.perf_counter() - t0
