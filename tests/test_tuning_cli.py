@@ -117,6 +117,8 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--workers", "2", "--storage", "sqlite:///x.db", "--sampler", "tpe"],
      "--workers 2 needs a journal or postgresql storage"),
     (["--workers", "2"], "sampler 'cma' with workers=2 needs restarts >= 2 (each worker runs whole"),
+    (["--storage", "postgresql+psycopg://u@localhost:5432/db"],
+     "--sampler cma keeps each restart's CMA-ES state in one process"),
     (["--core", "simd"], "argument --core: invalid choice: 'simd'"),
 ])
 def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
@@ -136,7 +138,7 @@ def test_the_core_runs_the_study_and_is_recorded(tmp_path):
     """--core exact continues the scalar study with the same values; --core fast is its own study,
     recorded in config.json, and scores the same gains within a few per cent."""
     args = [*TINY, "--trials", "2"]
-    assert main([*args, "--out", str(tmp_path / "s")]) == 0
+    assert main([*args, "--core", "scalar", "--out", str(tmp_path / "s")]) == 0
     assert main([*args, "--core", "exact", "--out", str(tmp_path / "e")]) == 0
     assert main([*args, "--core", "fast", "--out", str(tmp_path / "f")]) == 0
     runs = {k: _run_dir(tmp_path / k) for k in "sef"}

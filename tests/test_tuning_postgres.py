@@ -94,7 +94,7 @@ def test_two_workers_on_one_postgresql_study_add_up_without_duplicates(postgres_
     """Two `tune` processes (as on two machines: own output folders) share one study."""
     base = ["tune", "--controller", "pd", "--traj", "1", "--T", "2", "--seeds", "1", "--batch-size", "2",
             "--trials", "6", "--no-plots", "--no-progress", "--no-stage1", "--transfer", "1",
-            "--storage", postgres_url]
+            "--storage", postgres_url, "--sampler", "tpe", "--restarts", "1"]  # processes share one study
     cmd = [sys.executable, "-m", "capri_gym.cli", *base]
     procs = [subprocess.Popen([*cmd, "--out", str(tmp_path / f"m{i}")], env=_env(), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE) for i in range(2)]

@@ -182,10 +182,22 @@ def stage1_line(controller: str, info: Mapping[str, Any], paper_label: str) -> s
             f"then the paper's ({paper_label})")
 
 
+def needs_lock(cfg: TuneConfig, storage: StorageSpec) -> bool:
+    """One process at a time on the run directory: a SQLite study (one process by design), and
+    any local study of the ``cma`` sampler, whose lanes keep their state per process (its
+    ``--workers`` share the restarts out from the one process that holds the lock)."""
+    return not storage.shared or cfg.sampler == "cma"
+
+
 def storage_for(cfg: TuneConfig, run_dir: Path) -> StorageSpec:
     """``--storage`` validated, or the default file in the run directory."""
     if cfg.storage:
         spec = parse_storage(cfg.storage)
+        if spec.kind == "postgresql" and cfg.sampler == "cma":
+            raise ValueError(f"--sampler cma keeps each restart's CMA-ES state in one process, so "
+                             f"processes on other machines cannot share its study {spec.redacted()!r}; "
+                             "allowed: --sampler tpe (or random) on a shared PostgreSQL study, or cma with "
+                             "--workers N on one machine")
         if cfg.workers > 1 and not spec.shared:
             raise ValueError(f"--workers {cfg.workers} needs a journal or postgresql storage, not "
                              f"{cfg.storage!r}; allowed: journal:///PATH, postgresql+psycopg://...")
@@ -268,7 +280,7 @@ def tune(
                          f"(run the same command without --resume to start it)")
     storage_spec = storage_for(cfg, run_dir)
     check_run_storage(storage_spec, run_dir)
-    with run_lock(run_dir) if not storage_spec.shared else contextlib.nullcontext():
+    with run_lock(run_dir) if needs_lock(cfg, storage_spec) else contextlib.nullcontext():
         run_dir.mkdir(parents=True, exist_ok=True)
         stage1, stage1_info = stage1_gains(ctrl, cfg, space)
         log(stage1_line(ctrl.name, stage1_info, paper_label))

@@ -48,6 +48,7 @@ from tuning.run import (
     check_run_storage,
     make_job,
     make_setting,
+    needs_lock,
     open_run_storage,
     paper_gains,
     resolve_traj,
@@ -268,7 +269,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
     reported = build_objective(base.with_core(cfg.report_core), items, cfg, paper)
     storage_spec = storage_for(cfg, run_dir)
     check_run_storage(storage_spec, run_dir)
-    with run_lock(run_dir) if not storage_spec.shared else contextlib.nullcontext():
+    with run_lock(run_dir) if needs_lock(cfg, storage_spec) else contextlib.nullcontext():
         run_dir.mkdir(parents=True, exist_ok=True)
         write_command(run_dir, command)
         stage1, stage1_info = stage1_gains(ctrl, cfg, space)
