@@ -187,6 +187,15 @@ def _steps_section(checks: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def _search(tune: Mapping[str, Any]) -> str:
+    """The sampler and restarts the answer's studies ran with (an answer made before issue 27
+    records neither restarts nor start points: TPE, one restart)."""
+    sampler = {"tpe": "TPE", "cma": "CMA-ES", "cmaes": "Optuna CMA-ES"}.get(tune.get("sampler", "tpe"),
+                                                                           tune.get("sampler", "tpe"))
+    restarts = int(tune.get("restarts", 1))
+    return sampler if restarts == 1 else f"{sampler}, best of {restarts} restarts"
+
+
 def _head(data: Mapping[str, Any]) -> list[str]:
     s, prov = data["settings"], data["provenance"]
     extra = sorted({c["command"] for c in data.get("steps_check", {}).values()})
@@ -195,7 +204,8 @@ def _head(data: Mapping[str, Any]) -> list[str]:
         "Regenerate (about the wall time below on this shared 2-core machine):", "",
         f"    {data['command']}", *(f"    {c}" for c in extra),
         "    python -m tuning.answer_report results/tuning/transfer", "",
-        f"Every study: TPE, {s['trials']} trials in batches of 16, noise seeds 0-{s['seeds'] - 1} "
+        f"Every study: {_search(data.get('tune', {}))}, {s['trials']} trials in batches of 16, noise seeds "
+        f"0-{s['seeds'] - 1} "
         f"(the same for every trial), artefacts `paper`, T = 20 s, the objective of "
         f"`configs/tuning.yaml`. Sets: `paper:1` the paper's trajectory-1 gains; `tuned:1` tuned on "
         f"trajectory 1; `tuned:1+2` on trajectories 1 and 2 (each normalised by the paper gains' "
