@@ -204,6 +204,10 @@ def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) ->
         *[f"| {c} | {d['sampler']} | {d['budget']} | {'yes' if d['converged'] else '**no**'} | "
           + ", ".join(f"{s} {v:.4g}" for s, v in d["median_end"].items()) + " |"
           for c, d in defaults(results).items()], "",
+        "Do these defaults give the same answer when rerun? `repeat_sli.md` and `repeat_all.md`: the "
+        "`tune` command on these defaults with sampler seeds 1-5, each run's best on held-out seeds "
+        "(`python -m tuning.repeat --controller sli|all --sampler-seeds 1 2 3 4 5 --md FILE --json FILE`).",
+        "",
     ])
 
 
