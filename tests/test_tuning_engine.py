@@ -68,19 +68,25 @@ def test_restarts_run_together_each_to_its_own_budget_with_its_own_seed(sampler,
 
 def test_cma_converges_on_the_cheap_problem_and_resumes_as_if_never_stopped(tmp_path):
     # its optimum lies near the start gains: a small first step (unit-cube coordinates)
-    a, _ = _problem(tmp_path / "a", "cma", restarts=1, batch=8, sigma0=0.05)
-    b, _ = _problem(tmp_path / "b", "cma", restarts=1, batch=8, sigma0=0.05)
-    assert run_job(a, Budget(trials=160)) == 160
-    assert run_job(b, Budget(trials=81)) == 81  # stops inside a generation (the part is not told)
-    assert run_job(b, Budget(trials=79)) == 79
+    a, b, c = (_problem(tmp_path / k, "cma", restarts=1, batch=8, sigma0=0.05)[0] for k in "abc")
+    assert run_job(a, Budget(trials=161)) == 161
+    # b stops at a generation's end (1 enqueued trial + 10 generations of 8): its resumed run
+    # repeats the straight run trial for trial, the optimiser's generator included. Not to the
+    # bit: cmaes pickles the covariance as its upper triangle, which symmetrises it (1e-15)
+    assert run_job(b, Budget(trials=81)) == 81
+    assert run_job(b, Budget(trials=80)) == 80
     ta, tb = (_studies(j)[0].get_trials(states=COMPLETE) for j in (a, b))
-    best = _studies(a)[0].best_value
-    assert best < 0.1 * ta[0].value  # far below the paper's gains, which start it
-    # the resumed run repeats the straight run up to the interrupted generation, then goes on
-    # from the stored state (a generation broken by the stop is re-asked whole)
-    np.testing.assert_allclose([list(t.params.values()) for t in tb[:81]],
-                               [list(t.params.values()) for t in ta[:81]])
-    assert _studies(b)[0].best_value < 0.1 * tb[0].value
+    np.testing.assert_allclose([list(t.params.values()) for t in tb], [list(t.params.values()) for t in ta],
+                               rtol=1e-9)
+    assert _studies(a)[0].best_value < 0.1 * ta[0].value  # far below the paper's gains, which start it
+    # c stops inside a generation: the part is recorded but not told, the resumed lane asks a
+    # whole generation from there (so it departs from the straight run) and converges as well
+    assert run_job(c, Budget(trials=85)) == 85
+    assert run_job(c, Budget(trials=76)) == 76
+    tc = _studies(c)[0].get_trials(states=COMPLETE)
+    np.testing.assert_array_equal([list(t.params.values()) for t in tc[:85]],
+                                  [list(t.params.values()) for t in ta[:85]])
+    assert _studies(c)[0].best_value < 0.1 * tc[0].value
 
 
 def test_tpe_start_up_is_sized_to_the_budget():
@@ -173,3 +179,37 @@ def test_the_default_budgets_and_sampler_are_the_convergence_rules_answer():
     cfg = load_tune_config()
     assert cfg.budgets == {c: d["budget"] for c, d in answer.items()}
     assert {d["sampler"] for d in answer.values()} == {cfg.sampler}
+
+
+def test_cma_lane_restarts_with_twice_the_population_when_converged_and_its_state_round_trips():
+    from tuning.engine.cma import CmaLane
+
+    lane = CmaLane.start(np.full(3, 0.4), seed=7, sigma0=0.05)
+    first = lane.popsize
+    for _ in range(400):  # a sphere at 0.3: CMA-ES converges, then IPOP starts run 2
+        x = lane.ask(lane.popsize)
+        lane.tell(x, np.sum((x - 0.3) ** 2, axis=1))
+        if lane.runs == 2:
+            break
+    assert lane.runs == 2 and lane.popsize == 2 * first
+    study = optuna.create_study()
+    lane.save(study)
+    again = CmaLane.load(study)
+    np.testing.assert_array_equal(again.ask(3), lane.ask(3))  # the same generator state
+    assert CmaLane.load(optuna.create_study()) is None
+
+
+def test_a_run_directory_held_by_another_process_stops_a_tune_with_one_line(tmp_path):
+    """Deterministic half of the two-process test: the lock is held, the second tune must stop."""
+    from tuning.storage import run_lock
+
+    first = _tune(tmp_path)
+    out, err = first.communicate(timeout=600)
+    assert first.returncode == 0, err[-2000:]
+    (run,) = (tmp_path / "pd" / "traj1").iterdir()
+    with run_lock(run):
+        second = _tune(tmp_path)
+        out, err = second.communicate(timeout=600)
+    assert second.returncode == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and f"{run} is being tuned by" in lines[0] and "Traceback" not in err

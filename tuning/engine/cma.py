@@ -11,7 +11,9 @@ sampler wraps) and records every evaluation as a trial of the study, like scipy 
 - when CMA-ES has converged (:meth:`cmaes.CMA.should_stop`), the lane restarts at a uniform
   random point with twice the population (IPOP-CMA-ES, Auger and Hansen 2005);
 - after each generation the optimiser's state (``pickle``, base64) is a user attribute of
-  the study, so a killed run resumes with the generation it was on, its random state included.
+  the study, so a killed run resumes with the generation it was on, its random state included:
+  ``cmaes.CMA`` leaves its generator out of its pickle (an unpickled one samples from fresh OS
+  entropy), so the generator's state is stored beside it and put back on load.
 """
 
 from __future__ import annotations
@@ -27,6 +29,15 @@ __all__ = ["CmaLane", "STATE_ATTR", "default_popsize"]
 
 STATE_ATTR = "capri:cma_state"
 """Study user attribute holding the lane's pickled state."""
+
+
+def _cma(mean: np.ndarray, sigma: float, seed: int, popsize: int) -> object:
+    """A :class:`cmaes.CMA` run on the unit cube."""
+    import cmaes
+
+    return cmaes.CMA(mean=np.clip(np.asarray(mean, dtype=float), 1e-6, 1 - 1e-6), sigma=sigma,
+                     bounds=np.tile([0.0, 1.0], (len(mean), 1)), seed=int(seed) % 2**31,
+                     population_size=popsize)
 
 
 def default_popsize(dim: int) -> int:
@@ -58,13 +69,7 @@ class CmaLane:
     @classmethod
     def start(cls, mean: np.ndarray, seed: int, sigma0: float = 0.25, popsize: int | None = None) -> CmaLane:
         """A new lane at ``mean`` (unit cube), seeded."""
-        import cmaes
-
-        dim = len(mean)
-        bounds = np.tile([0.0, 1.0], (dim, 1))
-        opt = cmaes.CMA(mean=np.clip(np.asarray(mean, dtype=float), 1e-6, 1 - 1e-6), sigma=sigma0,
-                        bounds=bounds, seed=int(seed) % 2**31,
-                        population_size=popsize or default_popsize(dim))
+        opt = _cma(mean, sigma0, seed, popsize or default_popsize(len(mean)))
         return cls(opt, 1, np.random.default_rng([int(seed), 1]), sigma0)
 
     @property
@@ -82,19 +87,15 @@ class CmaLane:
         if len(points) != self.popsize:
             return
         self.optimizer.tell([(np.asarray(p), float(v)) for p, v in zip(points, values)])
-        if self.optimizer.should_stop():
-            import cmaes
-
-            dim = self.optimizer.dim
+        if self.optimizer.should_stop():  # IPOP: a random start, twice the population
             self.runs += 1
-            self.optimizer = cmaes.CMA(mean=self.rng.uniform(0.05, 0.95, dim), sigma=self.sigma0,
-                                       bounds=np.tile([0.0, 1.0], (dim, 1)),
-                                       seed=int(self.rng.integers(2**31)),
-                                       population_size=2 * self.popsize)
+            self.optimizer = _cma(self.rng.uniform(0.05, 0.95, self.optimizer.dim), self.sigma0,
+                                  int(self.rng.integers(2**31)), 2 * self.popsize)
 
     def state(self) -> str:
         """The state now, as the text :meth:`save` stores (taken at once: the lane goes on)."""
-        blob = pickle.dumps((self.optimizer, self.runs, self.rng, self.sigma0))
+        sampler = self.optimizer._rng.get_state()  # not in cmaes.CMA's own pickle
+        blob = pickle.dumps((self.optimizer, sampler, self.runs, self.rng, self.sigma0))
         return base64.b64encode(blob).decode("ascii")
 
     def save(self, study: optuna.Study, state: str | None = None) -> None:
@@ -108,5 +109,6 @@ class CmaLane:
         text = study.user_attrs.get(STATE_ATTR)
         if not text:
             return None
-        optimizer, runs, rng, sigma0 = pickle.loads(base64.b64decode(text))
+        optimizer, sampler, runs, rng, sigma0 = pickle.loads(base64.b64decode(text))
+        optimizer._rng.set_state(sampler)
         return cls(optimizer, runs, rng, sigma0)
