@@ -18,7 +18,7 @@ import optuna
 
 from tuning.space import SearchSpace
 
-__all__ = ["restart_bests", "spread", "plot_restarts"]
+__all__ = ["restart_bests", "spread", "restart_spread", "plot_restarts"]
 
 Select = Callable[[Sequence[optuna.trial.FrozenTrial]], tuple[optuna.trial.FrozenTrial, str]]
 """(the completed trials of one restart) -> (its best trial, the rule that chose it)."""
@@ -72,6 +72,25 @@ def spread(space: SearchSpace, gains: np.ndarray, search: Sequence[float], held_
                   for j, n in enumerate(space.names)},
         "at_bounds": [[b["gain"] for b in space.at_bounds(row)] for row in g],
     }
+
+
+Evaluate = Callable[[dict[str, np.ndarray]], dict[str, dict[str, Any]]]
+"""{label: gains} -> {label: {"objective": value, ...}} in one batched call (held-out seeds)."""
+
+
+def restart_spread(space: SearchSpace, bests: Sequence[tuple[optuna.trial.FrozenTrial, str] | None],
+                   winner: int, evaluate: Evaluate, extra: dict[str, np.ndarray]
+                   ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Every restart's best, and the ``extra`` gain sets, through ``evaluate`` in one call:
+    the :func:`spread` block of ``best.json`` (with ``winner`` and the restarts that ``ran``)
+    and the evaluations by label (``restart <r>`` and the labels of ``extra``)."""
+    ran = [r for r, b in enumerate(bests) if b is not None]
+    each = {f"restart {r}": space.vector(bests[r][0].params) for r in ran}
+    evaluated = evaluate({**each, **extra})
+    block = spread(space, np.array(list(each.values())), [bests[r][0].values[0] for r in ran],
+                   [evaluated[k]["objective"] for k in each], ran.index(winner) if winner in ran else 0)
+    block.update(winner=winner, ran=ran)
+    return block, evaluated
 
 
 def plot_restarts(studies: Sequence[optuna.Study], paper_objective: float | None, path: Any,

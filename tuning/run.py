@@ -48,7 +48,7 @@ from tuning.config import TuneConfig
 from tuning.engine import Budget, Job, prepare_restarts, run_study
 from tuning.evaluator import Setting
 from tuning.objective import Objective
-from tuning.restarts import plot_restarts, restart_bests, spread
+from tuning.restarts import plot_restarts, restart_bests, restart_spread
 from tuning.space import SearchSpace
 from tuning.storage import (
     StorageSpec,
@@ -466,19 +466,15 @@ def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpa
     the reporting core, and every restart's best on held-out seeds (the spread) -> best.json."""
     paper_label, paper = paper_set
     bests = restart_bests(studies, _lowest)
-    ran = [r for r, b in enumerate(bests) if b is not None]
-    winner = min(ran, key=lambda r: bests[r][0].value)
+    winner = min((r for r, b in enumerate(bests) if b is not None), key=lambda r: bests[r][0].value)
     trial = bests[winner][0]
     gains = space.vector(trial.params)
     ev = evaluate_gains(objective, {"tuned": gains, paper_label: paper})
     tuned, pap = ev["tuned"], ev[paper_label]
     held = cfg.held_out_seeds
-    each = {f"restart {r}": space.vector(bests[r][0].params) for r in ran}
-    hv = evaluate_gains(dataclasses.replace(objective, seeds=held), {**each, paper_label: paper})
-    restarts = spread(space, np.array(list(each.values())), [bests[r][0].value for r in ran],
-                      [hv[k]["objective"] for k in each], ran.index(winner))
-    restarts["winner"] = winner
-    restarts["ran"] = ran
+    held_objective = dataclasses.replace(objective, seeds=held)
+    restarts, hv = restart_spread(space, bests, winner, lambda sets: evaluate_gains(held_objective, sets),
+                                  {paper_label: paper})
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
         "objective": tuned["objective"], "criteria": tuned["criteria"],

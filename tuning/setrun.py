@@ -42,7 +42,7 @@ from tuning.config import TuneConfig
 from tuning.engine import prepare_restarts
 from tuning.evaluator import Setting
 from tuning.objective import Objective
-from tuning.restarts import plot_restarts, restart_bests, spread
+from tuning.restarts import plot_restarts, restart_bests, restart_spread
 from tuning.run import (
     RunResult,
     check_run_storage,
@@ -71,12 +71,7 @@ from tuning.trainset import (
 )
 from tuning.transfer import CELL_KEYS, traj_label
 
-__all__ = ["tune_set", "build_objective", "select_best", "held_out_seeds", "pareto_front"]
-
-
-def held_out_seeds(cfg: TuneConfig) -> tuple[int, ...]:
-    """As many noise seeds as the study's, after them: never seen by the study."""
-    return cfg.held_out_seeds
+__all__ = ["tune_set", "build_objective", "select_best", "pareto_front"]
 
 
 def build_objective(base: Setting, items: Sequence[TrainItem], cfg: TuneConfig,
@@ -297,11 +292,11 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         columns = {"train": items, "test": _test_items(cfg, items)}
         data = transfer_columns(base.with_core(cfg.report_core), cfg, columns,
                                 {"tuned": space.vector(best["gains"])}, paper_label, paper,
-                                held_out_seeds(cfg))
+                                cfg.held_out_seeds)
         write_json(run_dir / "transfer.json", {"controller": ctrl.name, "tuned_on": label,
-                                               "seeds": list(held_out_seeds(cfg)), **data,
+                                               "seeds": list(cfg.held_out_seeds), **data,
                                                "note": "noise seeds the study never saw",
-                                               "provenance": provenance(seeds=list(held_out_seeds(cfg)),
+                                               "provenance": provenance(seeds=list(cfg.held_out_seeds),
                                                                         run_dir=str(run_dir))})
         result.transfer = data["matrix"]
         if cfg.plots:
@@ -328,23 +323,20 @@ def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpa
     ev = _evaluate(objective, {paper_label: paper})
     paper_values = [ev[paper_label]["objectives"][k] for k in objective.metrics]
     bests = restart_bests(studies, lambda done: select_best(done, paper_values))
-    ran = [r for r, b in enumerate(bests) if b is not None]
     if objective.multi:
         done = [t for s in studies for t in s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
         trial, rule = select_best(done, paper_values)
         winner = next(r for r, s in enumerate(studies)
                       if any(t._trial_id == trial._trial_id for t in s.trials))
     else:
-        winner = min(ran, key=lambda r: (not _feasible(bests[r][0]), bests[r][0].value))
+        winner = min((r for r, b in enumerate(bests) if b is not None),
+                      key=lambda r: (not _feasible(bests[r][0]), bests[r][0].value))
         trial, rule = bests[winner]
     gains = space.vector(trial.params)
     ev = _evaluate(objective, {"tuned": gains, paper_label: paper})
-    each = {f"restart {r}": space.vector(bests[r][0].params) for r in ran}
-    held = _evaluate(dataclasses.replace(objective, seeds=held_out_seeds(cfg)),
-                     {"tuned": gains, **each, paper_label: paper})
-    restarts = spread(space, np.array(list(each.values())), [bests[r][0].values[0] for r in ran],
-                      [held[k]["objective"] for k in each], ran.index(winner) if winner in ran else 0)
-    restarts["winner"], restarts["ran"] = winner, ran
+    held_objective = dataclasses.replace(objective, seeds=cfg.held_out_seeds)
+    restarts, held = restart_spread(space, bests, winner, lambda sets: _evaluate(held_objective, sets),
+                                    {"tuned": gains, paper_label: paper})
     tuned, pap = ev["tuned"], ev[paper_label]
     best = {
         "controller": ctrl.name, "gain_scale": ctrl.gain_scale, "gains": space.params(gains),
@@ -359,7 +351,7 @@ def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpa
         "n_complete": sum(len(s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))) for s in studies),
         "seeds": list(cfg.seed_list), "objective_config": cfg.objective.to_dict(),
         "study_objective": objective.describe(), "train": [i.label for i in items],
-        "held_out": {"seeds": list(held_out_seeds(cfg)), "objective": held["tuned"]["objective"],
+        "held_out": {"seeds": list(cfg.held_out_seeds), "objective": held["tuned"]["objective"],
                      "objectives": held["tuned"]["objectives"],
                      "paper_objective": held[paper_label]["objective"],
                      "paper_objectives": held[paper_label]["objectives"],

@@ -220,8 +220,7 @@ def _run_workers(job: Job, budget: Budget, workers: int, bar: tqdm) -> int:
             os.environ.pop("NUMBA_NUM_THREADS", None)
         else:
             os.environ["NUMBA_NUM_THREADS"] = old
-    storage = job.open()
-    studies = [optuna.load_study(study_name=n, storage=storage) for n in job.study_names()]
+    studies = _load(job)
     start = _complete(studies)
     shown = 0
     while any(p.is_alive() for p in procs):
