@@ -213,3 +213,14 @@ def test_a_run_directory_held_by_another_process_stops_a_tune_with_one_line(tmp_
     assert second.returncode == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and f"{run} is being tuned by" in lines[0] and "Traceback" not in err
+
+
+def test_repeat_pools_restart_misses_with_an_interval():
+    from tuning.repeat import misses
+
+    runs = [{"restart_spread": {"values": v}} for v in ([10.0, 10.2, 40.0, 10.1], [10.3, 40.0, 41.0, 10.0])]
+    m = misses({"runs": runs})
+    assert (m["k"], m["n"], m["restarts"]) == (3, 8, 4)  # 40, 40, 41 are > 5 % above 10.0
+    low, high = m["interval"]
+    assert low < 3 / 8 < high and 0.05 < low and high < 0.8
+    assert m["all_miss"] == pytest.approx((3 / 8) ** 4) and m["all_miss_high"] == pytest.approx(high**4)
