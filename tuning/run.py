@@ -64,8 +64,8 @@ __all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "
            "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete", "make_job"]
 
 
-COMPILE_NOTICE = ("compiling the simulation kernels (first run only, ~15-40 s; later runs load them "
-                  "from the cache in about a second)")
+COMPILE_NOTICE = ("compiling the simulation kernels (first run only: about 80 s for the fast and exact "
+                  "lane kernels on a 2-core machine; later runs load them from the cache in seconds)")
 """Said before the first batch when the numba cache holds no compiled core yet."""
 
 

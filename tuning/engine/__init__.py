@@ -1,21 +1,29 @@
-"""Optimisation loops on one Optuna study: batch ask/tell, scipy DE + local polish, workers.
+"""The one tuning engine: every study's ask/evaluate/tell loop, its restarts and workers.
 
-Every sampler records its evaluations as trials of the same study (so resume, workers,
-``trials.csv`` and the history plot work the same for all of them):
+A run is R restarts (independent studies of the same problem, each with its own sampler
+seed; restart 0 is the study's own name, restart r ``<name>:r<r>``). Every sampler records
+its evaluations as trials of its restart's study, so resume, workers, ``trials.csv`` and the
+plots work the same for all of them:
 
-- Optuna TPE, CMA-ES and random: ask ``batch_size`` trials, evaluate their gain vectors in
-  ONE call of the objective (one batched-evaluator call of batch x seeds lanes), tell them;
+- Optuna TPE, CMA-ES and random: each restart asks ``batch_size`` trials, and the round's
+  trials of EVERY restart are evaluated in ONE call of the objective (restarts x batch x
+  seeds lanes), then told;
+- the engine's CMA-ES (``cma``, :mod:`~tuning.engine.cma`): one generation per restart and
+  round, from the best enqueued gains, with IPOP restarts, its state stored in the study;
 - scipy: ``differential_evolution(vectorized=True)`` on the unit cube of the search space
-  (each generation one call), then Nelder-Mead or Powell from the best point; each
-  evaluation is added to the study with ``add_trials``.
+  (each generation one call), then Nelder-Mead or Powell from the best point, restart by
+  restart; each evaluation is added to the study with ``add_trials``.
 
-Enqueued trials (stage-1 and paper gains) are evaluated first by every sampler. A trial's
-criteria are stored as its user attribute ``criteria`` (one write per trial). With
-``workers`` > 1 the budget is split between processes that share the storage.
+Enqueued trials (stage-1, paper and random start gains) are evaluated first. A trial's
+criteria are stored as its user attribute ``criteria``; on a study one process owns, each
+round's trials are written in a background thread while the next round is evaluated. With
+``workers`` > 1 the budget is split between processes that share the storage (``cma``: each
+worker runs whole restarts).
 
-Modules: :mod:`~tuning.engine.setup` (budget, samplers, creating the study),
-:mod:`~tuning.engine.loops` (the batch ask/tell loop and scipy DE) and
-:mod:`~tuning.engine.workers` (a worker's job, worker processes, progress bar).
+Modules: :mod:`~tuning.engine.setup` (budget, samplers, creating the studies),
+:mod:`~tuning.engine.loops` (the rounds of batch ask/tell, the writer, scipy DE),
+:mod:`~tuning.engine.cma` (the CMA-ES lane), :mod:`~tuning.engine.recover` (trials of dead
+workers) and :mod:`~tuning.engine.workers` (a worker's job, worker processes, progress bar).
 """
 
 from tuning.engine.loops import optimize, optimize_de

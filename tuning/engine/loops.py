@@ -1,6 +1,7 @@
-"""The optimisation loops on one study: batch ask/tell (Optuna samplers), scipy DE + polish.
+"""The optimisation loops: rounds of batch ask/tell over the restarts' studies (Optuna
+samplers and the engine's CMA-ES), the background writer, scipy DE + polish.
 
-Every loop records its evaluations as trials of the study; enqueued trials go first.
+Every loop records its evaluations as trials of its restart's study; enqueued trials go first.
 """
 
 from __future__ import annotations
