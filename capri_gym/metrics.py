@@ -8,6 +8,7 @@ The rollout, the env's ``info`` at episode end, the reproduction and the tuner a
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 
 __all__ = ["compute_metrics", "PAPER_ERR_UNIT", "FAIL_ERR2", "METRIC_NAMES"]
 
@@ -94,13 +95,8 @@ def compute_metrics(
     if u.shape[1] % 2 == 0:
         weight[-1] = np.where(freqs[-1] > hf_cutoff_hz, 1.0, 0.0)
     hf = np.sqrt(np.einsum("f,nfj->nj", weight, np.abs(spec) ** 2) / u.shape[1] ** 2)
-    # One pass each (a max and a count do not depend on the order): fmax skips the nan of the
-    # periods after a stop, and a nan is never over the limit.
-    mag = np.abs(cmd)
-    peak = np.fmax.reduce(mag, axis=1, initial=0.0)
-    ran = np.sum(np.isfinite(cmd[:, :, 0]), axis=1)
-    over = mag > np.broadcast_to(np.asarray(i_max, float), (2,))
-    sat = np.sum(over, axis=1) / np.maximum(ran, 1)[:, None]
+    peak, over, ran = _peaks_and_counts(cmd, np.broadcast_to(np.asarray(i_max, float), (2,)).copy())
+    sat = over / np.maximum(ran, 1)[:, None]
     for j in (0, 1):
         out[f"ic_rms{j + 1}"] = rms[:, j]
         out[f"chattering{j + 1}"] = chat[:, j]
@@ -115,3 +111,31 @@ def compute_metrics(
     if single:
         return {k: v[0] for k, v in out.items()}
     return out
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def _peaks_and_counts(cmd: np.ndarray, i_max: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per lane of (N, n, 2) current commands (A): the peak |Ic| per joint (0 before the
+    first sample; the nan of the periods after a stop are skipped), the number of periods
+    with |Ic| over ``i_max`` (2,) per joint (a nan is never over) and the number of periods
+    that ran (finite Ic1).
+
+    One pass over the commands in place of five numpy passes over (N, n, 2) temporaries; a
+    maximum and a count do not depend on the order, so the result is numpy's bit for bit
+    (``np.fmax.reduce`` with ``initial=0``, ``np.sum(|Ic| > i_max)``; tests/test_metrics.py).
+    """
+    n_lanes, n, n_joints = cmd.shape
+    peak = np.zeros((n_lanes, n_joints))
+    over = np.zeros((n_lanes, n_joints), dtype=np.int64)
+    ran = np.zeros(n_lanes, dtype=np.int64)
+    for i in prange(n_lanes):
+        for k in range(n):
+            if np.isfinite(cmd[i, k, 0]):
+                ran[i] += 1
+            for j in range(n_joints):
+                a = abs(cmd[i, k, j])
+                if a > peak[i, j]:
+                    peak[i, j] = a
+                if a > i_max[j]:
+                    over[i, j] += 1
+    return peak, over, ran

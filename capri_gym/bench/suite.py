@@ -46,7 +46,7 @@ TARGETS = {
     "env_step_vs_cartpole": 1.0,
     "cold_compile_s": 15.0,
     "cached_start_s": 2.0,
-    "tune_gain_vectors_per_s": 200.0,
+    "tune_gain_vectors_per_s": 500.0,
     "substeps_max_abs_e12_rad": 1e-6,
 }
 
@@ -254,27 +254,32 @@ def _compile_times() -> dict[str, float]:
 TUNE_CORES = ("scalar", "fast")
 """The cores the bench's tune row runs on (exact gives the scalar core's bits and study)."""
 
+TUNE_RESTARTS = 4
+"""Restarts of the bench's tune row: the engine's default (configs/tuning.yaml)."""
+
 
 def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
-    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cmaes --seeds 1
-    --core CORE``, and where the study phase's time goes.
+    """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cma --restarts 4
+    --seeds 1 --core CORE`` (``trials`` per restart), and where the study phase's time goes.
 
-    ``vectors_per_s`` counts the study phase (first trial start to last trial end, from the
-    study storage); ``command_vectors_per_s`` the whole command (stage 1, transfer, plots).
-    ``sim_s`` is the simulation alone: the study's own gain vectors run again through the
-    tuner's evaluator in batches of its batch size, on the same core; the rest of the study
-    phase (``optuna_s``) is Optuna's ask and tell and the trials' writes to the SQLite study.
+    ``vectors_per_s`` counts the study phase (first trial start to last trial end over the
+    restarts' studies, from the study storage); ``command_vectors_per_s`` the whole command
+    (stage 1, held-out re-evaluation on the exact core, transfer, plots). Side by side on the
+    same gain vectors in the engine's rounds (4 restarts x 16 trials per call), on the same
+    core: ``eval_s`` the evaluator alone (:meth:`tuning.evaluator.Setting.evaluate`: the core
+    and the metrics), ``sim_s`` the core alone (no metrics). ``bookkeeping_s`` is the rest of
+    the study phase: the samplers' ask and tell, the objective's criteria, the study writes.
     """
     import optuna
 
     from capri_gym import Scenario
     from capri_gym.cli import main
-    from capri_gym.rollout import run_scenario
     from capri_gym.sim import SimConfig
 
     with tempfile.TemporaryDirectory() as out:
-        argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cmaes", "--seeds", "1",
-                "--restarts", "1", "--trials", str(trials), "--core", core, "--out", out]  # one study
+        argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cma", "--seeds", "1",
+                "--restarts", str(TUNE_RESTARTS), "--trials", str(trials), "--core", core,
+                "--no-progress", "--out", out]
         t0 = time.perf_counter()
         code = main(argv)
         wall = time.perf_counter() - t0
@@ -282,22 +287,32 @@ def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
             raise RuntimeError(f"tune exited with {code}")
         db = next(Path(out).rglob("study.db"))
         storage = f"sqlite:///{db}"
-        name = optuna.get_all_study_names(storage)[0]
-        done = optuna.load_study(study_name=name, storage=storage).get_trials(deepcopy=False)
+        done = [t for name in optuna.get_all_study_names(storage)
+                for t in optuna.load_study(study_name=name, storage=storage).get_trials(deepcopy=False)]
         span = (max(t.datetime_complete for t in done) - min(t.datetime_start for t in done))
-    scenario, batch = Scenario(artefacts="paper", sim=SimConfig(T=20.0), trajectory=1), 16
-    names = scenario.controller("sli").spec.names
-    gains = np.array([[t.params[k] for k in names] for t in done])
+    scenario = Scenario(artefacts="paper", sim=SimConfig(T=20.0), trajectory=1)
+    controller = scenario.controller("sli")
+    gains = np.array([[t.params[k] for k in controller.spec.names] for t in done])
+    rounds = [gains[b:b + 16 * TUNE_RESTARTS] for b in range(0, len(gains), 16 * TUNE_RESTARTS)]
+    from tuning.evaluator import Setting
+
+    setting = Setting.create(controller, scenario, core)
     t0 = time.perf_counter()
-    for b in range(0, len(gains), batch):  # the tuner's batches: 16 trials x 1 seed
-        block = gains[b:b + batch]
-        run_scenario(scenario, "sli", block, np.zeros(len(block), dtype=np.int64), check_bounds=False,
-                     core=core)
+    for block in rounds:
+        setting.evaluate(block, np.zeros(len(block), dtype=np.int64))
+    eval_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for block in rounds:
+        setting.scenario.lane_inputs(controller, block, np.zeros(len(block), dtype=np.int64), None,
+                                     False).run(False, core, "pcg64")
     sim_s = time.perf_counter() - t0
     study_s = max(span.total_seconds(), 1e-9)
-    return {"core": core, "trials": len(done), "wall_s": wall, "study_s": study_s,
-            "vectors_per_s": len(done) / study_s, "command_vectors_per_s": len(done) / wall,
-            "sim_s": sim_s, "sim_vectors_per_s": len(done) / sim_s, "optuna_s": max(study_s - sim_s, 0.0)}
+    n = len(done)
+    return {"core": core, "trials": n, "restarts": TUNE_RESTARTS, "wall_s": wall, "study_s": study_s,
+            "vectors_per_s": n / study_s, "command_vectors_per_s": n / wall,
+            "eval_s": eval_s, "eval_vectors_per_s": n / eval_s,
+            "sim_s": sim_s, "sim_vectors_per_s": n / sim_s,
+            "metrics_s": max(eval_s - sim_s, 0.0), "bookkeeping_s": max(study_s - eval_s, 0.0)}
 
 
 def _substeps_fidelity(controllers: Sequence[str], trajs: Sequence[int]) -> dict[str, float]:
@@ -378,8 +393,9 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
     res["compile"] = _compile_times() if not quick else None
     res["tune"] = {}
     for core in TUNE_CORES:
-        log(f"tune --controller sli --traj 1 --sampler cmaes --seeds 1 --core {core}")
-        res["tune"][core] = _tune_rate(16 if quick else 256, core)
+        log(f"tune --controller sli --traj 1 --sampler cma --restarts {TUNE_RESTARTS} --seeds 1 "
+            f"--core {core}")
+        res["tune"][core] = _tune_rate(16 if quick else 128, core)
     log("substeps: default against 10")
     res["substeps"] = _substeps_fidelity(reported_controllers() if not quick else ("c4",),
                                          (1, 2, 3) if not quick else (1,))
@@ -470,11 +486,14 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
         f"- lane-vector kernels (C4, paper artefacts), first run after the scalar one: cold exact "
         f"{cp['cold_tile_exact_s']:.1f} s, cold fast {cp['cold_tile_fast_s']:.1f} s; cached "
         f"{cp['cached_tile_exact_s']:.2f} s and {cp['cached_tile_fast_s']:.2f} s"]
-    tune = [f"- tune --controller sli --traj 1 --sampler cmaes --seeds 1 --core {core}: {r['trials']} "
-            f"trials, study phase {r['study_s']:.1f} s = {r['vectors_per_s']:.1f} gain vectors/s (whole "
-            f"command {r['wall_s']:.1f} s with stage 1, transfer and plots); of the study phase, the "
-            f"simulation alone {r['sim_s']:.1f} s ({r['sim_vectors_per_s']:.0f} gain vectors/s), Optuna's "
-            f"ask, tell and SQLite writes the other {r['optuna_s']:.1f} s"
+    tune = [f"- tune --controller sli --traj 1 --sampler cma --restarts {r['restarts']} --seeds 1 --core "
+            f"{core}: {r['trials']} trials, study phase {r['study_s']:.2f} s = {r['vectors_per_s']:.0f} gain "
+            f"vectors/s (whole command {r['wall_s']:.1f} s with stage 1, the exact-core held-out runs, "
+            f"transfer and plots). The same vectors side by side: the evaluator alone {r['eval_s']:.2f} s "
+            f"({r['eval_vectors_per_s']:.0f}/s), of which the core {r['sim_s']:.2f} s "
+            f"({r['sim_vectors_per_s']:.0f}/s) and the metrics {r['metrics_s']:.2f} s; bookkeeping (ask, "
+            f"tell, criteria, study writes) the other {r['bookkeeping_s']:.2f} s "
+            f"({r['bookkeeping_s'] / r['study_s']:.0%} of the study phase)"
             for core, r in res["tune"].items()]
     lines += ["", "## Start-up and the rest", "", *startup, *tune,
               f"- substeps: max |e12| of the default against 10 substeps over 20 s, ideal sensors: "
@@ -509,7 +528,7 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             ("cold compile, one lane-vector kernel (c4 fast)", res["cold_tile_s"], "< 15 s", 15.0, False,
              "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
-            *[(f"tune gain vectors/s, --core {core}", v, ">= 200", 200.0, True, "{:.0f}")
+            *[(f"tune gain vectors/s, --core {core}", v, ">= 500", 500.0, True, "{:.0f}")
               for core, v in res["tune_gain_vectors_per_s"].items()],
             ("substeps fidelity", res["substeps_max_abs_e12_rad"], "<= 1e-6 rad", 1e-6, False, "{:.1e}")]
     for name, v, goal, t, hib, fmt in rows:
