@@ -11,6 +11,7 @@ sampler: cma            # cma | tpe | cmaes | random | de (the curves favour cma
 trials: null
 budgets: {pd: 192, sli: 384, spb: 384, c1: 768, c2: 768, c3: 384, c4: 384}
 restarts: 4             # independent searches, run together; the best is reported with the spread
+restarts_for: {c3: 8}   # c3's restarts miss its best basin 3 times in 4 (results/tuning/convergence/repeat_c3.md)
 cma_startup: 16         # cma: uniform random points per restart before CMA-ES starts at the best
 batch_size: 16          # trials asked at once per restart (cma: one generation), evaluated in one call
 

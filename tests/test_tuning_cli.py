@@ -19,9 +19,10 @@ import pytest
 
 from capri_gym.cli import main
 from capri_gym.controllers import get_controller
-from tuning.config import TuneConfig
+from tuning.config import TuneConfig, load_tune_config
 from tuning.objective import Objective, ObjectiveConfig
 from tuning.run import make_setting
+from tuning.session import TuneOptions, merged_config
 from tuning.storage import open_storage, parse_storage
 
 TINY = ["tune", "--controller", "pd", "--traj", "1", "--T", "2", "--seeds", "1", "--batch-size", "2",
@@ -86,6 +87,28 @@ def test_restarts_add_up_per_restart_and_more_restarts_extend_the_run(tmp_path, 
     rows = (run / "trials.csv").read_text().splitlines()
     assert rows[0].startswith("restart,number") and len(rows) == 1 + 12
     assert "3 restarts (best: restart" in (run / "summary.md").read_text()
+
+
+def test_resume_run_dir_keeps_the_runs_trials_and_restarts(tmp_path, capsys):
+    """``--resume RUN_DIR`` without a budget continues the run's own (2 restarts x 4 trials),
+    not TuneConfig's defaults (which would have run 188 more trials on restart 0 alone)."""
+    assert main([*TINY[:-2], "--trials", "4", "--restarts", "2", "--out", str(tmp_path)]) == 0
+    run = _run_dir(tmp_path)
+    capsys.readouterr()
+    assert main(["tune", "--resume", str(run), "--no-progress", "--no-plots"]) == 0
+    assert "complete: 8/8 trials, use --more N to add N trials per restart" in capsys.readouterr().out
+    assert main(["tune", "--resume", str(run), "--no-progress", "--no-plots", "--restarts", "3"]) == 0
+    assert "3 restarts, resumes 8 stored trials, 4 to run (target 4 per restart)" in capsys.readouterr().out
+
+
+def test_restarts_for_names_a_controllers_restarts_and_the_command_line_replaces_it(tmp_path):
+    cfg = TuneConfig(restarts=4, restarts_for={"c3": 8})
+    assert cfg.for_controller("c3").restarts == 8 and cfg.for_controller("sli").restarts == 4
+    assert load_tune_config().for_controller("c3").restarts == 8  # configs/tuning.yaml
+    given = merged_config(TuneOptions(settings={"restarts": 2}), ("c3",))
+    assert given.for_controller("c3").restarts == 2 and given.restarts_for == {}
+    with pytest.raises(ValueError, match=r"restarts_for.c3 must be an integer >= 1, got 0"):
+        TuneConfig(restarts_for={"c3": 0})
 
 
 def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):

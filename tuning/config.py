@@ -31,7 +31,7 @@ random, scipy DE + local polish."""
 MULTI_SAMPLERS = ("tpe", "nsga2", "random")
 """Samplers that take several objectives or constraints (``--objectives``, ``--constraint``)."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
-                "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets")
+                "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets", "restarts_for")
 """Settings that do not change the study (not part of the run id)."""
 _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
                   "robust_config", "objectives", "constraints")
@@ -115,11 +115,14 @@ class TuneConfig:
         the single weighted objective).
     constraints
         ``METRIC<=VALUE`` strings, through Optuna's ``constraints_func``.
-    restarts
+    restarts, restarts_for
         Independent searches of the same problem, each with its own sampler seed, run together
         (one batched call per round); the result is the best restart, and every restart's
         best is re-evaluated on held-out seeds for the spread. A budget setting: raising it
-        adds restarts to the same run.
+        adds restarts to the same run. ``restarts_for`` ({controller: restarts}) replaces
+        ``restarts`` for the controllers it names (a ``--restarts`` on the command line
+        replaces both), for controllers whose restarts miss the best basin often
+        (``results/tuning/convergence/repeat_*.md``).
     cma_sigma0, cma_startup
         ``sampler: cma``: the initial step in unit-cube coordinates (1 = the whole box), and
         the uniform random points each restart evaluates (after the stage-1 and paper gains)
@@ -170,6 +173,7 @@ class TuneConfig:
     constraints: tuple[str, ...] = ()
     core: str = "scalar"
     restarts: int = 1
+    restarts_for: dict[str, int] = field(default_factory=dict)
     cma_sigma0: float = 0.25
     cma_startup: int = 0
 
@@ -183,9 +187,10 @@ class TuneConfig:
                 continue
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
-        for name, n in self.budgets.items():
-            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-                raise ValueError(f"budgets.{name} must be an integer >= 1, got {n!r}")
+        for key, table in (("budgets", self.budgets), ("restarts_for", self.restarts_for)):
+            for name, n in table.items():
+                if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                    raise ValueError(f"{key}.{name} must be an integer >= 1, got {n!r}")
         if self.time_budget is not None and not self.time_budget > 0:
             raise ValueError(f"time budget must be > 0 s, got {self.time_budget!r}")
         if isinstance(self.cma_sigma0, bool) or not isinstance(self.cma_sigma0, (int, float)) \
@@ -246,11 +251,14 @@ class TuneConfig:
         return tuple(range(self.seed_base, self.seed_base + self.seeds))
 
     def for_controller(self, controller: str) -> TuneConfig:
-        """These settings with ``trials`` resolved for ``controller`` (its ``budgets`` entry,
-        else :data:`DEFAULT_TRIALS`, unless ``trials`` was set)."""
-        if self.trials is not None:
+        """These settings resolved for ``controller``: ``trials`` from its ``budgets`` entry
+        (else :data:`DEFAULT_TRIALS`) unless ``trials`` was set, ``restarts`` from its
+        ``restarts_for`` entry when it has one."""
+        trials = int(self.budgets.get(controller, DEFAULT_TRIALS)) if self.trials is None else self.trials
+        restarts = int(self.restarts_for.get(controller, self.restarts))
+        if (trials, restarts) == (self.trials, self.restarts):
             return self
-        return dataclasses.replace(self, trials=int(self.budgets.get(controller, DEFAULT_TRIALS)))
+        return dataclasses.replace(self, trials=trials, restarts=restarts)
 
     @property
     def startup(self) -> int:

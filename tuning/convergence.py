@@ -208,6 +208,13 @@ def _readme(results: Sequence[dict[str, Any]], cfg: TuneConfig, command: str) ->
         "`tune` command on these defaults with sampler seeds 1-5, each run's best on held-out seeds "
         "(`python -m tuning.repeat --controller sli|all --sampler-seeds 1 2 3 4 5 --md FILE --json FILE`).",
         "",
+        "The median curves above cannot see how often a restart lands in the best basin. C3 is where "
+        "they mislead: on 4 restarts its five runs spread 15.5-18.0 (max/min 1.163, `repeat_all.md`), "
+        "15 of 20 restarts missing the best by more than 5 %. `repeat_c3.md`: 8 restarts "
+        "(`restarts_for: {c3: 8}` in configs/tuning.yaml) give 15.50-15.61 (1.007) at twice the wall "
+        "time; `repeat_c3_sigma05.md`: a wider first step (`cma_sigma0: 0.5`) on 4 restarts misses "
+        "less often (11/20) but still spreads 1.084, so the default step stays 0.25.",
+        "",
     ])
 
 
@@ -235,7 +242,8 @@ def _report_only(out: Path) -> int:
         results.append({**r, "curves": curves_.tolist(), "budget": budget_rule(curves_),
                         "checkpoints": checkpoint_stats(curves_)})
     cfg = TuneConfig().replace(**{k: v for k, v in data["config"].items()})
-    _write(out, results, cfg, data["command"])
+    _plot(results, out / "convergence.png")  # convergence.json keeps the measurement's provenance
+    (out / "README.md").write_text(_readme(results, cfg, data["command"]))
     print(f"rewrote {out} from its curves")
     return 0
 

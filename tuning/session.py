@@ -42,6 +42,9 @@ OPTION_KEYS = ("sampler", "trials", "time_budget", "seeds", "artefacts", "retune
                "T", "batch_size", "sampler_seed", "members", "family_seed", "train_aggregation", "robust",
                "core", "restarts")
 """Settings of :class:`tuning.config.TuneConfig` that a command line may set directly."""
+_RESUMED_BUDGET = ("trials", "restarts")
+"""Runtime settings a resumed run keeps from its saved config unless the command line gives
+them: its trials and restarts as resolved for its controller (not TuneConfig's defaults)."""
 
 
 @dataclass(frozen=True)
@@ -179,8 +182,9 @@ def merged_config(options: TuneOptions, controllers: Sequence[str] = (),
     ValueError
         An option that would change a resumed run's study, a malformed bound.
     """
-    if saved is not None:
-        cfg = TuneConfig().replace(**{k: v for k, v in saved.items() if k not in RUNTIME_KEYS})
+    if saved is not None:  # the run's study settings and its budget; the rest from the command line
+        cfg = TuneConfig().replace(**{k: v for k, v in saved.items()
+                                      if k not in RUNTIME_KEYS or k in _RESUMED_BUDGET})
         allowed = set(RUNTIME_KEYS)
     else:
         cfg = load_tune_config(options.config)
@@ -192,6 +196,8 @@ def merged_config(options: TuneOptions, controllers: Sequence[str] = (),
                              "allowed with --resume RUN_DIR: --trials, --more, --time-budget, --restarts, "
                              "--workers, --storage")
         changes[key] = value
+    if "restarts" in options.settings:
+        changes["restarts_for"] = {}  # --restarts R is every controller's
     if options.settings.get("time_budget") is None and options.settings.get("trials") is not None:
         changes["time_budget"] = None
     if saved is None:
