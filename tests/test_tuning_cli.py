@@ -268,6 +268,9 @@ def test_tune_all_writes_one_summary_table(tmp_path):
     text = (tmp_path / "all" / "traj1" / "summary.md").read_text()
     for name in ("pd", "sli", "spb", "c1", "c2", "c3", "c4"):
         assert f"| {name} |" in text
+    assert "restarts: held-out min / median / max (max/min)" in text  # every tuned figure's spread
+    c3 = next(line for line in text.splitlines() if line.startswith("| c3 |"))
+    assert "| 8: " in c3  # configs/tuning.yaml: restarts_for c3
     summary = json.loads((tmp_path / "all" / "traj1" / "summary.json").read_text())
     assert summary["provenance"]["git"]
     assert set(summary["runs"]) == {"pd", "sli", "spb", "c1", "c2", "c3", "c4"}

@@ -187,7 +187,8 @@ def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
     tuned_on = {traj_label(r.best["trajectory"]) for r in results.values()}
     trajs = [t for t in dict.fromkeys(t for r in results.values() for t in r.transfer) if t not in tuned_on]
     head = ["controller", "stage 1: max rel. pole error", "tuned gains (table units)", "objective tuned",
-            "objective paper", "gain", "held-out seeds: tuned / paper"]
+            "objective paper", "gain", "held-out seeds: tuned / paper",
+            "restarts: held-out min / median / max (max/min)"]
     for t in trajs:
         head += [f"{t} tuned", f"{t} paper:1", f"{t} paper own"]
     rows = [head]
@@ -197,7 +198,7 @@ def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
         h = b.get("held_out") or {}
         row = [name, _stage1(r.stage1), gains, _g(b["objective"]), _g(b["paper_objective"]),
                f"{100 * b['improvement']:.1f} %",
-               f"{_g(h.get('objective'))} / {_g(h.get('paper_objective'))}"]
+               f"{_g(h.get('objective'))} / {_g(h.get('paper_objective'))}", _spread_cell(b)]
         for t in trajs:
             cells = r.transfer.get(t, {})
             own = cells.get("paper", cells.get(b["paper_label"], {}))
@@ -205,6 +206,16 @@ def all_rows(results: Mapping[str, RunResult]) -> list[list[str]]:
                     _g(cells.get(b["paper_label"], {}).get("objective")), _g(own.get("objective"))]
         rows.append(row)
     return rows
+
+
+def _spread_cell(b: Mapping[str, Any]) -> str:
+    """The restarts' held-out spread in a table cell ("1 restart" when there is no spread)."""
+    r = b.get("restarts") or {}
+    if r.get("restarts", 1) < 2:
+        return "1 restart"
+    h = r["held_out"]
+    return (f"{r['restarts']}: {_g(h['min'])} / {_g(h['median'])} / {_g(h['max'])} "
+            f"({h['max_over_min']:.3f})")
 
 
 def _stage1(info: Mapping[str, Any]) -> str:
