@@ -204,8 +204,19 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
 
 
-def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
-    args = [*TINY, "--trials", "1000", "--out", str(tmp_path)]
+def _studies(run_dir: Path, restarts: int) -> list[optuna.Study]:
+    """Every restart's study of a run (restart 0 is the run's study name, r >= 1 ``<name>:r<r>``)."""
+    cfg = json.loads((run_dir / "config.json").read_text())
+    storage = open_storage(parse_storage(cfg["storage"]))
+    names = [cfg["study_name"], *(f"{cfg['study_name']}:r{r}" for r in range(1, restarts))]
+    return [optuna.load_study(study_name=n, storage=storage) for n in names]
+
+
+@pytest.mark.parametrize("restarts", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path, restarts):
+    """SIGKILL while the engine writes rounds in the background: every told trial of every
+    restart survives, the rerun adds exactly its budget to each, nothing stays RUNNING."""
+    args = [*TINY[:-2], "--restarts", str(restarts), "--trials", "1000", "--out", str(tmp_path)]
     proc = subprocess.Popen([sys.executable, "-m", "capri_gym.cli", *args], env=_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -213,27 +224,29 @@ def test_sigkill_then_rerun_loses_no_completed_trial(tmp_path):
         while time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.5)
             runs = list((tmp_path / "pd" / "traj1").glob("*/study.db"))
-            if runs and (tmp_path / "pd" / "traj1" / runs[0].parent.name / "config.json").is_file():
+            if runs and (runs[0].parent / "config.json").is_file():
                 try:
-                    if len(_study(runs[0].parent).get_trials(states=COMPLETE)) >= 6:
+                    done = [len(s.get_trials(states=COMPLETE)) for s in _studies(runs[0].parent, restarts)]
+                    if min(done) >= 6:
                         break
-                except KeyError:  # the study is not created yet
+                except KeyError:  # a restart's study is not created yet
                     continue
         assert proc.poll() is None, proc.stderr.read().decode()
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     run = _run_dir(tmp_path)
-    before = {t.number: (t.value, t.params) for t in _study(run).get_trials(states=COMPLETE)}
-    assert len(before) >= 6
+    before = [{t.number: (t.value, t.params) for t in s.get_trials(states=COMPLETE)}
+              for s in _studies(run, restarts)]
+    assert min(len(b) for b in before) >= 6
     assert main([*args[:-4], "--more", "4", "--out", str(tmp_path)]) == 0
-    study = _study(run)
-    after = {t.number: (t.value, t.params) for t in study.get_trials(states=COMPLETE)}
-    assert all(after[n] == before[n] for n in before)
-    assert len(after) == len(before) + 4
-    assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
-    for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,)):  # killed mid-batch: re-queued
-        assert not t.params or any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
+    for study, kept in zip(_studies(run, restarts), before):
+        after = {t.number: (t.value, t.params) for t in study.get_trials(states=COMPLETE)}
+        assert all(after[n] == kept[n] for n in kept)
+        assert len(after) == len(kept) + 4
+        assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))
+        for t in study.get_trials(states=(optuna.trial.TrialState.FAIL,)):  # killed mid-batch: re-queued
+            assert not t.params or any(r.user_attrs.get("retry_of") == t.number for r in study.trials)
 
 
 def test_an_interrupted_run_says_what_it_saved_and_a_rerun_completes_it(tmp_path, capsys, monkeypatch):
