@@ -216,3 +216,11 @@ def test_a_resumed_cmaes_study_raises_no_deprecation_warning(tmp_path):
     trials = optuna.load_study(study_name="cma", storage=job.open()).get_trials()
     assert any(k.startswith("cma:") for k in trials[-1].system_attrs)
     assert all(np.all(space.low <= space.vector(t.params)) for t in trials)
+
+
+def test_the_seed_cvar_is_the_packages_one_cvar():
+    """CVaR over seeds goes through tuning.aggregation: alpha x S computed as 3.0000000000000004
+    (0.3 x 10) takes the worst 3, not 4 (objective.py had its own ceil, without the tolerance)."""
+    costs = np.arange(20.0).reshape(2, 10)
+    cvar = ObjectiveConfig(aggregation="cvar", cvar_alpha=0.3)
+    np.testing.assert_array_equal(aggregate(costs, cvar), [8.0, 18.0])

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from capri_gym.config import check_keys
+from tuning.aggregation import aggregate as aggregate_over
 
 __all__ = ["ObjectiveConfig", "ObjectiveResult", "Objective", "lane_costs", "aggregate", "criteria",
            "CRITERIA"]
@@ -136,12 +137,9 @@ def lane_costs(m: Mapping[str, np.ndarray], T: float, cfg: ObjectiveConfig) -> n
 
 
 def aggregate(costs: np.ndarray, cfg: ObjectiveConfig) -> np.ndarray:
-    """(N, S) lane costs -> (N,) trial costs by mean or CVaR over the S seeds."""
-    costs = np.asarray(costs, dtype=float)
-    if cfg.aggregation == "mean":
-        return costs.mean(axis=1)
-    k = max(1, math.ceil(cfg.cvar_alpha * costs.shape[1]))
-    return np.sort(costs, axis=1)[:, -k:].mean(axis=1)
+    """(N, S) lane costs -> (N,) trial costs by mean or CVaR over the S seeds
+    (:func:`tuning.aggregation.aggregate`, the one CVaR of the package)."""
+    return aggregate_over(costs, cfg.aggregation, cfg.cvar_alpha, axis=1)
 
 
 def _mean_or_none(x: np.ndarray) -> float | None:
