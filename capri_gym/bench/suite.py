@@ -251,14 +251,14 @@ def _compile_times() -> dict[str, float]:
             "cached_tile_exact_s": exact1, "cached_tile_fast_s": fast1}
 
 
-TUNE_CORES = ("scalar", "fast")
-"""The cores the bench's tune row runs on (exact gives the scalar core's bits and study)."""
+TUNE_ROWS = {"scalar": ("scalar", "sqlite"), "fast": ("fast", "sqlite"), "fast+journal": ("fast", "journal")}
+"""The bench's tune rows: core and study storage (exact gives the scalar core's bits and study)."""
 
 TUNE_RESTARTS = 4
 """Restarts of the bench's tune row: the engine's default (configs/tuning.yaml)."""
 
 
-def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
+def _tune_rate(trials: int, core: str = "scalar", storage: str = "sqlite") -> dict[str, Any]:
     """Gain vectors per second of ``tune --controller sli --traj 1 --sampler cma --restarts 4
     --seeds 1 --core CORE`` (``trials`` per restart), and where the study phase's time goes.
 
@@ -269,46 +269,55 @@ def _tune_rate(trials: int, core: str = "scalar") -> dict[str, float]:
     core: ``eval_s`` the evaluator alone (:meth:`tuning.evaluator.Setting.evaluate`: the core
     and the metrics), ``sim_s`` the core alone (no metrics). ``bookkeeping_s`` is the rest of
     the study phase: the samplers' ask and tell, the objective's criteria, the study writes.
+    ``storage``: ``sqlite`` (the default run's study.db) or ``journal`` (``--storage
+    journal:///...``, Optuna's append-only file: a trial's write is one line, not an ORM
+    transaction).
     """
     import optuna
 
     from capri_gym import Scenario
     from capri_gym.cli import main
+    from capri_gym.rollout import run_scenario
     from capri_gym.sim import SimConfig
 
     with tempfile.TemporaryDirectory() as out:
         argv = ["tune", "--controller", "sli", "--traj", "1", "--sampler", "cma", "--seeds", "1",
                 "--restarts", str(TUNE_RESTARTS), "--trials", str(trials), "--core", core,
                 "--no-progress", "--out", out]
+        if storage == "journal":
+            argv += ["--storage", f"journal:///{out}/study.log"]
         t0 = time.perf_counter()
         code = main(argv)
         wall = time.perf_counter() - t0
         if code != 0:
             raise RuntimeError(f"tune exited with {code}")
-        db = next(Path(out).rglob("study.db"))
-        storage = f"sqlite:///{db}"
-        done = [t for name in optuna.get_all_study_names(storage)
-                for t in optuna.load_study(study_name=name, storage=storage).get_trials(deepcopy=False)]
+        if storage == "sqlite":
+            opened = optuna.storages.RDBStorage(f"sqlite:///{next(Path(out).rglob('study.db'))}")
+        else:
+            from optuna.storages.journal import JournalFileBackend
+
+            opened = optuna.storages.JournalStorage(JournalFileBackend(f"{out}/study.log"))
+        done = [t for name in optuna.get_all_study_names(opened)
+                for t in optuna.load_study(study_name=name, storage=opened).get_trials(deepcopy=False)]
         span = (max(t.datetime_complete for t in done) - min(t.datetime_start for t in done))
     scenario = Scenario(artefacts="paper", sim=SimConfig(T=20.0), trajectory=1)
     controller = scenario.controller("sli")
     gains = np.array([[t.params[k] for k in controller.spec.names] for t in done])
     rounds = [gains[b:b + 16 * TUNE_RESTARTS] for b in range(0, len(gains), 16 * TUNE_RESTARTS)]
-    from tuning.evaluator import Setting
-
-    setting = Setting.create(controller, scenario, core)
     t0 = time.perf_counter()
-    for block in rounds:
-        setting.evaluate(block, np.zeros(len(block), dtype=np.int64))
+    for block in rounds:  # what the tuner's evaluator calls (tuning.evaluator.Setting.evaluate)
+        run_scenario(scenario, controller, block, np.zeros(len(block), dtype=np.int64), check_bounds=False,
+                     core=core, traces=False)
     eval_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for block in rounds:
-        setting.scenario.lane_inputs(controller, block, np.zeros(len(block), dtype=np.int64), None,
-                                     False).run(False, core, "pcg64")
+        scenario.lane_inputs(controller, block, np.zeros(len(block), dtype=np.int64), None,
+                             False).run(False, core, "pcg64")
     sim_s = time.perf_counter() - t0
     study_s = max(span.total_seconds(), 1e-9)
     n = len(done)
-    return {"core": core, "trials": n, "restarts": TUNE_RESTARTS, "wall_s": wall, "study_s": study_s,
+    return {"core": core, "storage": storage, "trials": n, "restarts": TUNE_RESTARTS, "wall_s": wall,
+            "study_s": study_s,
             "vectors_per_s": n / study_s, "command_vectors_per_s": n / wall,
             "eval_s": eval_s, "eval_vectors_per_s": n / eval_s,
             "sim_s": sim_s, "sim_vectors_per_s": n / sim_s,
@@ -392,10 +401,10 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
         "compile times: skipped in --quick (a cold compile alone takes longer than the quick run)")
     res["compile"] = _compile_times() if not quick else None
     res["tune"] = {}
-    for core in TUNE_CORES:
+    for key, (core, storage) in TUNE_ROWS.items():
         log(f"tune --controller sli --traj 1 --sampler cma --restarts {TUNE_RESTARTS} --seeds 1 "
-            f"--core {core}")
-        res["tune"][core] = _tune_rate(16 if quick else 128, core)
+            f"--core {core}, {storage} study")
+        res["tune"][key] = _tune_rate(16 if quick else 128, core, storage)
     log("substeps: default against 10")
     res["substeps"] = _substeps_fidelity(reported_controllers() if not quick else ("c4",),
                                          (1, 2, 3) if not quick else (1,))
@@ -408,7 +417,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
                                      for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
         "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
-        "tune_gain_vectors_per_s": {core: res["tune"][core]["vectors_per_s"] for core in TUNE_CORES},
+        "tune_gain_vectors_per_s": {key: r["vectors_per_s"] for key, r in res["tune"].items()},
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
         "cold_tile_s": res["compile"]["cold_tile_fast_s"] if res["compile"] else None,
         "cached_start_s": res["compile"]["cached_start_s"] if res["compile"] else None,
@@ -487,14 +496,15 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
         f"{cp['cold_tile_exact_s']:.1f} s, cold fast {cp['cold_tile_fast_s']:.1f} s; cached "
         f"{cp['cached_tile_exact_s']:.2f} s and {cp['cached_tile_fast_s']:.2f} s"]
     tune = [f"- tune --controller sli --traj 1 --sampler cma --restarts {r['restarts']} --seeds 1 --core "
-            f"{core}: {r['trials']} trials, study phase {r['study_s']:.2f} s = {r['vectors_per_s']:.0f} gain "
+            f"{r['core']}{' --storage journal:///...' if r['storage'] == 'journal' else ''}: {r['trials']} "
+            f"trials, study phase {r['study_s']:.2f} s = {r['vectors_per_s']:.0f} gain "
             f"vectors/s (whole command {r['wall_s']:.1f} s with stage 1, the exact-core held-out runs, "
             f"transfer and plots). The same vectors side by side: the evaluator alone {r['eval_s']:.2f} s "
             f"({r['eval_vectors_per_s']:.0f}/s), of which the core {r['sim_s']:.2f} s "
             f"({r['sim_vectors_per_s']:.0f}/s) and the metrics {r['metrics_s']:.2f} s; bookkeeping (ask, "
             f"tell, criteria, study writes) the other {r['bookkeeping_s']:.2f} s "
             f"({r['bookkeeping_s'] / r['study_s']:.0%} of the study phase)"
-            for core, r in res["tune"].items()]
+            for r in res["tune"].values()]
     lines += ["", "## Start-up and the rest", "", *startup, *tune,
               f"- substeps: max |e12| of the default against 10 substeps over 20 s, ideal sensors: "
               f"{res['substeps_max_abs_e12_rad']:.1e} rad (worst of {len(res['substeps'])} runs)",
@@ -528,8 +538,8 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             ("cold compile, one lane-vector kernel (c4 fast)", res["cold_tile_s"], "< 15 s", 15.0, False,
              "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
-            *[(f"tune gain vectors/s, --core {core}", v, ">= 500", 500.0, True, "{:.0f}")
-              for core, v in res["tune_gain_vectors_per_s"].items()],
+            *[(f"tune gain vectors/s, {key}", v, ">= 500", 500.0, True, "{:.0f}")
+              for key, v in res["tune_gain_vectors_per_s"].items()],
             ("substeps fidelity", res["substeps_max_abs_e12_rad"], "<= 1e-6 rad", 1e-6, False, "{:.1e}")]
     for name, v, goal, t, hib, fmt in rows:
         if v is None:
