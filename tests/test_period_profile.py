@@ -17,6 +17,7 @@ def row():
     return pp.profile("pd", T=0.05, repeats=1, levels=LEVELS)
 
 
+@pytest.mark.slow  # the profile's kernels: 84 s to set up cold
 def test_every_asked_stage_is_measured_in_every_core(row):
     assert tuple(row["ns_per_period"]) == STAGES
     assert set(row["ns_per_lane_period"]) == set(pp.TRIG_MODES)
@@ -40,6 +41,7 @@ def test_bad_levels_are_refused_naming_the_range():
 
 @pytest.mark.skipif(not llvm.get_host_cpu_features().get("avx2", False),
                     reason="the vector-code check is for AVX2 (or AVX-512) hosts")
+@pytest.mark.slow  # the profile's kernels: 84 s to set up cold
 def test_the_lane_plant_loop_is_vector_code(row):
     # packed double multiplies on ymm (AVX2, 4 lanes) or zmm (AVX-512, 8 lanes: LLVM's choice
     # on an AVX-512 host such as Zen 4); the RK4 of 16 lanes would otherwise be scalar vmulsd

@@ -106,6 +106,7 @@ def test_bad_arguments_are_refused_naming_what_is_allowed(plant):
         philox_rows(-1, 0, 1)
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 @pytest.mark.parametrize("profile", ["paper", "tach"])
 def test_exact_lanes_equal_the_scalar_core_with_philox_noise_bit_for_bit(plant, profile):
     kw = dict(_inputs(plant, profile, T=1.0, n=21), seeds=np.arange(21) * 977)
@@ -115,12 +116,14 @@ def test_exact_lanes_equal_the_scalar_core_with_philox_noise_bit_for_bit(plant, 
     assert not np.array_equal(a.err, run_batch(**kw).err)  # another sequence than PCG64's
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 def test_philox_changes_the_noise_only(plant):
     kw = _inputs(plant, "ideal", T=1.0, n=5)  # no random stage: nothing to draw
     _same(run_batch(**kw), run_batch(**kw, noise="philox"))
     _same(run_tiles(**kw, trig="fast"), run_tiles(**kw, trig="fast", noise="philox"))
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 @pytest.mark.parametrize("threads", [1, 2])
 def test_a_philox_lane_equals_lane_k_of_any_batch(plant, threads):
     kw = dict(_inputs(plant, "paper", T=0.5, n=40), seeds=np.arange(40) + 2**40)
@@ -137,6 +140,7 @@ def test_a_philox_lane_equals_lane_k_of_any_batch(plant, threads):
         numba.set_num_threads(previous)
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 @pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
 @pytest.mark.parametrize("trig", ["exact", "fast"])
 def test_the_lane_kernels_compute_philox_noise_in_vector_code(plant, monkeypatch, trig):
@@ -151,12 +155,14 @@ def test_the_lane_kernels_compute_philox_noise_in_vector_code(plant, monkeypatch
         assert not re.search(r"@(llvm\.)?(sin|cos|sincos)(\.v\d+f64|\.f64)?\(", ir)
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 def test_rollouts_record_a_noise_other_than_the_default():
     r = rollout_batch("sli", T=0.2, seeds=[0, 1], core="fast", noise="philox")
     assert r.provenance["noise"] == "philox" and r.provenance["core"] == "fast"
     assert "noise" not in rollout_batch("sli", T=0.2, seeds=[0]).provenance
 
 
+@pytest.mark.slow  # Philox lane kernels: a compile each
 def test_philox_runs_have_the_statistics_of_pcg64_runs(plant):
     """The same 64 lanes on both noises: the measured link error (pot noise) and the commands
     (tach noise through the law) agree in mean square within 3 standard errors."""

@@ -111,6 +111,7 @@ def test_compiled_callers_need_a_constant_controller_id():
         runtime_id(pd.cid, np.ones(4), pd.options_array(), pd.belief_array(), np.zeros(6), np.zeros((2, 5)))
 
 
+@pytest.mark.slow  # an eighth law recompiles the cores
 def test_the_eighth_law_is_a_controller(eighth):
     ctrl = get_controller(NAME)
     assert NAME in controller_names() and ctrl.cid == eighth.cid >= 7 and not eighth.cacheable
@@ -123,6 +124,7 @@ def test_the_eighth_law_is_a_controller(eighth):
         get_controller(NAME, kc=50.0)
 
 
+@pytest.mark.slow  # an eighth law recompiles the cores
 def test_capri_simulate_runs_it(eighth, capsys):
     assert main(["simulate", "--controller", NAME, "--traj", "1", "--T", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -130,6 +132,7 @@ def test_capri_simulate_runs_it(eighth, capsys):
     assert out["controller"] == NAME and out["err2"] == ref.metrics["err2"] > 0
 
 
+@pytest.mark.slow  # an eighth law recompiles the cores
 def test_controller_policy_drives_the_env_like_the_rollout(eighth):
     env = gym.make(ENV_ID, trajectory=1, artefacts="paper", episode_length=1.0)
     policy = ControllerPolicy(NAME, "paper", env=env)
@@ -143,6 +146,7 @@ def test_controller_policy_drives_the_env_like_the_rollout(eighth):
     assert info["metrics"]["err2"] == ref.metrics["err2"]
 
 
+@pytest.mark.slow  # an eighth law recompiles the cores
 def test_tune_tunes_it_with_a_stage1_from_its_pole_structure(eighth, tmp_path):
     args = ["tune", "--controller", NAME, "--traj", "1", "--T", "1", "--seeds", "1", "--batch-size", "2",
             "--trials", "2", "--transfer", "1", "--no-plots", "--no-progress", "--core", "scalar",

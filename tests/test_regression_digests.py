@@ -9,8 +9,8 @@ stop codes and stop times (SHA-256 of their bytes). The committed values are in
 A change that is meant to change results regenerates them (``python
 tests/test_regression_digests.py --write``) and says in its commit message what changed and
 why; any other change must leave them as they are. The scalar core on both artefact profiles
-is the default tier; the lane cores and Philox noise (a kernel variant each to compile) are
-``slow``.
+is the default tier; the lane cores (on the paper profile) and Philox noise, a kernel variant
+each to compile, are ``slow``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,10 @@ VARIANTS = {("scalar", "pcg64"): CONTROLLERS, ("exact", "pcg64"): CONTROLLERS, (
             ("exact", "philox"): ("sli", "c4"), ("fast", "philox"): ("sli", "c4")}
 """Core and noise -> the controllers pinned on them (Philox: two, as each is a kernel to compile)."""
 PROFILES = ("paper", "ideal")
+LANE_PROFILES = ("paper",)
+"""The lane cores run the paper profile only: a profile's on/off stages are compile-time
+constants of a lane kernel, so every profile is another kernel to compile (the scalar core
+runs both)."""
 
 
 def digest(controller: str, artefacts: str, core: str, noise: str) -> str:
@@ -55,7 +59,7 @@ def _cases() -> list:
     cases = []
     for (core, noise), controllers in VARIANTS.items():
         marks = () if core == "scalar" else (pytest.mark.slow,)
-        for artefacts in PROFILES:
+        for artefacts in PROFILES if core == "scalar" else LANE_PROFILES:
             for c in controllers:
                 cases.append(pytest.param(c, artefacts, core, noise, marks=marks,
                                           id=_key(c, artefacts, core, noise)))
@@ -77,7 +81,7 @@ if __name__ == "__main__":  # python tests/test_regression_digests.py --write
                  "change results)")
     out = {}
     for (core, noise), controllers in VARIANTS.items():
-        for artefacts in PROFILES:
+        for artefacts in PROFILES if core == "scalar" else LANE_PROFILES:
             for c in controllers:
                 out[_key(c, artefacts, core, noise)] = digest(c, artefacts, core, noise)
                 print(_key(c, artefacts, core, noise), out[_key(c, artefacts, core, noise)], flush=True)

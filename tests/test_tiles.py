@@ -104,6 +104,7 @@ def compiled_code(plant, monkeypatch, trig: str, noise: str = "pcg64") -> tuple[
     return "\n".join(kernel.inspect_llvm().values()), "\n".join(kernel.inspect_asm().values())
 
 
+@pytest.mark.slow  # compiles fresh kernels for their code
 @pytest.mark.skipif(not _has_avx2(), reason="the vector-code check is for AVX2 hosts")
 @pytest.mark.parametrize("trig", ["exact", "fast"])
 def test_the_compiled_lane_kernels_are_vector_code(plant, monkeypatch, trig):
