@@ -101,7 +101,7 @@ def test_resume_run_dir_keeps_the_runs_trials_and_restarts(tmp_path, capsys):
     assert "3 restarts, resumes 8 stored trials, 4 to run (target 4 per restart)" in capsys.readouterr().out
 
 
-def test_restarts_for_names_a_controllers_restarts_and_the_command_line_replaces_it(tmp_path):
+def test_restarts_for_names_a_controllers_restarts_and_the_command_line_replaces_it():
     cfg = TuneConfig(restarts=4, restarts_for={"c3": 8})
     assert cfg.for_controller("c3").restarts == 8 and cfg.for_controller("sli").restarts == 4
     assert load_tune_config().for_controller("c3").restarts == 8  # configs/tuning.yaml

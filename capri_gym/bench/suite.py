@@ -538,7 +538,8 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
             ("cold compile, one lane-vector kernel (c4 fast)", res["cold_tile_s"], "< 15 s", 15.0, False,
              "{:.1f} s"),
             ("cached start", res["cached_start_s"], "< 2 s", 2.0, False, "{:.2f} s"),
-            *[(f"tune gain vectors/s, {key}", v, ">= 500", 500.0, True, "{:.0f}")
+            *[(f"tune gain vectors/s, {key}", v, f">= {TARGETS['tune_gain_vectors_per_s']:.0f}",
+               TARGETS["tune_gain_vectors_per_s"], True, "{:.0f}")
               for key, v in res["tune_gain_vectors_per_s"].items()],
             ("substeps fidelity", res["substeps_max_abs_e12_rad"], "<= 1e-6 rad", 1e-6, False, "{:.1e}")]
     for name, v, goal, t, hib, fmt in rows:
