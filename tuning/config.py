@@ -99,7 +99,7 @@ class TuneConfig:
         Show a progress bar; write the PNGs.
     train
         Training trajectories (1, 2, 3, user files, ``family:sines``, ``family:steps``); empty:
-        the trajectory given to :func:`tuning.run.tune` alone, as before.
+        the trajectory given to :func:`tuning.tune.tune` alone, as before.
     test
         Held-out trajectories of the transfer matrix (empty: ``transfer_trajectories``).
     members, family_seed

@@ -62,7 +62,7 @@ def write_trials_csv(studies: optuna.Study | Sequence[optuna.Study], names: Sequ
     return path
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -73,7 +73,7 @@ def _pyplot():
 
 def plot_history(study: optuna.Study, paper_objective: float | None, path: Path, title: str) -> Path:
     """Objective of every completed trial (log scale) and the best so far."""
-    plt = _pyplot()
+    plt = pyplot()
     trials = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     n = np.array([t.number for t in trials])
     v = np.array([t.value for t in trials])
@@ -97,13 +97,13 @@ def finish_objective_plot(fig: Any, ax: Any, path: Path, title: str, xlabel: str
     ax.legend(**legend)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return path
 
 
 def plot_transfer(matrix: Mapping[str, Mapping[str, Mapping[str, Any]]], path: Path, title: str) -> Path:
     """Heatmap of log10(objective): gain sets x trajectories."""
-    plt = _pyplot()
+    plt = pyplot()
     trajs = list(matrix)
     rows = list(dict.fromkeys(k for cells in matrix.values() for k in cells))
     z = np.full((len(rows), len(trajs)), np.nan)
@@ -153,7 +153,7 @@ def plot_time_series(setting: Setting, sets: Mapping[Any, Mapping[str, np.ndarra
                      path: Path, title: str) -> Path:
     """e12 and the applied Ic2 against time, one row per trajectory, the gain sets overlaid
     (one batched call per trajectory); the current limit is drawn dashed."""
-    plt = _pyplot()
+    plt = pyplot()
     limits = setting.scenario.resolved().current_limits
     lim2 = float(np.broadcast_to(np.asarray(limits, dtype=float), (2,))[1])
     fig, axes = plt.subplots(len(sets), 2, figsize=(11, 2.6 * len(sets)), squeeze=False)

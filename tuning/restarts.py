@@ -96,9 +96,9 @@ def restart_spread(space: SearchSpace, bests: Sequence[tuple[optuna.trial.Frozen
 def plot_restarts(studies: Sequence[optuna.Study], paper_objective: float | None, path: Any,
                   title: str) -> Any:
     """Best so far against trials, one line per restart (the spread of the search)."""
-    from tuning.report import _pyplot, finish_objective_plot
+    from tuning.report import finish_objective_plot, pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r, study in enumerate(studies):
         done = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))

@@ -16,8 +16,8 @@ from typing import Any
 from capri_gym.provenance import provenance, write_json
 from tuning import report
 from tuning.config import TuneConfig
-from tuning.run import RunResult, bound_warnings
 from tuning.transfer import traj_label
+from tuning.tune import RunResult, bound_warnings
 
 __all__ = ["print_run_summary", "write_run_summary", "write_all_summary", "all_rows", "criteria_changes",
            "worse_tracking"]

@@ -39,7 +39,7 @@ from tuning.evaluator import Setting
 from tuning.objective import CRITERIA, LaneEvaluator, ObjectiveConfig, ObjectiveResult, lane_costs
 from tuning.transfer import traj_label
 
-__all__ = ["OBJECTIVES", "RobustConfig", "TrainItem", "Cell", "SetObjective", "Constraint",
+__all__ = ["OBJECTIVES", "RobustConfig", "TrainItem", "TrainCell", "SetObjective", "Constraint",
            "parse_constraint", "parse_objectives", "resolve_train", "train_label", "build_cells"]
 
 OBJECTIVES = ("tracking", "effort", "chattering", "saturation", "cost")
@@ -181,7 +181,7 @@ def train_label(items: Sequence[Any]) -> str:
 
 # ---- the objective over cells -------------------------------------------------------------
 @dataclass(frozen=True)
-class Cell:
+class TrainCell:
     """One (trajectory, plant draw) of a trial: labels and the lane evaluator."""
 
     traj: str
@@ -190,16 +190,16 @@ class Cell:
 
 
 def build_cells(base: Setting, items: Sequence[TrainItem],
-                plants: Sequence[PlantParams] | None) -> list[Cell]:
+                plants: Sequence[PlantParams] | None) -> list[TrainCell]:
     """Cells j-major: each training trajectory on each plant (``None``: the nominal one)."""
     cells = []
     for item in items:
         setting = base.with_traj(item.traj)
         if plants is None:
-            cells.append(Cell(item.label, -1, setting.evaluate))
+            cells.append(TrainCell(item.label, -1, setting.evaluate))
             continue
         for d, plant in enumerate(plants):
-            cells.append(Cell(item.label, d, setting.replace(plant=plant).evaluate))
+            cells.append(TrainCell(item.label, d, setting.replace(plant=plant).evaluate))
     return cells
 
 
@@ -264,7 +264,7 @@ class SetObjective:
         ``metric <= bound`` constraints, reported as ``criteria["constraints"]``.
     """
 
-    cells: tuple[Cell, ...]
+    cells: tuple[TrainCell, ...]
     seeds: tuple[int, ...]
     T: float
     config: ObjectiveConfig = ObjectiveConfig()

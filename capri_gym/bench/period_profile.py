@@ -52,7 +52,7 @@ Rows 1-5 of the scalar profile measure on a noise block of zeros, as the lane ro
 here without the disk cache, so their assembly can be inspected (:func:`vector_counts`: the
 packed ``vmulpd`` on ymm registers against scalar ``vmulsd``, and the libm calls left), and so
 is row 6's kernel; the tile kernels of rows 7 and 8 come from the disk cache (its vector code is
-checked in ``tests/test_tiles.py``). ``--levels 1 7`` measures only some rows.
+checked in ``tests/test_capri_gym/sim/test_tiles.py``). ``--levels 1 7`` measures only some rows.
 
 All loops, scalar and lane, run interleaved, repeat after repeat, in one process, so that
 the machine's drift hits every row alike; the table gives medians. Each stage's cost is the

@@ -2,7 +2,7 @@
 # The knobs and their ranges were fixed before any fit, each from the specifications'
 # registers (capri-artefacts.md section 10, capri-model.md section 13) and the rig's physics;
 # the fit sees trajectory 1 only (Table 1, paper gains); trajectories 2 and 3 are held out.
-# Format: tuning/studies/identify.py. The default profiles stay as they are: the fitted
+# Format: tuning/experiments/identify/study.py. The default profiles stay as they are: the fitted
 # point is written as a named profile under results/studies/identify/, never as a default.
 identify:
   title: Which model explains the experiment?

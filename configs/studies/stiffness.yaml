@@ -1,6 +1,6 @@
 # Study `stiffness` (capri study stiffness): the joint stiffness k from 5 to 500 N m/rad.
 # The controllers know the plant at every point (belief = plant); the paper's trajectory-1
-# gains are evaluated frozen and re-tuned at every k. Schema: tuning/studies/spec.py.
+# gains are evaluated frozen and re-tuned at every k. Schema: tuning/experiments/studies/spec.py.
 title: Joint stiffness
 question: |
   "(3) However, when the joint stiffness is sufficiently large, the controllers that do not

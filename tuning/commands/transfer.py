@@ -34,11 +34,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Print the matrix (:func:`tuning.session.frozen_transfer`); write it with ``--out``."""
+    """Print the matrix (:func:`tuning.launch.frozen_transfer`); write it with ``--out``."""
     from capri_gym.commands.checks import writable_dir
     from capri_gym.provenance import write_json
     from tuning import report
-    from tuning.session import frozen_transfer
+    from tuning.launch import frozen_transfer
 
     out = writable_dir(args.out, "--out") if args.out else None
     settings = {k: getattr(args, k) for k in ("seeds", "artefacts", "T")}

@@ -3,7 +3,7 @@
 Stage 1 enqueues the cvxpy pole-placement gains and the paper's gains, stage 2 tunes on the
 chosen trajectory through the batched evaluator, stage 3 evaluates the frozen best gains on
 every trajectory (``--retune``: also re-tunes on each). Rerunning the same command resumes
-its study. See :mod:`tuning.run` for the run directory.
+its study. See :mod:`tuning.tune` for the run directory.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from capri_gym.controllers import controller_names
 from capri_gym.sim.tiles import CORES
 
 if TYPE_CHECKING:
-    from tuning.session import TuneOptions
+    from tuning.launch import TuneOptions
 
 _TYPED: list[str] = []
 """The command line as typed, when started through :func:`main` (the ``tune`` script)."""
@@ -95,8 +95,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def options(args: argparse.Namespace) -> TuneOptions:
-    """The parsed command line as :class:`tuning.session.TuneOptions`."""
-    from tuning.session import OPTION_KEYS, TuneOptions
+    """The parsed command line as :class:`tuning.launch.TuneOptions`."""
+    from tuning.launch import OPTION_KEYS, TuneOptions
 
     settings = {k: getattr(args, k) for k in OPTION_KEYS if getattr(args, k) is not None}
     return TuneOptions(settings=settings, traj=args.traj, train=args.train, test=args.test,
@@ -129,11 +129,11 @@ def _command(args: argparse.Namespace) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Tune (:mod:`tuning.session`), print each run's summary table."""
+    """Tune (:mod:`tuning.launch`), print each run's summary table."""
     import optuna
 
     from capri_gym.commands.checks import writable_dir
-    from tuning.session import check_more, resume_run, tune_controllers
+    from tuning.launch import check_more, resume_run, tune_controllers
     from tuning.summary import print_run_summary
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)

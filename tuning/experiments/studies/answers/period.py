@@ -1,0 +1,120 @@
+"""The period study's answer: the largest control period keeping err2 within 2x of its 1 ms
+value, per controller, and whether C2 is stabilised at the shortest period."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from tuning.experiments.studies.answers.common import (
+    cases,
+    ctrls,
+    err2,
+    gain_sets,
+    gain_text,
+    nominal_value,
+    ok,
+    one,
+)
+from tuning.experiments.studies.spec import StudySpec
+from tuning.experiments.studies.table import Row, fmt, select
+
+
+def axis(spec: StudySpec) -> str:
+    """The swept field (the control period, s)."""
+    return next(a.field for s in spec.sweeps for a in s.axes)
+
+
+def nominal_period(spec: StudySpec) -> float:
+    """The rig's control period (s)."""
+    return float(nominal_value(spec, axis(spec)) or 1e-3)
+
+
+def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
+    """Per (trajectory, sensors), gain set and controller: err2 at the rig's period, the largest
+    period from it up within 2x of that err2, the periods where it runs, err2 and failures per
+    period."""
+    field = axis(spec)
+    nominal = nominal_period(spec)
+    Ts = sorted({r[field] for r in rows})
+    out: dict[str, Any] = {"Ts_s": Ts, "cases": {}}
+    for traj, art in cases(rows):
+        rs = select(rows, trajectory=traj, artefacts=art)
+        case: dict[str, Any] = {}
+        for g in gain_sets(rs):
+            per: dict[str, Any] = {}
+            for ctrl in ctrls(rs):
+                e = {t: one(rs, controller=ctrl, gains=g, **{field: t}) for t in Ts}
+                ref = e.get(nominal)
+                largest = None
+                if ok(ref):
+                    for t in (t for t in Ts if t >= nominal):
+                        if not (ok(e[t]) and err2(e[t]) <= 2.0 * err2(ref)):
+                            break
+                        largest = t
+                per[ctrl] = {
+                    "err2_at_nominal": err2(ref),
+                    "largest_within_2x_s": largest,
+                    "works_at_s": [t for t in Ts if ok(e[t])],
+                    "err2": [err2(e[t]) for t in Ts],
+                    "n_failed": [None if e[t] is None else e[t]["n_failed"] for t in Ts],
+                    "seeds": [None if e[t] is None else e[t]["seeds"] for t in Ts],
+                }
+            case[g] = per
+        out["cases"][f"traj{traj}/{art}"] = case
+    return out
+
+
+def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
+    """The answer in Markdown: err2 per period and the largest period, then the headline."""
+    nominal = nominal_period(spec)
+    Ts = numbers["Ts_s"]
+    gains = "retuned" if "retuned" in gain_sets(rows) else "frozen"
+    out = [
+        f"Control periods {', '.join(fmt(t * 1e3) for t in Ts)} ms (RK4 substeps of at most "
+        f"0.5 ms); the rig runs at {fmt(nominal * 1e3)} ms. Gains: {gain_text(spec)}.",
+        "",
+    ]
+    for key, case in numbers["cases"].items():
+        out += [
+            f"**{key}** ({gains} gains): err2 (1e-4 rad^2 s; x = failed) and the largest period "
+            f"keeping err2 within 2x of the {fmt(nominal * 1e3)} ms value",
+            "",
+            "| controller | " + " | ".join(f"{fmt(t * 1e3)} ms" for t in Ts) + " | largest (ms) |",
+            "|" + " --- |" * (len(Ts) + 2),
+        ]
+        for ctrl, v in case.get(gains, {}).items():
+            lg = v["largest_within_2x_s"]
+            out.append(f"| {ctrl.upper()} | " + " | ".join(fmt(x) for x in v["err2"])
+                       + f" | {fmt(None if lg is None else lg * 1e3)} |")
+        out.append("")
+    out += ["Answer:", ""]
+    for key, case in numbers["cases"].items():
+        per = case.get(gains, {})
+        out.append(f"- {key}: largest period within 2x: " + "; ".join(
+            _largest(ctrl, v, nominal) for ctrl, v in per.items()) + ".")
+        c2 = per.get("c2")
+        if c2 is not None:
+            out.append(
+                f"  C2 at {fmt(Ts[0] * 1e3)} ms: "
+                + (
+                    f"stabilised, err2 {fmt(c2['err2'][0])}"
+                    if math.isfinite(c2["err2"][0])
+                    else f"not stabilised ({c2['n_failed'][0]}/{c2['seeds'][0]} seeds failed)"
+                )
+                + "."
+            )
+    return out
+
+
+def _largest(ctrl: str, v: dict[str, Any], nominal: float) -> str:
+    lg = v["largest_within_2x_s"]
+    if lg is not None:
+        return f"{ctrl.upper()} {fmt(lg * 1e3)} ms"
+    works = v["works_at_s"]
+    return f"{ctrl.upper()} " + (
+        f"needs <= {fmt(max(works) * 1e3)} ms (fails at {fmt(nominal * 1e3)} ms)"
+        if works
+        else "fails at every period"
+    )

@@ -1,0 +1,131 @@
+"""The sensors study's answer: by what factor each controller's Ic2 chattering drops with better
+sensors, and whether C1 and C3 become competitive with PD and SLI."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from tuning.experiments.studies.answers.common import cases, ctrls, err2, gain_sets, gain_text, ok
+from tuning.experiments.studies.spec import StudySpec
+from tuning.experiments.studies.table import Row, fmt, select
+
+
+def axes(spec: StudySpec) -> list[tuple[str, Any]]:
+    """(sweep name, axis) of every swept field."""
+    return [(s.name, a) for s in spec.sweeps for a in s.axes]
+
+
+def setting(r: Row, axes: Sequence[tuple[str, Any]]) -> str:
+    """The sensor setting of a row in words (``label=value`` of its sweep's fields)."""
+    return ", ".join(
+        f"{a.label}={r[a.field]}" for s, a in axes if s == r["sweep"] and r.get(a.field) is not None
+    )
+
+
+def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
+    """Per (trajectory, sensors), gain set and controller: the rig chain's chattering and err2,
+    and at every other setting the factor by which the chattering drops, with err2 there."""
+    base = [r for r in rows if r["nominal"]]
+    ax = axes(spec)
+    out: dict[str, Any] = {"cases": {}}
+    for traj, art in cases(rows):
+        rs = select(rows, trajectory=traj, artefacts=art)
+        case: dict[str, Any] = {}
+        for g in gain_sets(rs):
+            per: dict[str, Any] = {}
+            for ctrl in ctrls(rs):
+                b = next((r for r in base if r["controller"] == ctrl and r["gains"] == g
+                          and r["trajectory"] == traj and r["artefacts"] == art), None)
+                pts = []
+                for r in select(rs, controller=ctrl, gains=g):
+                    if r["nominal"]:
+                        continue
+                    ch0 = b["chattering2_mean"] if ok(b) else math.nan
+                    factor = ch0 / r["chattering2_mean"] if ok(r) and r["chattering2_mean"] > 0 else math.nan
+                    pts.append({"point": r["point"], "setting": setting(r, ax), "factor": factor,
+                                "err2": err2(r), "chattering2": r["chattering2_mean"] if ok(r) else math.nan})
+                fin = [p for p in pts if math.isfinite(p["factor"])]
+                per[ctrl] = {
+                    "baseline_chattering2": b["chattering2_mean"] if ok(b) else math.nan,
+                    "baseline_err2": err2(b),
+                    "points": pts,
+                    "best": max(fin, key=lambda p: p["factor"]) if fin else None,
+                }
+            case[g] = per
+        out["cases"][f"traj{traj}/{art}"] = case
+    return out
+
+
+def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
+    """The answer in Markdown: per case and gain set the chattering table and the C1/C3 verdicts."""
+    out = [
+        "Sensor changes against the rig's chain (potentiometer 1.5 mrad RMS on p12, 50 Hz "
+        "p12' estimate, clipping tachometers): an incremental encoder on p12 (x4 quadrature, no "
+        "noise), other cut-offs of the p12' estimate, tachometers without clipping, and all "
+        f"three at once. Gains: {gain_text(spec)}. A model-based p12' observer is not in this "
+        "study (it needs a new stage in the compiled core).",
+        "",
+    ]
+    for key, case in numbers["cases"].items():
+        for g, per in case.items():
+            what = ("the same paper gains, so only the sensors change" if g == "frozen"
+                    else "gains re-tuned for each sensor chain")
+            out += [
+                f"**{key}, {g} gains** ({what}): Ic2 chattering (A/sample) and err2 (1e-4 rad^2 s) with "
+                "the rig's chain and with all three changes, the factor by which the chattering drops, "
+                "and the largest drop over every setting",
+                "",
+                "| controller | chattering (rig) | err2 (rig) | chattering (all three) | drop (all three) | "
+                "err2 (all three) | largest drop | at | err2 there |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+            ]
+            for ctrl, v in per.items():
+                b = v["best"]
+                c = _combined(v)
+                out.append(
+                    f"| {ctrl.upper()} | {fmt(v['baseline_chattering2'])} | {fmt(v['baseline_err2'])} | "
+                    f"{fmt(c['chattering2']) if c else '-'} | {fmt(c['factor']) if c else '-'} | "
+                    f"{fmt(c['err2']) if c else '-'} | "
+                    f"{fmt(b['factor']) if b else 'x'} | {b['setting'] if b else '-'} | "
+                    f"{fmt(b['err2']) if b else 'x'} |"
+                )
+            out.append("")
+            out += _competitive(per, f"{key}, {g} gains")
+    return out
+
+
+def _combined(v: dict[str, Any]) -> dict[str, Any] | None:
+    """The point with all three sensor changes at once."""
+    return next((p for p in v["points"] if p["point"].startswith("combined")), None)
+
+
+def _competitive(per: dict[str, Any], key: str) -> list[str]:
+    """C1 and C3 at the combined point against the better of PD and SLI there."""
+    out = []
+    comb = {c: _combined(v) for c, v in per.items()}
+    if not any(comb.values()):
+        return out
+    ref = {c: comb[c]["err2"] for c in ("pd", "sli") if comb.get(c) and math.isfinite(comb[c]["err2"])}
+    best_ref = min(ref.values()) if ref else math.nan
+    for c in ("c1", "c3"):
+        p = comb.get(c)
+        if p is None:
+            continue
+        e = p["err2"]
+        verdict = (
+            "competitive"
+            if math.isfinite(e) and (not math.isfinite(best_ref) or e <= 2 * best_ref)
+            else "not competitive"
+        )
+        out.append(
+            f"- {key}, all three sensor changes: {c.upper()} err2 {fmt(e)} against the best of PD/SLI "
+            f"{fmt(best_ref)}: {verdict} (rule: err2 within 2x of the better of PD and SLI); "
+            + (
+                f"chattering down {fmt(p['factor'])}x."
+                if math.isfinite(p["factor"])
+                else "with the rig's chain it fails, here it runs."
+            )
+        )
+    return out + [""]

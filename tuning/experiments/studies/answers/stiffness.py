@@ -1,0 +1,142 @@
+"""The stiffness study's answer: below which k the flexible-joint designs beat SLI by 2x in err2
+(re-tuned gains where the study re-tunes), and where SLI fails."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from capri_gym.model.dynamics import flexible_mode
+from capri_gym.model.params import PlantParams
+from tuning.experiments.studies.answers.common import (
+    FLEX,
+    cases,
+    ctrls,
+    err2,
+    gain_sets,
+    gain_text,
+    nominal_value,
+    ok,
+    one,
+)
+from tuning.experiments.studies.spec import StudySpec
+from tuning.experiments.studies.table import Row, fmt, select
+
+AXIS = "plant.k"
+"""The swept field: the joint stiffness (N m/rad)."""
+
+
+def flex_hz() -> Callable[[np.ndarray], np.ndarray]:
+    """k (N m/rad) -> the flexible mode (Hz) of the default plant with that stiffness."""
+    p = PlantParams.default()
+    c = flexible_mode(p) / (2 * math.pi * math.sqrt(p.k))  # omega is proportional to sqrt(k)
+    return lambda k: c * np.sqrt(np.maximum(np.asarray(k, dtype=float), 1e-12))
+
+
+def reported_gains(rows: Sequence[Row]) -> str:
+    """The gain set the answer reads: re-tuned where the study re-tunes, else frozen."""
+    return "retuned" if "retuned" in gain_sets(rows) else "frozen"
+
+
+def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
+    """Per (trajectory, sensors) and gain set: for each flexible-joint design the largest k
+    below which it beats SLI by 2x at every grid point from the bottom, the k where it does,
+    the k where SLI fails, and every controller's err2 per k."""
+    f = flex_hz()
+    ks = sorted({r[AXIS] for r in rows})
+    out: dict[str, Any] = {"k": ks, "flexible_mode_hz": [float(f(k)) for k in ks], "cases": {}}
+    for traj, art in cases(rows):
+        rs = select(rows, trajectory=traj, artefacts=art)
+        case: dict[str, Any] = {}
+        for g in gain_sets(rs):
+            sli = {k: one(rs, controller="sli", gains=g, **{AXIS: k}) for k in ks}
+            beats: dict[str, Any] = {}
+            for d in (x for x in FLEX if x in ctrls(rs)):
+                wins = []
+                for k in ks:
+                    rd = one(rs, controller=d, gains=g, **{AXIS: k})
+                    wins.append(ok(rd) and (not ok(sli[k]) or 2.0 * err2(rd) <= err2(sli[k])))
+                below = None
+                for k, w in zip(ks, wins):
+                    if not w:
+                        break
+                    below = k
+                beats[d] = {"below_k": below, "wins_at_k": [k for k, w in zip(ks, wins) if w]}
+            case[g] = {
+                "beats_sli_2x": beats,
+                "sli_fails_at_k": [k for k in ks if sli[k] is not None and not ok(sli[k])],
+                "err2": {
+                    ctrl: [err2(one(rs, controller=ctrl, gains=g, **{AXIS: k})) for k in ks]
+                    for ctrl in ctrls(rs)
+                },
+            }
+        out["cases"][f"traj{traj}/{art}"] = case
+    return out
+
+
+def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
+    """The answer in Markdown: the grid, the 2x table, err2 per k, the headline."""
+    f = flex_hz()
+    ks = numbers["k"]
+    gains = reported_gains(rows)
+    nominal = nominal_value(spec, AXIS)
+    out = [
+        f"k on a log grid of {len(ks)} points from {fmt(ks[0])} to {fmt(ks[-1])} N m/rad "
+        f"(flexible mode {fmt(float(f(ks[0])))}-{fmt(float(f(ks[-1])))} Hz); the rig has k = "
+        f"{fmt(nominal)} N m/rad ({fmt(float(f(nominal or 50)))} Hz). "
+        f"Gains: {gain_text(spec)}.",
+        "",
+        "Largest k below which each flexible-joint design beats SLI by 2x in err2 at every grid "
+        "point (k = x: not even at the smallest k; SLI failing counts as beaten), with "
+        f"{gains} gains, and the k where SLI itself fails:",
+        "",
+    ]
+    head = "| trajectory / sensors | " + " | ".join(d.upper() for d in FLEX) + " | SLI fails at k |"
+    out += [head, "|" + " --- |" * (len(FLEX) + 2)]
+    for key, case in numbers["cases"].items():
+        c_ = case.get(gains, {})
+        b = c_.get("beats_sli_2x", {})
+        cells = [fmt(b.get(d, {}).get("below_k")) if d in b else "-" for d in FLEX]
+        fails = ", ".join(fmt(k) for k in c_.get("sli_fails_at_k", [])) or "nowhere"
+        out.append(f"| {key} | " + " | ".join(cells) + f" | {fails} |")
+    out += ["", f"err2 ({gains} gains, 1e-4 rad^2 s; x = failed) per k:", ""]
+    for key, case in numbers["cases"].items():
+        e = case.get(gains, {}).get("err2", {})
+        out += [
+            f"**{key}**",
+            "",
+            "| k (N m/rad) | f (Hz) | " + " | ".join(c.upper() for c in e) + " |",
+            "|" + " --- |" * (len(e) + 2),
+        ]
+        for i, k in enumerate(ks):
+            out.append(f"| {fmt(k)} | {fmt(float(f(k)))} | " + " | ".join(fmt(e[c][i]) for c in e) + " |")
+        out.append("")
+    return out + _headline(numbers, gains)
+
+
+def _headline(numbers: dict[str, Any], gains: str) -> list[str]:
+    out = []
+    for key, case in numbers["cases"].items():
+        b = case.get(gains, {}).get("beats_sli_2x", {})
+        best = (
+            max((v["below_k"], d) for d, v in b.items() if v["below_k"] is not None)
+            if any(v["below_k"] is not None for v in b.values())
+            else None
+        )
+        fails = case.get(gains, {}).get("sli_fails_at_k", [])
+        s = (
+            f"- {key}: "
+            + (
+                f"{best[1].upper()} beats SLI by 2x for every k <= {fmt(best[0])} N m/rad"
+                if best
+                else "no flexible-joint design beats SLI by 2x from the smallest k on"
+            )
+            + "; SLI "
+            + (f"fails at k = {', '.join(fmt(k) for k in fails)}" if fails else "never fails")
+            + "."
+        )
+        out.append(s)
+    return ["Answer:", "", *out]

@@ -1,0 +1,161 @@
+"""The uncertainty study's answer: failure rate, err2 degradation and the most sensitive plant
+parameter (SALib Morris or Sobol) per controller, with the paper's gains frozen."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from capri_gym.metrics import FAIL_ERR2
+from tuning.experiments.studies.answers.common import cases, ctrls, err2, ok, one
+from tuning.experiments.studies.spec import StudySpec, salib_problem
+from tuning.experiments.studies.table import Row, fmt, select
+
+
+def sweeps(spec: StudySpec) -> tuple[Any, Any]:
+    """(the joint sweep: Morris, Sobol or random draws; the one-at-a-time sweep), either None."""
+    mc = next((s for s in spec.sweeps if s.design in ("morris", "sobol", "random")), None)
+    oat = next((s for s in spec.sweeps if s.design == "oat"), None)
+    return mc, oat
+
+
+def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
+    """Per (trajectory, sensors) and controller, frozen gains: err2 at the nominal plant; over the
+    joint draws the failure rate, median and 90th-percentile err2 and err2 ratio, and the
+    sensitivity index of each parameter; one at a time, the err2 ratio at every level."""
+    mc, oat = sweeps(spec)
+    out: dict[str, Any] = {"cases": {}}
+    for traj, art in cases(rows):
+        rs = select(rows, trajectory=traj, artefacts=art, gains="frozen")
+        case: dict[str, Any] = {}
+        for ctrl in ctrls(rs):
+            nom = next((r for r in rs if r["controller"] == ctrl and r["nominal"]), None)
+            e0 = err2(nom)
+            v: dict[str, Any] = {"err2_nominal": e0, "nominal_failed": not ok(nom)}
+            if mc is not None:
+                v.update(_draws(mc, [r for r in rs if r["controller"] == ctrl and r["sweep"] == mc.name], e0))
+            if oat is not None:
+                v["oat"] = {
+                    a.field: {
+                        str(lvl): (err2(one(rs, controller=ctrl, sweep=oat.name, **{a.field: lvl})) / e0
+                                   if math.isfinite(e0) else math.nan)
+                        for lvl in a.values
+                    }
+                    for a in oat.axes
+                }
+            case[ctrl] = v
+        out["cases"][f"traj{traj}/{art}"] = case
+    return out
+
+
+def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
+    """Statistics of one controller's joint draws (a failed draw counts as +inf)."""
+    draws = sorted(rows, key=lambda r: int(r["point"].split("[")[1].rstrip("]")))
+    ratio = np.array([err2(r) / e0 if ok(r) and math.isfinite(e0) else math.inf for r in draws])
+    failed = np.array([not ok(r) for r in draws])
+    values = np.array([err2(r) if ok(r) else math.inf for r in draws])
+    v: dict[str, Any] = {
+        "draws": len(draws),
+        "failure_rate": float(failed.mean()) if len(draws) else math.nan,
+        "median_ratio": quantile(ratio, 0.5),
+        "p90_ratio": quantile(ratio, 0.9),
+        "median_err2": quantile(values, 0.5),
+        "p90_err2": quantile(values, 0.9),
+    }
+    if mc.design in ("morris", "sobol") and len(draws) and math.isfinite(e0):
+        y = np.array([math.log10(min(err2(r), FAIL_ERR2)) if ok(r) else math.log10(FAIL_ERR2)
+                      for r in draws])
+        v["sensitivity"] = _salib(mc, draws, y)
+    return v
+
+
+def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> dict[str, float]:
+    problem = salib_problem(sweep)
+    X = np.array([[r[a.field] for a in sweep.axes] for r in draws], dtype=float)
+    if sweep.design == "morris":
+        from SALib.analyze import morris
+
+        res = morris.analyze(problem, X, y, num_levels=4, print_to_console=False, seed=sweep.seed)
+        return {n: float(v) for n, v in zip(problem["names"], res["mu_star"])}
+    from SALib.analyze import sobol
+
+    res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed)
+    return {n: float(v) for n, v in zip(problem["names"], res["ST"])}
+
+
+def quantile(a: np.ndarray, q: float) -> float:
+    """Quantile without interpolation (a failed draw is +inf and stays so)."""
+    return float(np.quantile(a, q, method="inverted_cdf")) if len(a) else math.nan
+
+
+def _inf(v: Any) -> str:
+    """A quantile for the table: 'failed' for +inf (half the draws or more failed)."""
+    return "failed" if isinstance(v, float) and math.isinf(v) else fmt(v)
+
+
+def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
+    """The answer in Markdown: the design in prose, the table per case, the paper's claim."""
+    mc, oat = sweeps(spec)
+    names = [a.field for a in mc.axes] if mc else []
+    lo, hi = mc.axes[0].bounds if mc else (math.nan, math.nan)
+    n_draws = len({r["point"] for r in rows if mc and r["sweep"] == mc.name})
+    out = [
+        f"The true plant's {', '.join(names)} each times a factor in [{fmt(lo)}, {fmt(hi)}] while the "
+        "controller keeps its belief of the nominal plant (the paper's gains, frozen). One at a "
+        f"time: {', '.join(fmt(x) for x in (oat.axes[0].values if oat else ()))}; jointly: "
+        f"{mc.design if mc else '-'} design, {n_draws} "
+        "draws (SALib). A draw fails when half of its seeds fail; its err2 and err2 ratio count as "
+        "infinite (a quantile reads 'failed' when that many draws failed). The ratio is err2 over the "
+        "nominal plant's err2 for the same controller; the sensitivity index is of log10 err2 (a "
+        "failed draw at the failure level). A controller that already fails at the nominal plant (C2; C1 "
+        "with the rig's sensors) has no ratio.",
+        "",
+    ]
+    for key, case in numbers["cases"].items():
+        out += [
+            f"**{key}**",
+            "",
+            "| controller | err2 nominal | failure rate | median err2 | 90th pct err2 | median ratio | "
+            "90th pct ratio | most sensitive to (mu* / S_T) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for ctrl, v in case.items():
+            s = v.get("sensitivity", {})
+            top = max(s.items(), key=lambda kv: kv[1])[0] if s else "-"
+            out.append(
+                f"| {ctrl.upper()} | {fmt(v['err2_nominal'])} | {fmt(v.get('failure_rate'), 2)} | "
+                f"{_inf(v.get('median_err2'))} | {_inf(v.get('p90_err2'))} | "
+                f"{_inf(v.get('median_ratio'))} | {_inf(v.get('p90_ratio'))} | {top} |"
+            )
+        out.append("")
+        out += _paper_claim(case, key)
+    return out
+
+
+def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
+    """'Controllers 1, 3 and 4 suffer a much higher sensitivity than SLI' (and SPB): a
+    controller is more sensitive when it fails in more draws, or, failing as often, when its
+    90th-percentile err2 ratio is higher."""
+
+    def score(c: str) -> tuple[float, float]:
+        v = case.get(c, {})
+        return (v.get("failure_rate", math.nan), v.get("p90_ratio", math.nan))
+
+    def more(c: str, ref: str) -> bool:
+        (fa, ra), (fb, rb) = score(c), score(ref)
+        return fa > fb or (fa == fb and ra > rb)
+
+    mine = [c for c in ("c1", "c3", "c4") if c in case]
+    out = []
+    for ref in (c for c in ("sli", "spb") if c in case):
+        parts = [
+            f"{c.upper()} {'more' if more(c, ref) else 'not more'} sensitive (failure rate "
+            f"{fmt(score(c)[0], 2)} vs {fmt(score(ref)[0], 2)}, 90th pct ratio {fmt(score(c)[1])} vs "
+            f"{fmt(score(ref)[1])})"
+            for c in mine
+        ]
+        out.append(f"- {key}, against {ref.upper()}: " + "; ".join(parts) + ".")
+    return [*out, ""] if mine else []
