@@ -124,7 +124,7 @@ def test_the_walk_sees_known_edges():
     assert "capri_gym.sim.core" in graph["capri_gym.sim.batch"]
     assert "capri_gym.controllers.dispatch" in graph["capri_gym.sim.kernels"]
     assert "capri_gym.controllers.registry" in graph["capri_gym.controllers.dispatch"]
-    assert "capri_gym.controllers" in graph["tuning.run"]
+    assert "capri_gym.controllers" in graph["tuning.tune"]
 
 
 @pytest.mark.parametrize("top_level_only", [True, False], ids=["module level", "with function-level"])
@@ -160,3 +160,101 @@ def test_env_is_registered_after_import_in_either_order(order):
         "import gymnasium\nimport capri_gym"
     out = _python(f"{imports}\nprint(gymnasium.spec('capri_gym/CapriArm-v0').id)")
     assert out == "capri_gym/CapriArm-v0"
+
+
+# The floors inside capri_gym, lowest first: a module imports its own floor or lower ones only.
+# ``capri_gym`` itself (the package face: version, lazy names, env registration) is above all.
+CAPRI_GYM_FLOORS = (
+    ("config", "_numba_cache", "provenance", "metrics"),
+    ("model",),
+    ("trajectories", "feasibility"),
+    ("artefacts", "controllers"),
+    ("sim",),
+    ("scenario", "rollout"),
+    ("env", "reproduce"),
+    ("rl",),
+    ("bench", "commands", "cli"),
+)
+# The floors of tuning: the library (its engine below the runs), then the experiments on top.
+TUNING_FLOORS = (
+    ("space", "storage", "aggregation", "evaluator", "objective", "poles", "restarts", "config",
+     "report", "transfer", "trainset"),
+    ("engine",),
+    ("tune", "summary"),
+    ("tune_set",),
+    ("launch",),
+    ("commands",),
+    ("experiments",),
+)
+
+
+def _floor(module: str) -> tuple[str, int] | None:
+    parts = module.split(".")
+    floors = {"capri_gym": CAPRI_GYM_FLOORS, "tuning": TUNING_FLOORS}[parts[0]]
+    if len(parts) == 1:
+        return (parts[0], len(floors))  # the package face
+    return next(((parts[0], i) for i, names in enumerate(floors) if parts[1] in names), None)
+
+
+def test_every_module_has_a_floor():
+    assert [m for m in MODULES if _floor(m) is None] == []
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_imports_go_down_the_floors(package):
+    """No module imports a floor above its own (function-level imports included)."""
+    graph = _graph(top_level_only=False)
+    upward = []
+    for m, targets in graph.items():
+        if m.split(".")[0] != package or m == package:
+            continue
+        here = _floor(m)
+        for t in targets:
+            there = _floor(t)
+            if t != package and there[0] == here[0] and there[1] > here[1]:
+                upward.append(f"{m} (floor {here[1]}) imports {t} (floor {there[1]})")
+    assert upward == []
+
+
+def _run_time_names(path: Path) -> list[str]:
+    """What a file reaches at run time without an import statement: dotted ``tuning.`` module
+    names in string constants (``importlib.import_module``, ``python -m``) and command lines
+    (list or tuple literals) that start with ``tune``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = {id(n.value) for n in ast.walk(tree)
+                  if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)}
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.List, ast.Tuple)) and node.elts and \
+                isinstance(node.elts[0], ast.Constant) and node.elts[0].value == "tune":
+            names.append("tune")
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            names += [w for w in node.value.replace("=", " ").replace(":", " ").split()
+                      if w.startswith("tuning.")]
+    return names
+
+
+# Run-time edges from capri_gym to tuning that are declared, each with its reason.
+RUN_TIME_EDGES = {
+    # The bench's tune row measures the ``tune`` command end to end as a user runs it, through
+    # ``capri``'s plugin group (capri_gym.commands), so capri_gym imports nothing of tuning.
+    "capri_gym/bench/suite.py": ["tune"],
+}
+
+
+def test_capri_gym_reaches_tuning_at_run_time_only_where_declared():
+    """Besides imports, capri_gym names tuning's modules or runs its ``tune`` command only where
+    :data:`RUN_TIME_EDGES` says why (a ``main(["tune", ...])`` or ``import_module("tuning...")``
+    is an edge the import graph does not see)."""
+    found = {str(p.relative_to(ROOT)): names for m, p in MODULES.items()
+             if m.split(".")[0] == "capri_gym" and (names := _run_time_names(p))}
+    assert found == RUN_TIME_EDGES
+
+
+def test_the_run_time_scan_sees_a_subprocess_tune(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text('"""Docs may say tuning.engine."""\nimport subprocess\n'
+                     'subprocess.run(["tune", "--controller", "sli"], check=True)\n'
+                     'help = "a tune run\'s best.json, in results/tuning"\n'
+                     'import importlib\nimportlib.import_module("tuning.engine")\n')
+    assert _run_time_names(probe) == ["tune", "tuning.engine"]
