@@ -2,8 +2,11 @@
 
 numba's on-disk cache only checks the source file of the function it compiles, but our
 kernels inline functions from other files (the core inlines the laws, the stages and the
-dynamics). Editing ``laws.py`` would leave a stale cached core. Keying the cache folder on
-a hash of every file holding compiled kernels makes any edit start a fresh cache.
+dynamics) and code that overloads generate at compile time (the law dispatch from the
+registry, the written-out tuple code of :mod:`capri_gym._tuples`). Editing ``laws.py`` would
+leave a stale cached core. Keying the cache folder on a hash of every file that compiled code
+is made from (a cached kernel, a numba overload, or the registry the dispatch reads) makes any
+such edit start a fresh cache.
 ``CAPRI_GYM_NUMBA_CACHE`` overrides the parent folder (default: the user's cache folder); an
 unwritable folder falls back to a temporary one with a warning.
 """
@@ -19,9 +22,21 @@ from pathlib import Path
 _ROOT = Path(__file__).resolve().parent
 
 
+GENERATOR_INPUTS = ("controllers/registry.py",)
+"""Plain Python files whose contents the code generators read (the ids and laws of the
+dispatch), relative to the package."""
+
+
 def kernel_sources() -> list[Path]:
-    """Every source file of the package that defines a cached numba kernel."""
-    return sorted(p for p in _ROOT.rglob("*.py") if "cache=True" in p.read_text(encoding="utf-8"))
+    """Every source file of the package that compiled code is made from: a cached numba kernel
+    (``cache=True``), a numba overload (``numba.extending``: its code is generated when a
+    kernel is compiled) or one of :data:`GENERATOR_INPUTS`."""
+    def made_from(p: Path) -> bool:
+        text = p.read_text(encoding="utf-8")
+        return "cache=True" in text or "numba.extending" in text or \
+            p.relative_to(_ROOT).as_posix() in GENERATOR_INPUTS
+
+    return sorted(p for p in _ROOT.rglob("*.py") if made_from(p))
 
 
 def cache_dir() -> Path:

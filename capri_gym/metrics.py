@@ -122,7 +122,7 @@ def _peaks_and_counts(cmd: np.ndarray, i_max: np.ndarray) -> tuple[np.ndarray, n
 
     One pass over the commands in place of five numpy passes over (N, n, 2) temporaries; a
     maximum and a count do not depend on the order, so the result is numpy's bit for bit
-    (``np.fmax.reduce`` with ``initial=0``, ``np.sum(|Ic| > i_max)``; tests/test_metrics.py).
+    (``np.fmax.reduce`` with ``initial=0``, ``np.sum(|Ic| > i_max)``; tests/test_capri_gym/test_metrics.py).
     """
     n_lanes, n, n_joints = cmd.shape
     peak = np.zeros((n_lanes, n_joints))

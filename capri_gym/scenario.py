@@ -51,8 +51,8 @@ from capri_gym.artefacts.profiles import STAGES
 from capri_gym.controllers import Controller, get_controller
 from capri_gym.metrics import compute_metrics
 from capri_gym.model.params import PlantParams
-from capri_gym.sim import BatchResult, SimConfig, run_batch
-from capri_gym.sim.tiles import CORES, run_tiles
+from capri_gym.sim import BatchResult, SimConfig
+from capri_gym.sim.cores import run_lanes
 from capri_gym.trajectories import Reference, make_reference, paper_trajectory
 
 __all__ = ["Scenario", "LaneInputs", "metric_window", "OFFSET_X0"]
@@ -125,21 +125,16 @@ class LaneInputs:
         record_full
             Also keep the full trace (states, measurements, torques, V).
         core
-            ``"scalar"`` (:func:`capri_gym.sim.run_batch`, the default of every command),
-            ``"exact"`` (the lane-vector core, bit-identical to it) or ``"fast"`` (the
-            lane-vector core with the vector trig, within 1 ulp per sin/cos):
-            :func:`capri_gym.sim.tiles.run_tiles`.
+            ``"scalar"`` (the default of every command), ``"exact"`` (the lane-vector core,
+            bit-identical to it) or ``"fast"`` (the lane-vector core with the vector trig,
+            within 1 ulp per sin/cos): :func:`capri_gym.sim.cores.run_lanes`.
         noise
             ``"pcg64"`` (default: each seed's PCG64 streams, capri-artefacts.md section 4) or
             ``"philox"`` (counter-based, :mod:`capri_gym.artefacts.philox`; every core).
         """
-        args = (self.controller.cid, self.gains_si, self.options, self.plants, self.beliefs,
-                self.artefacts, self.ref, self.x0, self.seeds, self.sim, record_full)
-        if core == "scalar":
-            return run_batch(*args, noise=noise)
-        if core not in CORES:
-            raise ValueError(f"core must be one of {CORES}, got {core!r}")
-        return run_tiles(*args, trig=core, noise=noise)
+        return run_lanes(self.controller.cid, self.gains_si, self.options, self.plants, self.beliefs,
+                         self.artefacts, self.ref, self.x0, self.seeds, self.sim, record_full,
+                         core=core, noise=noise)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.config import check_keys, load_config
-from capri_gym.sim.tiles import CORES
+from capri_gym.sim.cores import CORES
 from tuning.aggregation import check_aggregation
 from tuning.objective import ObjectiveConfig
 from tuning.trainset import RobustConfig, parse_constraint, parse_objectives

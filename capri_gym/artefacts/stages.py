@@ -19,40 +19,96 @@ from collections import namedtuple
 from numba import njit, types
 from numba.extending import overload
 
+from capri_gym._tuples import put_vector, vector_tuple, with_items
 from capri_gym.model.trig import exp_poly
 
-# ---- layout of the artefact array A -----------------------------------------------------------
-A_NKT = 0        # N Kt: link-side torque per ampere (N m/A)
-A_IUNIT = 1      # current of u = 1 (A)
-A_IMAX1 = 2      # software current limit, joint 1 (A); inf = none
-A_IMAX2 = 3      # joint 2
-A_DAC_ON = 4
-A_DAC_STEP = 5   # 2 I_fs / 2^bits (A)
-A_DAC_LEVELS = 6  # 2^(bits-1)
-A_ENC_ON = 7
-A_ENC_STEP = 8   # link-side count (rad)
-A_POT_ON = 9
-A_POT_G = 10     # V/rad
-A_POT_SIGMA = 11  # rad RMS
-A_POT_STEP = 12  # ADC step (V)
-A_POT_LEVELS = 13
-A_POT_ABS = 14   # 1: absolute mounting
-A_VEL_ON = 15    # estimate p12' from the measured p12 (else exact p12')
-A_VEL_ALPHA = 16  # low-pass coefficient, 1 = raw backward difference
-A_TACH_ON = 17
-A_TACH_G = 18    # V per link rad/s
-A_TACH_U = 19    # range (V)
-A_TACH_R = 20    # multiplicative ripple RMS (-)
-A_TACH_SA = 21   # additive noise RMS (V)
-A_TACH_CLIP = 22  # 1: clip at +-U, with burst
-A_BURST_A = 23   # V RMS
-A_BURST_TAU = 24  # s
-A_BURST_NLEN = 25  # samples
-A_BURST_NMIN = 26  # samples
-A_TACH_STEP = 27  # ADC step (V)
-A_TACH_LEVELS = 28
-A_DELAY = 29     # computation delay in integration substeps
-NA = 30
+
+# ---- the layouts, declared once, by name --------------------------------------------------------
+class Layout:
+    """Offsets of a flat float64 layout, handed out in declaration order.
+
+    Each ``field()`` is the next offset; a stage's fields are declared by name where the stage
+    is (``A_TACH_G = ARTEFACTS.field()``), so a new stage adds its declarations and its compiled
+    function, and the sizes (:data:`NA`, :data:`NS`), the starting state (:data:`S_START`)
+    and the on/off fields (:data:`A_FLAGS`) follow. The kernels load and store the layouts
+    with :mod:`capri_gym._tuples`, whose written-out code takes its length from the sizes.
+
+    Example
+    -------
+    >>> L = Layout()
+    >>> (L.field(), L.field(start=-1.0), L.size, L.start)
+    (0, 1, 2, (0.0, -1.0))
+    """
+
+    def __init__(self) -> None:
+        self._start: list[float] = []
+        self._flags: list[int] = []
+
+    def field(self, start: float = 0.0, flag: bool = False) -> int:
+        """The next offset; ``start`` is the field's value in a fresh state, ``flag`` marks a
+        stage's on/off switch (a compile-time constant of the lane kernels)."""
+        self._start.append(float(start))
+        if flag:
+            self._flags.append(len(self._start) - 1)
+        return len(self._start) - 1
+
+    def channels(self, count: int, start: tuple[float, ...]) -> tuple[tuple[int, ...], ...]:
+        """``count`` channels of ``len(start)`` fields each, channel by channel: the offsets of
+        every channel's fields."""
+        return tuple(tuple(self.field(v) for v in start) for _ in range(count))
+
+    @property
+    def size(self) -> int:
+        """Number of fields."""
+        return len(self._start)
+
+    @property
+    def start(self) -> tuple[float, ...]:
+        """Every field's starting value, in layout order."""
+        return tuple(self._start)
+
+    @property
+    def flags(self) -> tuple[int, ...]:
+        """Offsets of the on/off fields, in layout order."""
+        return tuple(self._flags)
+
+
+# ---- the artefact array A: every stage's parameters --------------------------------------------
+ARTEFACTS = Layout()
+A_NKT = ARTEFACTS.field()          # N Kt: link-side torque per ampere (N m/A)
+A_IUNIT = ARTEFACTS.field()        # current of u = 1 (A)
+A_IMAX1 = ARTEFACTS.field()        # software current limit, joint 1 (A); inf = none
+A_IMAX2 = ARTEFACTS.field()        # joint 2
+A_DAC_ON = ARTEFACTS.field(flag=True)
+A_DAC_STEP = ARTEFACTS.field()     # 2 I_fs / 2^bits (A)
+A_DAC_LEVELS = ARTEFACTS.field()   # 2^(bits-1)
+A_ENC_ON = ARTEFACTS.field(flag=True)
+A_ENC_STEP = ARTEFACTS.field()     # link-side count (rad)
+A_POT_ON = ARTEFACTS.field(flag=True)
+A_POT_G = ARTEFACTS.field()        # V/rad
+A_POT_SIGMA = ARTEFACTS.field()    # rad RMS
+A_POT_STEP = ARTEFACTS.field()     # ADC step (V)
+A_POT_LEVELS = ARTEFACTS.field()
+A_POT_ABS = ARTEFACTS.field(flag=True)  # 1: absolute mounting
+A_VEL_ON = ARTEFACTS.field(flag=True)   # estimate p12' from the measured p12 (else exact p12')
+A_VEL_ALPHA = ARTEFACTS.field()    # low-pass coefficient, 1 = raw backward difference
+A_TACH_ON = ARTEFACTS.field(flag=True)
+A_TACH_G = ARTEFACTS.field()       # V per link rad/s
+A_TACH_U = ARTEFACTS.field()       # range (V)
+A_TACH_R = ARTEFACTS.field()       # multiplicative ripple RMS (-)
+A_TACH_SA = ARTEFACTS.field()      # additive noise RMS (V)
+A_TACH_CLIP = ARTEFACTS.field(flag=True)  # 1: clip at +-U, with burst
+A_BURST_A = ARTEFACTS.field()      # V RMS
+A_BURST_TAU = ARTEFACTS.field()    # s
+A_BURST_NLEN = ARTEFACTS.field()   # samples
+A_BURST_NMIN = ARTEFACTS.field()   # samples
+A_TACH_STEP = ARTEFACTS.field()    # ADC step (V)
+A_TACH_LEVELS = ARTEFACTS.field()
+A_DELAY = ARTEFACTS.field()        # computation delay in integration substeps
+NA = ARTEFACTS.size
+"""Length of the artefact array."""
+A_FLAGS = ARTEFACTS.flags
+"""The fields that switch a stage on or off: compile-time constants of a lane kernel."""
 
 LaneArtefacts = namedtuple("LaneArtefacts", [f"a{i}" for i in range(NA)])
 """An artefact array as a tuple (the lane kernels); its type picks libm's exp (:func:`exp_of`)."""
@@ -73,16 +129,24 @@ def _exp_of_overload(A, x):
     return lambda A, x: math.exp(x)
 
 
-# ---- layout of the per-lane stage state S -------------------------------------------------------
-S_P12M_PREV = 0
-S_V12M = 1
-S_HAS_PREV = 2
-S_SAT = 3        # channel c: S_SAT + 3 c
-S_RUN = 4
-S_SINCE = 5
-S_TAU_PREV1 = 9
-S_TAU_PREV2 = 10
-NS = 11
+# ---- the per-lane stage state S: every stage's memory -------------------------------------------
+STAGE_MEMORY = Layout()
+S_P12M_PREV = STAGE_MEMORY.field()  # the last measured p12 (rad)
+S_V12M = STAGE_MEMORY.field()       # the p12' estimate (rad/s)
+S_HAS_PREV = STAGE_MEMORY.field()   # 1 once a p12 has been measured
+# tachometer channels 0 (p11') and 1 (p22'): saturated at the last sample, length of the
+# saturated run (samples), samples since the burst began (-1: none)
+(S_SAT, S_RUN, S_SINCE), (S_SAT1, S_RUN1, S_SINCE1) = STAGE_MEMORY.channels(2, start=(0.0, 0.0, -1.0))
+S_TAU_PREV1 = STAGE_MEMORY.field()  # the previous period's applied torques (N m), for the delay
+S_TAU_PREV2 = STAGE_MEMORY.field()
+NS = STAGE_MEMORY.size
+"""Length of the stage state."""
+S_START = STAGE_MEMORY.start
+"""The stage state of a fresh run (section 3): no history, tachometers unsaturated, no burst."""
+S_MEASURE = (S_P12M_PREV, S_V12M, S_HAS_PREV, S_SAT, S_RUN, S_SINCE, S_SAT1, S_RUN1, S_SINCE1)
+"""The memory that :func:`measure_stage` updates (the measurement chain's)."""
+S_DELAY = (S_TAU_PREV1, S_TAU_PREV2)
+"""The memory of the computation delay (the actuator's), updated by the period."""
 
 # ---- layout of one period's noise block (a row of XI) ------------------------------------------
 NXI = 7
@@ -93,11 +157,13 @@ NXI = 7
 def draw_noise(pot_on, tach_on, gp, gt, XI, lo, hi):
     """Draw rows lo .. hi-1 of ``XI``: the next periods' noise blocks of a run (section 4).
 
-    The one noise routine: the core draws one row per period, the env a chunk of rows at
-    once (``artefacts.noise_blocks``), from the run's pot stream ``gp`` and tach stream ``gt``
-    in period order, so both see the same numbers. Column 0 is the pot block, columns 1-6 the
-    tach block [p11' channel, p22' channel] x [ripple, additive, burst]; a stage that is off
-    (``pot_on``, ``tach_on`` false) leaves its columns at 0 and does not touch its stream.
+    The noise routine of the ``pcg64`` noise (the ``philox`` noise computes its rows instead,
+    :func:`capri_gym.artefacts.philox.philox_noise`): the core draws one row per period, the
+    env a chunk of rows at once (``artefacts.noise_blocks``), from the run's pot stream ``gp``
+    and tach stream ``gt`` in period order, so both see the same numbers. Column 0 is the pot
+    block, columns 1-6 the tach block [p11' channel, p22' channel] x [ripple, additive, burst];
+    a stage that is off (``pot_on``, ``tach_on`` false) leaves its columns at 0 and does not
+    touch its stream.
     """
     for k in range(lo, hi):
         XI[k, 0] = gp.standard_normal() if pot_on else 0.0
@@ -107,11 +173,8 @@ def draw_noise(pot_on, tach_on, gp, gt, XI, lo, hi):
 
 @njit(cache=True, nogil=True)
 def _reset_state(S):
-    """Initial stage states (section 3): no history, tachometers unsaturated, no burst."""
-    for i in range(NS):
-        S[i] = 0.0
-    S[S_SINCE] = -1.0
-    S[S_SINCE + 3] = -1.0
+    """Initial stage states (section 3): :data:`S_START`."""
+    put_vector(S, 0, S_START)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -203,27 +266,26 @@ def measure_stage(A, s, x, xi, Ts):
     else:
         v12_out = v12
     sat0, run0, since0 = s[S_SAT], s[S_RUN], s[S_SINCE]
-    sat1, run1, since1 = s[S_SAT + 3], s[S_RUN + 3], s[S_SINCE + 3]
+    sat1, run1, since1 = s[S_SAT1], s[S_RUN1], s[S_SINCE1]
     if A[A_TACH_ON] != 0.0:
         v11m, sat0, run0, since0 = tach_channel(A, sat0, run0, since0, v11, xi[1], xi[2], xi[3], Ts)
         v22m, sat1, run1, since1 = tach_channel(A, sat1, run1, since1, v22, xi[4], xi[5], xi[6], Ts)
     else:
         v11m, v22m = v11, v22
-    s_new = (p12m_prev, v12m, has_prev, sat0, run0, since0, sat1, run1, since1,
-             s[S_TAU_PREV1], s[S_TAU_PREV2])
+    s_new = with_items(s, S_MEASURE, (p12m_prev, v12m, has_prev, sat0, run0, since0, sat1, run1, since1))
     return (p11m, p12m, p22m, v11m, v12_out, v22m), s_new
 
 
 @njit(cache=True, nogil=True, inline="always")
 def load_state(S):
     """The stage memory array S as an ``NS``-tuple (for the pure stages)."""
-    return (S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10])
+    return vector_tuple(S, 0, NS)
 
 
 @njit(cache=True, nogil=True, inline="always")
 def store_state(S, s):
     """Write the ``NS``-tuple s into the stage memory array S."""
-    S[0], S[1], S[2], S[3], S[4], S[5], S[6], S[7], S[8], S[9], S[10] = s
+    put_vector(S, 0, s)
 
 
 @njit(cache=True, nogil=True, inline="always")

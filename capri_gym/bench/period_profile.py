@@ -87,8 +87,22 @@ from numba import njit
 from numba.core.caching import NullCache
 from numba.typed import List
 
+from capri_gym._tuples import col_tuple, named_from, plane_tuple, put_col, with_items
 from capri_gym.artefacts.config import streams
-from capri_gym.artefacts.stages import A_DELAY, FastLaneArtefacts, LaneArtefacts, measure_stage
+from capri_gym.artefacts.stages import (
+    A_DELAY,
+    A_FLAGS,
+    NA,
+    NS,
+    NXI,
+    S_DELAY,
+    S_START,
+    S_TAU_PREV1,
+    S_TAU_PREV2,
+    FastLaneArtefacts,
+    LaneArtefacts,
+    measure_stage,
+)
 from capri_gym.bench.suite import _batch_inputs
 from capri_gym.model.dynamics import P_FRIC, FastLanePlant, LanePlant
 from capri_gym.provenance import provenance
@@ -105,16 +119,14 @@ from capri_gym.sim.tiles import (
     W_CODE,
     W_KEND,
     W_LIVE,
+    W_S,
     W_X,
     W_Y,
     TileSpec,
     _copy_out,
     _make_tile_kernel,
-    _put,
-    _put_s,
     _soa,
     _tile_sources,
-    lane_tuple,
     tile_kernel,
 )
 
@@ -196,26 +208,23 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
     stages.
     """
     CID, NG, SUB, DELAY = spec.cid, spec.n_gains, spec.substeps, spec.n_delay
-    DAC_ON, ENC_ON, POT_ON, POT_ABS, VEL_ON, TACH_ON, TACH_CLIP = (float(f) for f in spec.flags)
+    FLAGS = tuple(float(f) for f in spec.flags)
     FRIC = 1.0 if spec.friction else 0.0
     Plant = FastLanePlant if spec.trig == "fast" else LanePlant
     Arts = FastLaneArtefacts if spec.trig == "fast" else LaneArtefacts
     LEVEL = int(level)
-    S0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)  # kernels.reset_state
 
     @njit(nogil=True, error_model="numpy", boundscheck=False)
     def run(P, Pb, G, o, Aa, ref, X0, XT, n_steps, Ts, max_angle, max_speed, out, err, cmd, full):
-        A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
-                 Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
-                 Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
+        A = named_from(Arts, Aa, NA, A_FLAGS, FLAGS)
         iunit = A[kn.A_IUNIT]
         W = np.empty((NW, TILE))
         TB = np.empty((CHUNK, 5, TILE))
         for j in range(TILE):
-            x = (X0[0, j], X0[1, j], X0[2, j], X0[3, j], X0[4, j], X0[5, j])
-            _put(W, W_X, j, x)
-            _put(W, W_Y, j, x)
-            _put_s(W, j, S0)
+            x = col_tuple(X0, 0, j, 6)
+            put_col(W, W_X, j, x)
+            put_col(W, W_Y, j, x)
+            put_col(W, W_S, j, S_START)
             W[W_LIVE, j], W[W_CODE, j], W[W_KEND, j] = 1.0, 0.0, float(n_steps)
         for k0 in range(0, n_steps, CHUNK):
             cnt = min(CHUNK, n_steps - k0)
@@ -226,34 +235,31 @@ def _lane_loop(spec: TileSpec, level: int) -> Callable[..., None]:
                 Tk = TB[kk]
                 ol1, ol2 = 0.01 * math.sin(k * Ts), 0.01  # the open-loop torque of row 1
                 for j in range(UTILE):  # the vector loop
-                    x = lane_tuple(W, j, 6)
-                    y = (W[6, j], W[7, j], W[8, j], W[9, j], W[10, j], W[11, j])
-                    s = (W[12, j], W[13, j], W[14, j], W[15, j], W[16, j], W[17, j],
-                         W[18, j], W[19, j], W[20, j], W[21, j], W[22, j])
+                    x = col_tuple(W, W_X, j, 6)
+                    y = col_tuple(W, W_Y, j, 6)
+                    s = col_tuple(W, W_S, j, NS)
                     Pj = Plant(P[0, j], P[1, j], P[2, j], P[3, j], P[4, j], FRIC, P[6, j],
                                P[7, j], P[8, j], P[9, j], P[10, j], P[11, j])
                     if LEVEL >= 2:
                         Pbj = Plant(Pb[0, j], Pb[1, j], Pb[2, j], Pb[3, j], Pb[4, j], Pb[5, j],
                                     Pb[6, j], Pb[7, j], Pb[8, j], Pb[9, j], Pb[10, j], Pb[11, j])
-                        g = lane_tuple(G, j, NG)
+                        g = col_tuple(G, 0, j, NG)
                         tau1, tau2, V = kn.law_of(CID, g, o, Pbj, y if LEVEL >= 3 else x, rk)
                     else:
                         tau1, tau2 = ol1, ol2
                     if LEVEL >= 4:
                         c1, c2 = kn.command_from_torque(A, tau1, tau2)
                         ta1, ta2 = kn.actuate(A, c1, c2)
-                        xn = kn.integrate_period(Pj, x, s[9], s[10], ta1, ta2, DELAY, SUB, Ts)
+                        xn = kn.integrate_period(Pj, x, s[S_TAU_PREV1], s[S_TAU_PREV2], ta1, ta2, DELAY, SUB,
+                                                 Ts)
                     else:
                         c1, c2, ta1, ta2 = tau1, tau2, tau1, tau2
                         xn = kn.integrate_period(Pj, x, tau1, tau2, tau1, tau2, 0, SUB, Ts)
-                    _put(W, W_X, j, xn)
+                    put_col(W, W_X, j, xn)
                     if LEVEL >= 3:
-                        xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
-                              XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
-                        yn, sm = measure_stage(A, s, xn, xi, Ts)
-                        _put(W, W_Y, j, yn)
-                        _put_s(W, j, (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7],
-                                      sm[8], ta1, ta2))
+                        yn, sm = measure_stage(A, s, xn, plane_tuple(XT, kk, j, NXI), Ts)
+                        put_col(W, W_Y, j, yn)
+                        put_col(W, W_S, j, with_items(sm, S_DELAY, (ta1, ta2)))
                     if LEVEL >= 5:
                         Tk[0, j] = x[0] - r00
                         Tk[1, j] = x[1] - r10

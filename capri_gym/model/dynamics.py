@@ -101,10 +101,11 @@ HAS_SINCOS = _process_has_sincos()
 def cos_sin(x: float) -> tuple[float, float]:
     """(cos x, sin x). Compiled code calls libm's ``sincos`` where there is one.
 
-    glibc's ``sincos`` returns the bits of its ``cos`` and ``sin`` (tests/test_model.py checks
-    it on a million angles) at the cost of about one of them: the RK4 period, with a sin and a
-    cos per stage, takes 28 % less time (measured side by side, 2 substeps). LLVM fuses the
-    two calls itself only in simple code, not in the inlined core.
+    glibc's ``sincos`` returns the bits of its ``cos`` and ``sin``
+    (tests/test_capri_gym/model/test_model.py checks it on a million angles) at the cost of
+    about one of them: the RK4 period, with a sin and a cos per stage, takes 28 % less time
+    (measured side by side, 2 substeps). LLVM fuses the two calls itself only in simple code,
+    not in the inlined core.
     """
     return math.cos(x), math.sin(x)
 

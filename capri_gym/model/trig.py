@@ -25,7 +25,8 @@ against pi to 400 bits):
 3. Quadrant selection on ``q = n mod 4`` (computed in floating point, exact): swap cos and
    sin for odd ``q``, negate by the sign pattern of the quadrant; plain selects.
 
-Accuracy (tests/test_trig.py, against ``math.cos``/``math.sin`` of glibc): at most 1 ulp on
+Accuracy (tests/test_capri_gym/model/test_trig.py, against ``math.cos``/``math.sin`` of glibc):
+at most 1 ulp on
 |x| <= 64 rad over 2.1 million points (uniform and evenly spread) and 1602 edge cases
 (multiples of pi/4, so of pi/2, with their 4 floating-point neighbours either side, 0,
 -0.0, 1e-300, 1e-8, subnormals); 96.9 % of the results have the bits of libm, the rest are
@@ -222,7 +223,8 @@ def exp_poly(x: float) -> float:
     Returns
     -------
     float
-        exp(x), within 2 ulp of libm's ``exp`` on ``[EXP_MIN, 0]`` (``tests/test_trig.py``).
+        exp(x), within 2 ulp of libm's ``exp`` on ``[EXP_MIN, 0]``
+        (``tests/test_capri_gym/model/test_trig.py``).
 
     Notes
     -----
@@ -296,7 +298,7 @@ def log_poly(x: float) -> float:
     -------
     float
         log(x), within 1 ulp of glibc's ``log`` for normal positive ``x`` (measured in
-        ``tests/test_trig.py`` on 2.2 million points and 2350 edge cases: at most 1 ulp;
+        ``tests/test_capri_gym/model/test_trig.py`` on 2.2 million points and 2350 edge cases: at most 1 ulp;
         bit-identical to libm for 92.8 % of u uniform on (0, 1], 98.7 % of u log-uniform on
         [2**-53, 1], 99.9 % of all normal floats). ``log_poly(1.0)`` is exactly ``+0.0``.
         Outside the valid range there is no special case and no error, and the result is

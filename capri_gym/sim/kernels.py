@@ -17,7 +17,8 @@ One period from t_k to t_(k+1) (capri-artefacts.md section 3), given the measure
 4. integrate: RK4 substeps over [t_k, t_(k+1));
 5. check: divergence status of x_(k+1);
 6. measure: y_(k+1) from x_(k+1) with the period's noise block (drawn beforehand by
-   :func:`draw_noise`, the one noise routine).
+   :func:`draw_noise` for the ``pcg64`` noise, or computed by
+   :func:`capri_gym.artefacts.philox.philox_noise` for the ``philox`` noise).
 
 Divergence policy (one, for both callers): a non-finite command stops before actuating; a
 non-finite state keeps the last finite state and measurement (nothing is measured); a bound
@@ -38,6 +39,7 @@ import math
 from numba import njit, types
 from numba.extending import overload
 
+from capri_gym._tuples import row_tuple, with_items
 from capri_gym.artefacts.stages import (
     A_DELAY,
     A_IUNIT,
@@ -46,6 +48,7 @@ from capri_gym.artefacts.stages import (
     NA,
     NS,
     NXI,
+    S_DELAY,
     S_TAU_PREV1,
     S_TAU_PREV2,
     _measure,
@@ -192,9 +195,9 @@ def period_pure(cid, g, o, Pb, P, A, s, x, y, r, u1, u2, xi, substeps, n_delay, 
     if not finite:
         return NONFINITE_COMMAND, x, y, s, c1, c2, tau1, tau2, math.nan, math.nan, V
     if code == NONFINITE_STATE:
-        kept = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], ta1, ta2)
+        kept = with_items(s, S_DELAY, (ta1, ta2))
         return code, x, y, kept, c1, c2, tau1, tau2, ta1, ta2, V
-    moved = (sm[0], sm[1], sm[2], sm[3], sm[4], sm[5], sm[6], sm[7], sm[8], ta1, ta2)
+    moved = with_items(sm, S_DELAY, (ta1, ta2))
     return code, xn, yn, moved, c1, c2, tau1, tau2, ta1, ta2, V
 
 
@@ -207,7 +210,7 @@ def period(cid, g, o, Pb, P, A, S, x, y, r, u1, u2, XI, row, substeps, Ts, max_a
     tuple
         (status, x, y, u1, u2, tau1, tau2, ta1, ta2, V) as :func:`period_pure`, without s.
     """
-    xi = (XI[row, 0], XI[row, 1], XI[row, 2], XI[row, 3], XI[row, 4], XI[row, 5], XI[row, 6])
+    xi = row_tuple(XI, row, NXI)
     code, x, y, s, c1, c2, tau1, tau2, ta1, ta2, V = period_pure(
         cid, g, o, Pb, P, A, load_state(S), x, y, r, u1, u2, xi, substeps, int(A[A_DELAY]), Ts,
         max_angle, max_speed)

@@ -8,6 +8,18 @@ vectoriser turns that loop into vector code (4 lanes per AVX2 instruction, 8 per
 instruction where the host has it and LLVM picks zmm); branches on lane data are selects, a
 lane that diverged is parked (computed, not stored) and a tile stops when all its lanes have.
 
+Why a second episode loop beside the scalar one (:func:`capri_gym.sim.core.lanes_kernel`):
+the scalar loop runs one lane from reset to its end, period after period, and stops the lane
+at its own divergence; the vectoriser needs the opposite order, every lane of a tile inside
+one period, in lock-step, with the lanes' state in structure-of-arrays blocks and divergence
+as a select. Both loops call the same period and the same stages, so they differ only in
+order and storage: ``tests/test_capri_gym/sim/test_tiles.py`` checks that the exact tiles
+give the scalar core's bits (traces, status, end step) on every profile, with diverging
+lanes, and that a lane equals lane k of any batch; ``tests/test_regression_digests.py`` pins
+both. The env steps the scalar core's period one call at a time
+(``tests/test_capri_gym/env/test_env.py``: the same bits as the batched lanes).
+:func:`capri_gym.sim.cores.run_lanes` picks the core.
+
 Layouts (structure of arrays, the lane index last):
 
 - the read-only block: true plants and beliefs ``(NP, N)``, gains ``(G, N)``, initial states
@@ -15,8 +27,8 @@ Layouts (structure of arrays, the lane index last):
 - the read-write block of a tile, ``W (NW + CHUNK NTR, TILE)``: state, measurement, stage
   memory, whether the lane runs, its status code and end step; and its trace block
   ``(CHUNK, NTR, TILE)``, copied out to the traces after each chunk;
-- the noise of a tile, ``(CHUNK, NXI, TILE)``: ``CHUNK`` periods drawn at a time with the one
-  noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
+- the noise of a tile, ``(CHUNK, NXI, TILE)``: ``CHUNK`` periods drawn at a time with the
+  PCG64 noise routine (:func:`capri_gym.sim.kernels.draw_noise`) from each lane's PCG64 streams. Lanes
   of one tile that share a seed draw once and share the numbers (the tuner's common random
   numbers: the same bits as drawing per lane). With ``noise="philox"`` the block is computed
   instead, one vector loop over the tile's lanes per period (:mod:`capri_gym.artefacts.philox`);
@@ -36,7 +48,8 @@ Trig modes: ``exact`` uses LLVM's ``llvm.sincos`` (the C library's ``sincos`` pe
 arithmetic around it vector code): bit-identical to the scalar core. ``fast`` uses the vector
 polynomial of :func:`capri_gym.model.trig.cos_sin_poly` (within 1 ulp of libm) and the
 tachometer burst's exp by :func:`capri_gym.model.trig.exp_poly`: the whole period is vector
-code with no call in it. Both are checked on the compiled kernels (``tests/test_tiles.py``).
+code with no call in it. Both are checked on the compiled kernels
+(``tests/test_capri_gym/sim/test_tiles.py``).
 """
 
 from __future__ import annotations
@@ -46,24 +59,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, types
-from numba.core.errors import TypingError
-from numba.extending import overload
+from numba import njit
 
+from capri_gym._tuples import col_tuple, named_from, picker, plane_tuple, put_col, put_plane
 from capri_gym.artefacts.philox import check_noise, philox_noise
 from capri_gym.artefacts.stages import (
-    A_DAC_ON,
     A_DELAY,
-    A_ENC_ON,
+    A_FLAGS,
     A_IUNIT,
-    A_POT_ABS,
     A_POT_ON,
-    A_TACH_CLIP,
     A_TACH_ON,
-    A_VEL_ON,
     NA,
     NS,
     NXI,
+    S_START,
     FastLaneArtefacts,
     LaneArtefacts,
     draw_noise,
@@ -75,7 +84,7 @@ from capri_gym.sim.batch import BatchResult, SimConfig, _generators, _run_chunks
 from capri_gym.sim.core import NFULL, NONFINITE_COMMAND, OK
 from capri_gym.sim.kernels import period_pure
 
-__all__ = ["TILE", "CHUNK", "TRIG_MODES", "CORES", "TileSpec", "tile_kernel", "run_tiles", "lane_tuple"]
+__all__ = ["TILE", "CHUNK", "TRIG_MODES", "CORES", "TileSpec", "tile_kernel", "run_tiles"]
 
 TILE = 16
 """Lanes per tile (a multiple of 8): the lane loop's trip count, a compile-time constant."""
@@ -88,41 +97,23 @@ lane-vector core in each trig mode."""
 UTILE = np.uint64(TILE)
 
 # rows of the read-write block W of a tile
-W_X, W_Y, W_S = 0, 6, 12
+W_X = 0
+W_Y = W_X + 6
+W_S = W_Y + 6
 W_LIVE = W_S + NS
 W_CODE = W_LIVE + 1
 W_KEND = W_LIVE + 2
 NW = W_LIVE + 3
 
-_FLAG_FIELDS = (A_DAC_ON, A_ENC_ON, A_POT_ON, A_POT_ABS, A_VEL_ON, A_TACH_ON, A_TACH_CLIP)
-"""The artefact fields that switch a stage on or off: compile-time constants of a kernel."""
-assert NA == 30 and A_DELAY == 29 and NP == 12 and NS == 11 and NXI == 7  # the written-out loads below
+pick6 = picker(6)
+"""a if c else b for states and measurements (6-tuples)."""
+pick_state = picker(NS)
+"""a if c else b for the stage memory (``NS``-tuples)."""
 
-
-# ---- a lane's column as a tuple -------------------------------------------------------------
-def lane_tuple(arr, j, n):
-    """(arr[0, j], ..., arr[n-1, j]): column j of a structure-of-arrays block as an n-tuple.
-
-    Compiled, ``n`` must be a compile-time constant; the loads are then written out (no loop,
-    no array view), which the loop vectoriser needs.
-    """
-    return tuple(arr[c, j] for c in range(n))
-
-
-_TUPLE_IMPLS: dict[int, Callable] = {}
-
-
-@overload(lane_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
-def _lane_tuple_overload(arr, j, n):
-    if not isinstance(n, types.IntegerLiteral):
-        raise TypingError(f"lane_tuple needs a compile-time constant length, got {n}")
-    width = n.literal_value
-    if width not in _TUPLE_IMPLS:
-        body = ", ".join(f"arr[{c}, j]" for c in range(width))
-        scope: dict = {}
-        exec(f"def impl(arr, j, n):\n    return ({body},)\n", scope)  # noqa: S102 - from one integer
-        _TUPLE_IMPLS[width] = scope["impl"]
-    return _TUPLE_IMPLS[width]
+_FLAG_FIELDS = A_FLAGS
+"""The artefact fields that switch a stage on or off: compile-time constants of a kernel
+(declared with the stages, :data:`capri_gym.artefacts.stages.A_FLAGS`)."""
+assert NP == 12  # the plants' loads below are written out: the plant layout is not a stage's
 
 
 # ---- the kernel -----------------------------------------------------------------------------
@@ -173,35 +164,6 @@ class TileSpec:
             raise ValueError(f"flags must have {len(_FLAG_FIELDS)} values, got {self.flags!r}")
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _put(W, r0, j, t):
-    """Write the 6-tuple t into rows r0 .. r0+5 of column j."""
-    W[r0, j], W[r0 + 1, j], W[r0 + 2, j], W[r0 + 3, j], W[r0 + 4, j], W[r0 + 5, j] = t
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _put_s(W, j, s):
-    """Write the stage memory s into its rows of column j."""
-    (W[W_S, j], W[W_S + 1, j], W[W_S + 2, j], W[W_S + 3, j], W[W_S + 4, j], W[W_S + 5, j],
-     W[W_S + 6, j], W[W_S + 7, j], W[W_S + 8, j], W[W_S + 9, j], W[W_S + 10, j]) = s
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pick6(c, a, b):
-    """a if c else b, for 6-tuples (selects)."""
-    return (a[0] if c else b[0], a[1] if c else b[1], a[2] if c else b[2],
-            a[3] if c else b[3], a[4] if c else b[4], a[5] if c else b[5])
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pick11(c, a, b):
-    """a if c else b, for stage-memory tuples (selects)."""
-    return (a[0] if c else b[0], a[1] if c else b[1], a[2] if c else b[2],
-            a[3] if c else b[3], a[4] if c else b[4], a[5] if c else b[5],
-            a[6] if c else b[6], a[7] if c else b[7], a[8] if c else b[8],
-            a[9] if c else b[9], a[10] if c else b[10])
-
-
 @njit(cache=True, nogil=True)
 def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
     """The next ``cnt`` noise rows of every lane of the tile at t0 into ``XT[:cnt, :, j]``.
@@ -230,9 +192,7 @@ def _philox_tile(seeds, base, row0, cnt, pot_on, tach_on, XT):
     for kk in range(cnt):
         row = np.uint64(row0 + kk)
         for j in range(UTILE):
-            xi = philox_noise(seeds[base + j], row, pot_on, tach_on)
-            XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j] = xi[0], xi[1], xi[2], xi[3]
-            XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j] = xi[4], xi[5], xi[6]
+            put_plane(XT, kk, j, philox_noise(seeds[base + j], row, pot_on, tach_on))
 
 
 @njit(cache=True, nogil=True)
@@ -271,7 +231,9 @@ def _copy_out(TB, t0, k0, cnt, record_full, out, err, cmd, full):
 def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     """The compiled kernel of ``spec`` (every field a closure constant)."""
     CID, NG, SUB, DELAY = spec.cid, spec.n_gains, spec.substeps, spec.n_delay
-    DAC_ON, ENC_ON, POT_ON, POT_ABS, VEL_ON, TACH_ON, TACH_CLIP = (float(f) for f in spec.flags)
+    FLAGS = tuple(float(f) for f in spec.flags)
+    flag = dict(zip(_FLAG_FIELDS, FLAGS))
+    POT_ON, TACH_ON = flag[A_POT_ON], flag[A_TACH_ON]
     FRIC = 1.0 if spec.friction else 0.0
     FULL = bool(spec.record_full)
     DRAWS = bool(spec.draws)
@@ -286,9 +248,7 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
     @njit(cache=cacheable(CID), nogil=True, error_model="numpy", boundscheck=False)
     def run_tiles(lo, hi, P, Pb, G, o, Aa, ref, X0, gens_pot, gens_tach, src, seeds, n_steps, Ts,
                   max_angle, max_speed, out, err, cmd, full, status, kend):
-        A = Arts(Aa[0], Aa[1], Aa[2], Aa[3], DAC_ON, Aa[5], Aa[6], ENC_ON, Aa[8], POT_ON, Aa[10],
-             Aa[11], Aa[12], Aa[13], POT_ABS, VEL_ON, Aa[16], TACH_ON, Aa[18], Aa[19], Aa[20],
-             Aa[21], TACH_CLIP, Aa[23], Aa[24], Aa[25], Aa[26], Aa[27], Aa[28], Aa[29])
+        A = named_from(Arts, Aa, NA, A_FLAGS, FLAGS)  # the on/off fields as constants
         iunit = A[A_IUNIT]
         pot_on, tach_on = POT_ON != 0.0, TACH_ON != 0.0
         W = np.empty((NW, TILE))
@@ -304,13 +264,10 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
             for j in range(TILE):
                 i = t0 + j
                 x = (X0[0, i], X0[1, i], X0[2, i], X0[3, i], X0[4, i], X0[5, i])
-                s0 = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, -1.0, 0.0, 0.0)
-                xi = (XT[0, 0, j], XT[0, 1, j], XT[0, 2, j], XT[0, 3, j], XT[0, 4, j],
-                      XT[0, 5, j], XT[0, 6, j])
-                y, s = measure_stage(A, s0, x, xi, Ts)
-                _put(W, W_X, j, x)
-                _put(W, W_Y, j, y)
-                _put_s(W, j, s)
+                y, s = measure_stage(A, S_START, x, plane_tuple(XT, 0, j, NXI), Ts)
+                put_col(W, W_X, j, x)
+                put_col(W, W_Y, j, y)
+                put_col(W, W_S, j, s)
                 W[W_LIVE, j], W[W_CODE, j], W[W_KEND, j] = 1.0, 0.0, float(n_steps)
             k_next = n_steps
             for k0 in range(0, n_steps, CHUNK):
@@ -326,18 +283,16 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                     Tk = TB[kk]
                     for j in range(UTILE):  # the vector loop: unsigned indices, no wraparound
                         i = base + j
-                        x = lane_tuple(W, j, 6)
-                        y = (W[6, j], W[7, j], W[8, j], W[9, j], W[10, j], W[11, j])
-                        s = (W[12, j], W[13, j], W[14, j], W[15, j], W[16, j], W[17, j],
-                             W[18, j], W[19, j], W[20, j], W[21, j], W[22, j])
+                        x = col_tuple(W, W_X, j, 6)
+                        y = col_tuple(W, W_Y, j, 6)
+                        s = col_tuple(W, W_S, j, NS)
                         live = W[W_LIVE, j] != 0.0
                         Pj = Plant(P[0, i], P[1, i], P[2, i], P[3, i], P[4, i], FRIC, P[6, i],
                                    P[7, i], P[8, i], P[9, i], P[10, i], P[11, i])
                         Pbj = Plant(Pb[0, i], Pb[1, i], Pb[2, i], Pb[3, i], Pb[4, i], Pb[5, i],
                                     Pb[6, i], Pb[7, i], Pb[8, i], Pb[9, i], Pb[10, i], Pb[11, i])
-                        g = lane_tuple(G, i, NG)
-                        xi = (XT[kk, 0, j], XT[kk, 1, j], XT[kk, 2, j], XT[kk, 3, j],
-                              XT[kk, 4, j], XT[kk, 5, j], XT[kk, 6, j])
+                        g = col_tuple(G, 0, i, NG)
+                        xi = plane_tuple(XT, kk, j, NXI)
                         code, xn, yn, sn, c1, c2, tau1, tau2, ta1, ta2, V = period_pure(
                             CID, g, o, Pbj, Pj, A, s, x, y, rk, 0.0, 0.0, xi, SUB, DELAY, Ts,
                             max_angle, max_speed)
@@ -348,17 +303,17 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                         Tk[3, j] = c1 * iunit if ran else NAN
                         Tk[4, j] = c2 * iunit if ran else NAN
                         if FULL:
-                            _put(Tk, 5, j, _pick6(ran, x, NAN6))
-                            _put(Tk, 11, j, _pick6(ran, y, NAN6))
+                            put_col(Tk, 5, j, pick6(ran, x, NAN6))
+                            put_col(Tk, 11, j, pick6(ran, y, NAN6))
                             Tk[17, j] = tau1 if ran else NAN
                             Tk[18, j] = tau2 if ran else NAN
                             Tk[19, j] = ta1 if ran else NAN
                             Tk[20, j] = ta2 if ran else NAN
                             Tk[21, j] = V if ran else NAN
                         stop = live & (code != OK)
-                        _put(W, W_X, j, _pick6(live, xn, x))
-                        _put(W, W_Y, j, _pick6(live, yn, y))
-                        _put_s(W, j, _pick11(live, sn, s))
+                        put_col(W, W_X, j, pick6(live, xn, x))
+                        put_col(W, W_Y, j, pick6(live, yn, y))
+                        put_col(W, W_S, j, pick_state(live, sn, s))
                         W[W_LIVE, j] = 0.0 if stop else W[W_LIVE, j]
                         W[W_CODE, j] = float(code) if stop else W[W_CODE, j]
                         end = float(k) if code == NONFINITE_COMMAND else float(k + 1)
@@ -377,13 +332,13 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
                 if d < 0:
                     continue
                 live = W[W_LIVE, j] != 0.0
-                err[d, n_steps, 0] = W[0, j] - rn[0, 0] if live else NAN
-                err[d, n_steps, 1] = W[1, j] - rn[1, 0] if live else NAN
-                err[d, n_steps, 2] = W[7, j] - rn[1, 0] if live else NAN
+                err[d, n_steps, 0] = W[W_X, j] - rn[0, 0] if live else NAN
+                err[d, n_steps, 1] = W[W_X + 1, j] - rn[1, 0] if live else NAN
+                err[d, n_steps, 2] = W[W_Y + 1, j] - rn[1, 0] if live else NAN
                 if FULL:
-                    for c in range(12):
-                        full[d, n_steps, c] = W[c, j] if live else NAN
-                    for c in range(12, NFULL):
+                    for c in range(W_S - W_X):  # x and y: the full trace's first 12 columns
+                        full[d, n_steps, c] = W[W_X + c, j] if live else NAN
+                    for c in range(W_S - W_X, NFULL):
                         full[d, n_steps, c] = NAN
                 status[d] = int(W[W_CODE, j])
                 kend[d] = W[W_KEND, j]

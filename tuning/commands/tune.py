@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from capri_gym.controllers import controller_names
-from capri_gym.sim.tiles import CORES
+from capri_gym.sim.cores import CORES
 
 if TYPE_CHECKING:
     from tuning.launch import TuneOptions

@@ -9,6 +9,8 @@ from capri_gym import _numba_cache
 def test_cache_folder_is_keyed_on_all_kernel_sources():
     names = {p.name for p in _numba_cache.kernel_sources()}
     assert {"laws.py", "dynamics.py", "stages.py", "core.py"} <= names
+    # what the compiled code is generated from: the dispatch's overload, its registry, the tuples
+    assert {"dispatch.py", "registry.py", "_tuples.py"} <= names
     assert numba.config.CACHE_DIR == str(_numba_cache.cache_dir())
 
 
