@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["provenance", "git_commit", "to_jsonable", "write_json"]
+__all__ = ["provenance", "git_commit", "library_versions", "to_jsonable", "write_json"]
 
 _LIBS = ("numpy", "scipy", "numba", "gymnasium", "optuna", "cvxpy", "cmaes", "matplotlib")
 
@@ -39,7 +39,8 @@ def git_commit() -> dict[str, Any]:
         return {"commit": None, "dirty": None}
 
 
-def _versions() -> dict[str, str | None]:
+def library_versions() -> dict[str, str | None]:
+    """Installed versions of the numerical libraries (``None`` where one is missing)."""
     out: dict[str, str | None] = {}
     for lib in _LIBS:
         try:
@@ -64,7 +65,7 @@ def provenance(**extra: Any) -> dict[str, Any]:
         "package": "capri-gym",
         "version": __version__,
         "git": git_commit(),
-        "versions": _versions(),
+        "versions": library_versions(),
         "python": sys.version.split()[0],
         "host": platform.node(),
         "time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

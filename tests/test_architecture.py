@@ -9,65 +9,14 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("capri_gym", "tuning")
+from capri_gym.sources import PACKAGES, ROOT, module_imports, package_modules
 
-
-def _modules() -> dict[str, Path]:
-    out = {}
-    for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
-            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
-    return out
-
-
-MODULES = _modules()
-
-
-def _resolve(name: str) -> str | None:
-    """The package module ``name`` refers to (itself or its longest package prefix)."""
-    while name and name not in MODULES:
-        name = name.rpartition(".")[0]
-    return name or None
-
-
-def _is_type_checking(node: ast.AST) -> bool:
-    test = node.test if isinstance(node, ast.If) else None
-    return isinstance(test, ast.Name) and test.id == "TYPE_CHECKING" or \
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+MODULES = package_modules()
 
 
 def _imports(module: str, path: Path, top_level_only: bool) -> set[str]:
     """Package modules that ``module`` imports (module level, or anywhere but TYPE_CHECKING)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    is_package = path.name == "__init__.py"
-    found: set[str] = set()
-
-    def visit(node: ast.AST, nested: bool) -> None:
-        if _is_type_checking(node):
-            return
-        if isinstance(node, ast.Import):
-            found.update(filter(None, (_resolve(a.name) for a in node.names)))
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = module.split(".")[: len(module.split(".")) - node.level + (1 if is_package else 0)]
-                base = ".".join([*anchor, base] if base else anchor)
-            for alias in node.names:
-                target = _resolve(f"{base}.{alias.name}") or _resolve(base)
-                if target:
-                    found.add(target)
-        deeper = nested or isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
-        if deeper and top_level_only:
-            return
-        for child in ast.iter_child_nodes(node):
-            visit(child, deeper)
-
-    for stmt in tree.body:
-        visit(stmt, False)
-    found.discard(module)
-    return found
+    return module_imports(module, path, top_level_only, MODULES)
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -165,7 +114,7 @@ def test_env_is_registered_after_import_in_either_order(order):
 # The floors inside capri_gym, lowest first: a module imports its own floor or lower ones only.
 # ``capri_gym`` itself (the package face: version, lazy names, env registration) is above all.
 CAPRI_GYM_FLOORS = (
-    ("config", "_numba_cache", "_tuples", "provenance", "metrics"),
+    ("config", "_numba_cache", "_tuples", "provenance", "sources", "metrics", "seed_stats"),
     ("model",),
     ("trajectories", "feasibility"),
     ("artefacts", "controllers"),

@@ -143,6 +143,30 @@ def test_edited_study_recomputes_only_what_changed(tmp_path):
     assert s4.computed == 2
 
 
+def test_editing_a_kernel_source_invalidates_the_study_cache(tmp_path, monkeypatch):
+    """The cell hash holds the digest of the code that computes the cell: after an edit to a
+    compiled kernel's source the same study recomputes every cell instead of reading old ones."""
+    import shutil
+
+    from capri_gym import sources
+    from tuning.experiments.studies import cells as cells_module
+
+    root = tmp_path / "src"
+    for package in sources.PACKAGES:
+        shutil.copytree(ROOT / package, root / package, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(cells_module, "code_digest", lambda names: sources.code_digest(names, root=root))
+    cache = tmp_path / "cache"
+    spec = load_study(_write(tmp_path, _small()))
+    _, s1 = run_study_cells(spec, cache, progress=False)
+    _, s2 = run_study_cells(spec, cache, progress=False)
+    assert (s1.computed, s2.cached) == (2, 2)
+    kernels = root / "capri_gym/sim/kernels.py"
+    kernels.write_text(kernels.read_text(encoding="utf-8") + "\n# an edit\n", encoding="utf-8")
+    sources._digest.cache_clear()
+    _, s3 = run_study_cells(spec, cache, progress=False)
+    assert (s3.computed, s3.cached) == (2, 0)
+
+
 def test_killed_study_restarts_without_recomputing_a_finished_cell(tmp_path):
     data = _small(axes={"plant.k": [10.0, 20.0, 35.0, 50.0, 70.0, 100.0, 200.0]}, controllers=["sli", "c4"])
     path = _write(tmp_path, data)

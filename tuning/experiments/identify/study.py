@@ -57,6 +57,7 @@ from capri_gym.provenance import to_jsonable
 from capri_gym.reproduce.config import load_repro_config
 from capri_gym.reproduce.summary import COLUMNS, paper_view
 from capri_gym.scenario import Scenario
+from capri_gym.sources import code_digest
 from capri_gym.trajectories import make_reference
 from capri_gym.trajectories.reference import builtin_defaults
 
@@ -563,6 +564,7 @@ class Evaluator:
         key = _digest(
             {
                 "v": __version__,
+                "code": code_digest(("tuning.experiments.identify.study",)),
                 "scenario": desc,
                 "controller": c,
                 "options": opts,

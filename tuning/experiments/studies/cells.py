@@ -14,7 +14,8 @@ Cells are independent within a *wave*: wave 0 holds the points at the nominal va
 grid axis, wave w the points w grid steps away, whose nearest tuned neighbour lies in wave
 w - 1. Each cell is stored as ``<cache>/<hash>.json`` as soon as it finishes, the hash taken
 over everything that defines it (resolved scenario, controller, gains, seeds, tuning budget,
-start gains, package and engine versions): a killed study resumes where it stopped and an edited study
+start gains, package and engine versions, and the digest of the code that computes it:
+:data:`CELL_CODE`): a killed study resumes where it stopped and an edited study
 recomputes only the cells whose settings changed (and the re-tuned cells downstream of them).
 
 Cells run in this process (``workers=1``), on a local process pool (``workers`` > 1) or on a
@@ -41,6 +42,7 @@ from capri_gym import __version__
 from capri_gym.metrics import METRIC_NAMES
 from capri_gym.provenance import git_commit, to_jsonable
 from capri_gym.scenario import Scenario
+from capri_gym.sources import code_digest
 from tuning.engine import Budget, Job, prepare_study, run_job
 from tuning.experiments.studies.spec import Point, Retune, StudySpec
 from tuning.objective import Objective
@@ -57,10 +59,15 @@ __all__ = [
     "check_points",
     "point_scenario",
     "ENGINE_VERSION",
+    "CELL_CODE",
     "log_run",
     "run_log",
     "tune_seeds_for",
 ]
+
+CELL_CODE = ("tuning.experiments.studies.cells",)
+"""The modules whose import closure computes a cell: their code digest is part of every cell
+hash, so an edit to the simulator, a controller or the engine recomputes the cells."""
 
 ENGINE_VERSION = 2
 """Bumped when a cell's computation changes meaning; part of every cell hash (2: the re-tuning
@@ -146,17 +153,11 @@ def point_scenario(base: Scenario, overrides: Mapping[str, Any]) -> tuple[Scenar
 
 
 def _field_value(s: Scenario, name: str) -> Any:
-    obj: Any = s
-    for part in name.split("."):
-        if part == "belief" and obj is s:
-            obj = s.belief_params
-            continue
-        if not hasattr(obj, part):
-            raise ValueError(f"a relative axis needs a numeric scenario field; {name!r} is not one")
-        obj = getattr(obj, part)
-    if isinstance(obj, bool) or not isinstance(obj, (int, float)):
-        raise ValueError(f"a relative axis needs a numeric scenario field; {name!r} is {obj!r}")
-    return obj
+    value = s.value(name) if name in s.fields() else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"a relative axis needs a numeric scenario field; {name!r} is "
+                         f"{'not one' if name not in s.fields() else repr(value)}")
+    return value
 
 
 def _base(spec: StudySpec, trajectory: Any, artefacts: str) -> Scenario:
@@ -249,6 +250,7 @@ def _task(spec: StudySpec, cell: Cell, start: np.ndarray | None) -> tuple[CellTa
     describe = {
         "engine": ENGINE_VERSION,
         "package": _version(),
+        "code": code_digest(CELL_CODE),
         "scenario": cell.overrides,
         "controller": cell.controller,
         "frozen": spec.frozen,
