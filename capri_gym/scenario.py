@@ -203,6 +203,24 @@ class Scenario:
                     names += [f"artefacts.{stage}.{f.name}" for f in dataclasses.fields(stage_cls)]
         return tuple(names)
 
+    def value(self, name: str) -> Any:
+        """The value of the dotted field ``name`` (``belief.*``: of the belief in force;
+        ``None`` for a parameter of a stage that is off).
+
+        Raises
+        ------
+        ValueError
+            ``name`` is not one of :meth:`fields`.
+        """
+        if name not in self.fields():
+            raise ValueError(f"unknown scenario field {name!r}; allowed: {_allowed_summary()}")
+        obj: Any = self
+        for i, part in enumerate(name.split(".")):
+            if obj is None:
+                return None
+            obj = self.belief_params if i == 0 and part == "belief" else getattr(obj, part)
+        return obj
+
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, Any], base: Scenario | None = None) -> Scenario:
         """``base`` (default ``Scenario()``) with the dotted-name ``overrides`` applied."""

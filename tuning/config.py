@@ -127,6 +127,11 @@ class TuneConfig:
         ``sampler: cma``: the initial step in unit-cube coordinates (1 = the whole box), and
         the uniform random points each restart evaluates (after the stage-1 and paper gains)
         before CMA-ES starts at the best of them.
+    scenario
+        Dotted :class:`capri_gym.Scenario` overrides (``--set plant.k=50``) applied to every
+        scenario of the run after ``artefacts``, ``T`` and ``substeps``; the controller then
+        believes the plant as set unless ``belief.*`` is set (a study cell's convention). The
+        trajectory is ``--traj``/``--train``'s. Empty: the run's id is that of a run without it.
     core
         The compiled core that runs the lanes (:data:`capri_gym.sim.tiles.CORES`):
         ``scalar`` (default), ``exact`` (the lane-vector core, bit-identical to it, so the
@@ -176,6 +181,7 @@ class TuneConfig:
     restarts_for: dict[str, int] = field(default_factory=dict)
     cma_sigma0: float = 0.25
     cma_startup: int = 0
+    scenario: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
@@ -220,6 +226,19 @@ class TuneConfig:
                              f"keeps {gib:.1f} GiB of traces; allowed: at most {MAX_BATCH_GIB:g} GiB "
                              f"(T <= {longest:.0f} s, or a smaller --batch-size or --seeds)")
         self._check_transfer_settings()
+        self._check_scenario()
+
+    def _check_scenario(self) -> None:
+        if not isinstance(self.scenario, Mapping):
+            raise ValueError(f"scenario must be a mapping of dotted Scenario fields, got {self.scenario!r}")
+        if "trajectory" in self.scenario:
+            raise ValueError("scenario: trajectory is set by --traj/--train, not by --set")
+        from capri_gym.scenario import Scenario
+
+        try:
+            Scenario().replace(**self.scenario)
+        except ValueError as exc:
+            raise ValueError(f"scenario: {exc}") from None
 
     def _check_transfer_settings(self) -> None:
         if isinstance(self.members, bool) or not isinstance(self.members, int) or self.members < 1:
@@ -310,7 +329,8 @@ class TuneConfig:
         key = {k: v for k, v in self.to_dict().items()
                if k not in RUNTIME_KEYS and not (plain and k in _TRANSFER_KEYS)
                and not (k == "core" and v in _SAME_BITS)
-               and not (k in ("cma_sigma0", "cma_startup") and self.sampler != "cma")}  # of cma only
+               and not (k in ("cma_sigma0", "cma_startup") and self.sampler != "cma")  # of cma only
+               and not (k == "scenario" and not v)}  # runs before --set keep their ids
         key.update({"controller": controller, "traj": str(traj), **(extra or {})})
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()
         return f"{self.sampler}-{digest[:8]}"

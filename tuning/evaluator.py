@@ -86,5 +86,7 @@ class Setting:
             "artefacts_resolved": s.artefacts.to_dict(),
             "sim": dataclasses.asdict(s.sim),  # substeps as run
             "plant": s.plant.variant_name,
+            "plant_params": dataclasses.asdict(s.plant),  # as run: a --set plant.* shows here
+            "belief_params": dataclasses.asdict(s.belief_params),
             "core": self.core,
         }

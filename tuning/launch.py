@@ -40,7 +40,7 @@ __all__ = ["TuneOptions", "OPTION_KEYS", "controllers_named", "train_specs", "me
 
 OPTION_KEYS = ("sampler", "trials", "time_budget", "seeds", "artefacts", "retune", "workers", "storage",
                "T", "batch_size", "sampler_seed", "members", "family_seed", "train_aggregation", "robust",
-               "core", "restarts")
+               "core", "restarts", "scenario")
 """Settings of :class:`tuning.config.TuneConfig` that a command line may set directly."""
 _RESUMED_BUDGET = ("trials", "restarts")
 """Runtime settings a resumed run keeps from its saved config unless the command line gives
@@ -372,7 +372,8 @@ def frozen_transfer(controller: str, gains: str, trajectories: Sequence[Any] | N
     trajectories
         Trajectory specs (1, 2, 3, user files); default: the settings' transfer trajectories.
     settings
-        ``seeds``, ``artefacts`` and/or ``T`` over the settings file (``None`` = not given).
+        ``seeds``, ``artefacts``, ``T`` and/or ``scenario`` (``--set``) over the settings file
+        (``None`` = not given).
     config
         A tuning settings file instead of ``configs/tuning.yaml``.
     Raises

@@ -115,12 +115,16 @@ def resolve_traj(text: Any) -> int | str:
 
 def make_setting(controller: str | Controller, traj: Any, cfg: TuneConfig,
                  core: str | None = None) -> Setting:
-    """The controller on ``traj`` with the configured artefacts and sampling, on ``core``
-    (default: the search core ``cfg.core``; reported numbers use ``cfg.report_core``)."""
+    """The controller on ``traj`` with the configured artefacts, sampling and ``--set``
+    overrides (``cfg.scenario``), on ``core`` (default: the search core ``cfg.core``; reported
+    numbers use ``cfg.report_core``)."""
+    scenario = Scenario(artefacts=get_profile(cfg.artefacts), sim=SimConfig(T=cfg.T, substeps=cfg.substeps),
+                        trajectory=traj)
     ctrl = get_controller(controller)
-    return Setting.create(ctrl, Scenario(artefacts=get_profile(cfg.artefacts),
-                                         sim=SimConfig(T=cfg.T, substeps=cfg.substeps), trajectory=traj),
-                          cfg.core if core is None else core)
+    if cfg.scenario:  # the controller believes the scenario as set (its plant, or belief.*)
+        scenario = scenario.replace(**cfg.scenario)
+        ctrl = scenario.controller(ctrl)
+    return Setting.create(ctrl, scenario, cfg.core if core is None else core)
 
 
 def paper_gains(controller: Controller, traj: Any) -> tuple[str, np.ndarray]:

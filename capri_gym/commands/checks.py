@@ -8,17 +8,28 @@ network folders apart.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 from capri_gym.cli import UsageError
 
-__all__ = ["writable_dir", "writable_file", "episode_length", "MAX_TRACE_SECONDS", "GAINS_FILE_HELP"]
+__all__ = ["writable_dir", "writable_file", "episode_length", "MAX_TRACE_SECONDS", "GAINS_FILE_HELP",
+           "SET_HELP", "scenario_sets", "set_flags"]
 
 GAINS_FILE_HELP = ('{"controller": "sli", "gains": {"lam1": 50, ...}} (every gain by name, table units, '
                    'or a list in the order of configs/controllers.yaml), e.g. a tune run\'s best.json')
 """The gains-file format, for the ``--help`` of every command that reads one."""
+
+SET_HELP = ("a Scenario field by dotted name, e.g. plant.k=50 (N m/rad), artefacts.tachometers.clip=false, "
+            "sim.Ts=0.0005, belief.J22=0.02; repeatable; `capri info --fields` lists the names. The "
+            "controller believes the plant as set unless belief.* is set, as in a study cell")
+"""The ``--help`` of every command's ``--set DOTTED=VALUE``."""
 
 MAX_TRACE_SECONDS = 3600.0
 """Longest episode (s) the commands accept: one lane of 1 ms samples with its full traces
@@ -85,3 +96,65 @@ def episode_length(T: float, flag: str = "--T") -> float:
         raise UsageError(f"{flag} {T!r}: allowed 0 < T <= {MAX_TRACE_SECONDS:g} s (every sample of "
                          f"the run is kept in memory, ~0.9 GB per simulated hour and lane)")
     return float(T)
+
+
+def _value(text: str) -> Any:
+    """A ``--set`` value: JSON first (numbers as Python reads them, ``1e-05`` included; lists,
+    true/false/null), else YAML (``false``, ``[7.5, 7.5]``, ``none``), else the string."""
+    try:
+        value = json.loads(text)
+    except ValueError:
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+    return tuple(value) if isinstance(value, list) else value
+
+
+def scenario_sets(items: Sequence[str] | None, flag: str = "--set",
+                  reserved: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """``["plant.k=50", ...]`` -> ``{"plant.k": 50}``, validated by :meth:`Scenario.replace`.
+
+    Parameters
+    ----------
+    items
+        ``DOTTED=VALUE`` strings (``None``: none given).
+    flag
+        The option's name, for the error messages.
+    reserved
+        Field -> the option that sets it instead (``{"trajectory": "--traj"}``).
+
+    Raises
+    ------
+    UsageError
+        A malformed item, a reserved or unknown field, or a value the Scenario rejects, each
+        named with what is allowed.
+    """
+    from capri_gym.scenario import Scenario
+
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise UsageError(f"{flag} {item!r}: expected DOTTED=VALUE, e.g. {flag} plant.k=50")
+        if reserved and key in reserved:
+            raise UsageError(f"{flag} {item!r}: {key} is set by {reserved[key]} on this command")
+        out[key] = _value(text.strip())
+    try:
+        Scenario().replace(**out)
+    except ValueError as exc:
+        raise UsageError(f"{flag}: {exc}") from None
+    return out
+
+
+def set_flags(overrides: Mapping[str, Any]) -> list[str]:
+    """The argument list (``["--set", "plant.k=50", ...]``) that gives ``overrides`` back
+    through :func:`scenario_sets`; floats in Python's shortest round-trip form, so the bits are
+    kept. ``shlex.join`` makes it a command line."""
+    out = []
+    for key, value in overrides.items():
+        text = value if isinstance(value, str) and _value(value) == value else \
+            json.dumps(list(value) if isinstance(value, tuple) else value)
+        out += ["--set", f"{key}={text}"]
+    return out

@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--saturation", default="7.5,7.5",
                         help="torque limits 'tau1,tau2' (N m, link side) or 'none'")
     parser.add_argument("--T", type=float, default=20.0, help="duration for the feasibility check (s)")
+    parser.add_argument("--fields", action="store_true",
+                        help="list every Scenario field that --set DOTTED=VALUE takes, with its value "
+                             "in the default scenario (the paper profile, trajectory 1)")
 
 
 def parse_saturation(text: str) -> tuple[float, float] | None:
@@ -42,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     from capri_gym.trajectories import make_reference
 
     episode_length(args.T)
+    if args.fields:
+        return _fields()
     params = PlantParams.variant(args.variant)
     saturation = parse_saturation(args.saturation)
     refs = [(spec, make_reference(spec)) for spec in args.traj or []]  # validate before printing
@@ -63,4 +68,20 @@ def run(args: argparse.Namespace) -> int:
               f"({f.fraction_over[0]:.3f}, {f.fraction_over[1]:.3f}), peak spring deflection "
               f"{f.peak_p22_offset:.4f} rad -> {'feasible' if f.feasible else 'NOT feasible'} "
               f"[{time.perf_counter() - t0:.2f} s]")
+    return 0
+
+
+def _fields() -> int:
+    """``--fields``: every dotted Scenario name and its default value."""
+    from capri_gym.scenario import Scenario
+
+    s = Scenario()
+    width = max(len(n) for n in s.fields())
+    for name in s.fields():
+        value = s.value(name)
+        if name.count(".") == 0 or (name.startswith("artefacts.") and name.count(".") == 1
+                                    and hasattr(value, "__dataclass_fields__")):
+            print(name)  # a whole field: set it by name (a profile, a variant, ...) or by its parts
+            continue
+        print(f"  {name:<{width}} {value!r}")
     return 0

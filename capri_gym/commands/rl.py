@@ -1,7 +1,8 @@
 """``capri rl``: train SB3 agents on the Capri env, evaluate them, compare them with controllers.
 
 * ``capri rl train --algo {sac,td3,ppo} --traj N [--timesteps N] [--residual CONTROLLER
-  [--gains FILE|paper|paper:N] [--residual-scale S]] [--artefacts PROFILE] [--seed S] [--out DIR]``
+  [--gains FILE|paper|paper:N] [--residual-scale S]] [--artefacts PROFILE] [--set DOTTED=VALUE]
+  [--seed S] [--out DIR]``
 * ``capri rl eval MODEL [--traj 1 2 3] [--seeds K] [--out DIR]``: the agent's transfer matrix.
 * ``capri rl score MODEL|CONTROLLER [--gains paper|tuned|FILE] [--out FILE]``: the benchmark
   score (trajectories x seeds x perturbations, :mod:`capri_gym.rl.score`), one leaderboard row.
@@ -19,10 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.cli import UsageError
-from capri_gym.commands.checks import GAINS_FILE_HELP, episode_length, writable_dir
+from capri_gym.commands.checks import GAINS_FILE_HELP, SET_HELP, episode_length, scenario_sets, writable_dir
 from capri_gym.controllers import controller_names, reported_controllers
 from capri_gym.trajectories import paper_trajectory
 
+RL_RESERVED = {"trajectory": "--traj", "sim.T": "--episode-length"}
+"""Scenario fields the rl commands set with their own options."""
 HELP = "reinforcement learning: train SB3 agents (plain or residual), evaluate, compare with controllers"
 
 
@@ -56,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env keyword argument that differs from the variant's, e.g. action_repeat=1 "
                         "(repeatable; an ablation)")
+    t.add_argument("--set", action="append", default=None, metavar="DOTTED=VALUE",
+                   help=SET_HELP + " (the env's scenario_overrides)")
     t.add_argument("--raw-observation", action="store_true",
                    help="the agent sees the env's observation unscaled (an ablation; "
                         "with --env obs_scaling=null)")
@@ -78,6 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     e.add_argument("--traj", nargs="+", default=["1", "2", "3"], help="trajectories (default 1 2 3)")
     e.add_argument("--seeds", type=int, default=4, metavar="K", help="noise seeds 0..K-1 (default 4)")
     e.add_argument("--artefacts", default=None, metavar="PROFILE", help="default: the training profile")
+    e.add_argument("--set", action="append", default=None, metavar="DOTTED=VALUE",
+                   help=SET_HELP + " (over the training run's own)")
     e.add_argument("--out", default=None, metavar="DIR",
                    help="write eval.json here (default: the run dir, where `compare` reuses it)")
     e.set_defaults(_rl=_eval)
@@ -186,7 +193,8 @@ def _train(args: argparse.Namespace) -> int:
                       net_arch=net, cost_cap=cost_cap, hyperparams=_numbers(parse_options(args.hyper)),
                       variant=args.variant, env_overrides=_numbers(parse_options(args.env)),
                       wall_budget_s=args.wall_budget, normalize_reward=args.normalize_reward,
-                      raw_observation=args.raw_observation)
+                      raw_observation=args.raw_observation,
+                      scenario=scenario_sets(args.set, reserved=RL_RESERVED))
     out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
     train(config, out)
     return 0
@@ -203,6 +211,9 @@ def _eval(args: argparse.Namespace) -> int:
     artefacts = args.artefacts or config.artefacts
     env_kwargs = {**config.env_kwargs(), "artefacts": artefacts}
     del env_kwargs["trajectory"], env_kwargs["episode_length"]
+    sets = scenario_sets(args.set, reserved=RL_RESERVED)
+    if sets:
+        env_kwargs["scenario_overrides"] = {**env_kwargs.get("scenario_overrides", {}), **sets}
     trajs, seeds = [_traj(t) for t in args.traj], list(range(args.seeds))
     t0 = time.perf_counter()
     matrix = transfer(agent_act(model, config.residual, config.raw_observation), trajs, seeds, env_kwargs)
@@ -213,6 +224,7 @@ def _eval(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else run_dir
     path = write_json(out / "eval.json", {"agent": config.name, "config": config.to_dict(),
                                           "artefacts": artefacts, "seeds": seeds, "wall_s": wall,
+                                          "set": sets,
                                           "matrix": matrix,
                                           "provenance": provenance(seeds=seeds)})
     print(f"wrote {path}")

@@ -14,7 +14,14 @@ import yaml
 
 from capri_gym import _numba_cache
 from capri_gym.cli import UsageError
-from capri_gym.commands.checks import GAINS_FILE_HELP, MAX_TRACE_SECONDS, episode_length, writable_file
+from capri_gym.commands.checks import (
+    GAINS_FILE_HELP,
+    MAX_TRACE_SECONDS,
+    SET_HELP,
+    episode_length,
+    scenario_sets,
+    writable_file,
+)
 from capri_gym.commands.info import parse_saturation
 from capri_gym.controllers import controller_names
 
@@ -32,11 +39,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "trajectory), 'paper:N' (trajectory N's column) or a JSON gains file "
                              + GAINS_FILE_HELP)
     parser.add_argument("--x0", default="zero", help="'zero' (rest) or 'offset' (p12 = p22 = 0.4 rad)")
-    parser.add_argument("--saturation", default="7.5,7.5",
-                        help="torque limits 'tau1,tau2' (N m, link side) or 'none'")
+    parser.add_argument("--saturation", default="profile",
+                        help="torque limits 'tau1,tau2' (N m, link side), 'none', or 'profile' (the "
+                             "default: the artefact profile's own, 7.5,7.5 on paper and ideal)")
     parser.add_argument("--artefacts", default="paper",
                         help="artefact profile: paper (default, the rig's sensors), ideal (exact state), ...")
     parser.add_argument("--seed", type=int, default=0, help="run seed (noise, mismatch), >= 0")
+    parser.add_argument("--seeds", type=int, default=None, metavar="K",
+                        help="run seeds --seed .. --seed+K-1 and print each seed's metrics and their "
+                             "means over the seeds that did not fail, as a study cell does")
+    parser.add_argument("--set", action="append", default=None, metavar="DOTTED=VALUE", help=SET_HELP)
     parser.add_argument("--T", type=float, default=20.0, help=f"duration (s), at most {MAX_TRACE_SECONDS:g}")
     parser.add_argument("--Ts", type=float, default=1e-3, help="control period (s)")
     parser.add_argument("--substeps", type=int, default=None,
@@ -71,34 +83,80 @@ def git_commit() -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run, then print a summary or JSON and optionally save the figure."""
-    from capri_gym import __version__
-    from capri_gym.rollout import rollout
+    from capri_gym.controllers import get_controller
+    from capri_gym.rollout import keyword_scenario, run_scenario_one
     from capri_gym.sim import SimConfig
     from capri_gym.trajectories import make_reference
 
     if args.x0 not in ("zero", "offset"):
         raise UsageError(f"--x0 {args.x0!r}: expected 'zero' or 'offset'")
+    if args.seeds is not None and args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}: expected an integer >= 1")
+    if args.seeds is not None and args.plot:
+        raise UsageError("--plot draws one run: leave out --seeds, or --plot")
+    sets = scenario_sets(args.set, reserved={"trajectory": "--traj", "sim.T": "--T", "sim.Ts": "--Ts",
+                                             "sim.substeps": "--substeps", "x0": "--x0"})
     figure = writable_file(args.plot, "--plot", ".png") if args.plot else None
     ref = make_reference(args.traj)
     gains, note = _gains_spec(args.gains, args.traj, ref)
     sim = SimConfig(Ts=args.Ts, substeps=args.substeps, T=episode_length(args.T))
+    ctrl = get_controller(args.controller, **parse_options(args.option))
+    saturation = "profile" if args.saturation == "profile" else parse_saturation(args.saturation)
+    scenario = keyword_scenario(ctrl, args.traj, args.T, "offset" if args.x0 == "offset" else None,
+                                saturation, args.artefacts, None, sim)
+    if sets:  # as a study cell: the controller believes the plant as set, unless belief.* is set
+        scenario = _field_error_as_usage(scenario.replace, belief=None, **sets)
     if _numba_cache.is_cold():
         print(COMPILE_NOTICE, file=sys.stderr, flush=True)
-    result = rollout(args.controller, traj=args.traj, gains=gains,
-                     T=args.T, x0="offset" if args.x0 == "offset" else None,
-                     saturation=parse_saturation(args.saturation), seed=args.seed,
-                     artefacts=args.artefacts, sim=sim, **parse_options(args.option))
+    if args.seeds is not None:
+        return _seed_statistics(args, scenario, ctrl, gains, sets)
+    result = run_scenario_one(scenario, ctrl, gains, args.seed)
     if figure is not None:
         figure.parent.mkdir(parents=True, exist_ok=True)
         plot(result, str(figure))
-    summary = {**result.summary(), "gains_spec": gains, "version": __version__,
-               "git_commit": git_commit()}
+    summary = {**result.summary(), "gains_spec": gains, **_stamp(sets)}
     if args.json:
         print(json.dumps(_finite_or_null(summary)))
     else:
         print(_text(summary, note))
         if figure is not None:
             print(f"figure: {figure}")
+    return 0
+
+
+def _stamp(sets: dict[str, Any]) -> dict[str, Any]:
+    from capri_gym import __version__
+
+    return {"set": sets, "version": __version__, "git_commit": git_commit()}
+
+
+def _field_error_as_usage(fn: Any, **kwargs: Any) -> Any:
+    try:
+        return fn(**kwargs)
+    except ValueError as exc:
+        raise UsageError(f"--set: {exc}") from None
+
+
+def _seed_statistics(args: argparse.Namespace, scenario: Any, ctrl: Any, gains: str,
+                     sets: dict[str, Any]) -> int:
+    """``--seeds K``: the seeds as lanes of one batch, each seed's metrics and the means."""
+    from capri_gym.rollout import run_scenario
+    from capri_gym.seed_stats import SEED_STATISTICS, seed_statistics
+
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    m = run_scenario(scenario, ctrl, gains, seeds, traces=False).metrics
+    stats = seed_statistics(m)
+    per_seed = {k: [float(v) for v in m[k]] for k in (*SEED_STATISTICS, "failed")}
+    summary = {"controller": ctrl.name, "gains_spec": gains, **stats, "seeds": seeds,
+               "per_seed": per_seed, **_stamp(sets)}
+    if args.json:
+        print(json.dumps(_finite_or_null(summary)))
+        return 0
+    print(f"{ctrl.name} on {scenario.reference.name}, gains {gains}, seeds {seeds[0]}..{seeds[-1]}: "
+          f"{stats['n_failed']}/{len(seeds)} failed" + (f" (settings {sets})" if sets else ""))
+    for k in SEED_STATISTICS:
+        print(f"  {k:<12} mean {stats[f'{k}_mean']:.6g}  per seed "
+              + ", ".join(f"{v:.4g}" for v in per_seed[k]))
     return 0
 
 

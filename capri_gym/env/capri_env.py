@@ -198,6 +198,8 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
       1e4), then the measured errors p11m - p11d, p12m - p12d (/0.1 rad), v11m - p11d',
       v12m - p12d' (/1 rad/s) and the deflection p22m - p12m (/0.1 rad): 23 entries clipped
       to +-100 (:data:`capri_gym.env.task.SCALED_NAMES`).
+    * ``scenario_overrides``: dotted Scenario fields applied after the arguments above, e.g.
+      ``{"plant.k": 50.0, "artefacts.tachometers.clip": False}`` (``capri rl train --set``).
     * ``x0_spread``: (rad, rad/s): each reset adds uniform offsets within +-spread to the
       angles and speeds of ``x0`` (drawn from the env's generator, so ``reset(seed=s)``
       repeats them).

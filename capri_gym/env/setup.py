@@ -80,18 +80,21 @@ class EnvSetup(Scenario):
         action_repeat: int = 1,
         obs_scaling: str | None = None,
         x0_spread: tuple[float, float] | None = None,
+        scenario_overrides: Mapping[str, Any] | None = None,
     ) -> EnvSetup:
         """Validate the env's keyword arguments (see :class:`capri_gym.env.CapriArmEnv`).
 
         ``scenario`` (default ``Scenario()``: trajectory 1, the paper profile, 20 s of 1 ms
         periods) is the base; every other scenario argument that is given replaces its
-        field (``artefact_overrides``: ``{"stage.param": value}``).
+        field (``artefact_overrides``: ``{"stage.param": value}``); ``scenario_overrides``
+        (``{"plant.k": 50, ...}``, any dotted name of :meth:`Scenario.fields`) come last.
         """
         given = {"trajectory": trajectory, "artefacts": artefacts, "plant": plant, "belief": belief,
                  "episode_length": episode_length, "control_period": control_period,
                  "substeps": substeps, "max_angle": max_angle, "max_speed": max_speed, "x0": x0}
         changes = {_SCENARIO_KEYS[k]: v for k, v in given.items() if v is not None}
         changes.update({f"artefacts.{k}": v for k, v in (artefact_overrides or {}).items()})
+        changes.update(dict(scenario_overrides or {}))
         base = (scenario if scenario is not None else Scenario()).replace(**changes).resolved()
         if isinstance(render_fps, bool) or not isinstance(render_fps, int) or render_fps < 1:
             raise ValueError(f"render_fps must be a positive integer, got {render_fps!r}")

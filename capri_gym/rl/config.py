@@ -92,6 +92,9 @@ class RLConfig:
     raw_observation
         The agent sees the env's observation unchanged instead of the scaled features (an
         ablation of the scaling, with ``env_overrides={"obs_scaling": None}``).
+    scenario
+        Dotted Scenario fields of the env (``--set plant.k=50``), its ``scenario_overrides``:
+        training, periodic evaluations and ``capri rl eval``/``score`` of the agent use them.
     """
 
     algo: str = "sac"
@@ -113,6 +116,7 @@ class RLConfig:
     wall_budget_s: float | None = None
     normalize_reward: bool = False
     raw_observation: bool = False
+    scenario: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -139,6 +143,10 @@ class RLConfig:
             object.__setattr__(self, "episode_length", float(self.env_kwargs()["episode_length"]))
         elif self.env_overrides:
             raise ValueError("env_overrides need a variant")
+        if self.scenario:
+            from capri_gym.scenario import Scenario
+
+            Scenario().replace(**self.scenario)  # a bad name or value is a one-line ValueError
         if self.n_envs == 0:
             object.__setattr__(self, "n_envs", 8 if self.algo == "ppo" else 1)
         if self.eval_every == 0:
@@ -167,13 +175,16 @@ class RLConfig:
             kw = {**dict(variant(self.variant).kwargs), **dict(self.env_overrides), "trajectory": self.traj}
             if episode_length is not None:
                 kw["episode_length"] = episode_length
-            return kw
+            return {**kw, **self._scenario_kwargs()}
         kw: dict[str, Any] = {"trajectory": self.traj, "artefacts": self.artefacts,
                               "episode_length": self.episode_length if episode_length is None
                               else episode_length}
         if self.reward_weights is not None:
             kw["reward_weights"] = dict(self.reward_weights)
-        return kw
+        return {**kw, **self._scenario_kwargs()}
+
+    def _scenario_kwargs(self) -> dict[str, Any]:
+        return {"scenario_overrides": dict(self.scenario)} if self.scenario else {}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form (every field, resolved)."""

@@ -144,6 +144,8 @@ def test_a_reloaded_best_json_re_evaluates_to_the_same_objective(tmp_path):
     (["--storage", "postgresql+psycopg://u@localhost:5432/db"],
      "--sampler cma keeps each restart's CMA-ES state in one process"),
     (["--core", "simd"], "argument --core: invalid choice: 'simd'"),
+    (["--set", "plant.kk=5"], "--set: unknown scenario field 'plant.kk'; allowed: plant.m2"),
+    (["--set", "sim.T=5"], "--set 'sim.T=5': sim.T is set by --T on this command"),
 ])
 def test_bad_input_exits_2_naming_the_value_and_what_is_allowed(tmp_path, capsys, argv, needle):
     base = [a for a in TINY]
@@ -309,3 +311,21 @@ def test_stage1_retune_and_a_user_trajectory_fill_the_transfer_matrix(tmp_path):
     sub = Path(transfer["retune_runs"]["traj2"])
     origins = [t.user_attrs.get("origin") for t in _study(sub).trials]
     assert origins[:3] == ["stage1", "paper:2", "tuned:traj1"]
+
+
+def test_set_tunes_on_the_scenario_as_set_and_is_its_own_study(tmp_path, capsys):
+    """``--set plant.k=20``: the run's scenario (its plant and the controller's belief) has
+    k = 20, the config records it, the run id differs; without it the id is the old one."""
+    cfg = load_tune_config().replace(T=2.0)
+    setting = make_setting("pd", 1, cfg.replace(scenario={"plant.k": 20.0}))
+    assert setting.scenario.plant.k == 20.0 and setting.scenario.belief_params.k == 20.0
+    assert setting.controller.belief.k == 20.0
+    assert make_setting("pd", 1, cfg).scenario.plant.k == 50.0
+    assert cfg.replace(scenario={}).run_id("pd", 1) == cfg.run_id("pd", 1)
+    assert cfg.replace(scenario={"plant.k": 20.0}).run_id("pd", 1) != cfg.run_id("pd", 1)
+    assert main([*TINY, "--trials", "2", "--set", "plant.k=20", "--out", str(tmp_path)]) == 0
+    saved = json.loads((_run_dir(tmp_path) / "config.json").read_text())
+    assert saved["tune"]["scenario"] == {"plant.k": 20}
+    assert saved["setting"]["plant_params"]["k"] == 20 == saved["setting"]["belief_params"]["k"]
+    with pytest.raises(ValueError, match="trajectory is set by --traj"):
+        TuneConfig(scenario={"trajectory": 2})

@@ -141,3 +141,16 @@ def test_resume_run_dir_of_a_multi_objective_transfer_run(tmp_path):
     study = _study(run)
     assert len(study.get_trials(states=COMPLETE)) == 4 and len(study.directions) == 2
     assert len(list(tmp_path.glob("pd/*/*/config.json"))) == 1
+
+
+def test_transfer_set_evaluates_on_the_scenario_as_set(tmp_path, capsys):
+    base = ["transfer", "--controller", "pd", "--gains", "paper:1", "--traj", "1", "--T", "2", "--seeds", "1"]
+    out = {}
+    for name, extra in (("rig", []), ("soft", ["--set", "plant.k=20"])):
+        assert main([*base, *extra, "--out", str(tmp_path / name)]) == 0
+        data = json.loads((tmp_path / name / "transfer.json").read_text())
+        out[name] = data
+    assert out["soft"]["config"]["scenario"] == {"plant.k": 20}
+    assert json.dumps(out["soft"]["matrix"]) != json.dumps(out["rig"]["matrix"])
+    assert main([*base, "--set", "plant.k=0"]) == 2
+    assert "PlantParams.k must be > 0" in capsys.readouterr().err

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from capri_gym.commands.checks import GAINS_FILE_HELP
+from capri_gym.commands.checks import GAINS_FILE_HELP, SET_HELP
 from capri_gym.controllers import controller_names
 
 HELP = "evaluate frozen gains (a gains file or the paper's) on trajectories 1, 2, 3 and user ones"
@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--artefacts", default=None, metavar="PROFILE",
                         help="artefact profile (default paper)")
     parser.add_argument("--T", type=float, default=None, help="episode length (s, default 20)")
+    parser.add_argument("--set", dest="scenario", action="append", default=None, metavar="DOTTED=VALUE",
+                        help=SET_HELP)
     parser.add_argument("--config", default=None, metavar="FILE", help="tuning settings (objective, seeds)")
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="write transfer.json (with provenance) here")
@@ -35,13 +37,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the matrix (:func:`tuning.launch.frozen_transfer`); write it with ``--out``."""
-    from capri_gym.commands.checks import writable_dir
+    from capri_gym.commands.checks import scenario_sets, writable_dir
     from capri_gym.provenance import write_json
     from tuning import report
+    from tuning.commands.tune import TUNE_RESERVED
     from tuning.launch import frozen_transfer
 
     out = writable_dir(args.out, "--out") if args.out else None
     settings = {k: getattr(args, k) for k in ("seeds", "artefacts", "T")}
+    if args.scenario:
+        settings["scenario"] = scenario_sets(args.scenario, reserved=TUNE_RESERVED)
     result = frozen_transfer(args.controller, args.gains, args.traj, settings, args.config)
     cfg = result.config
     print(f"{result.controller}: gains {args.gains} on {len(result.trajectories)} trajectories, seeds "

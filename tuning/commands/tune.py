@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from capri_gym.commands.checks import SET_HELP, scenario_sets
 from capri_gym.controllers import controller_names
 from capri_gym.sim.cores import CORES
 
@@ -22,6 +23,9 @@ if TYPE_CHECKING:
 
 _TYPED: list[str] = []
 """The command line as typed, when started through :func:`main` (the ``tune`` script)."""
+TUNE_RESERVED = {"trajectory": "--traj/--train", "sim.T": "--T", "sim.substeps": "the config's substeps",
+                 "artefacts": "--artefacts"}
+"""Scenario fields that a tune or transfer command sets with its own option, not ``--set``."""
 HELP = "tune a controller's gains (Optuna or scipy) and evaluate them on every trajectory"
 
 
@@ -87,6 +91,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--transfer", action="append", default=None, metavar="TRAJ",
                         help="trajectories of the transfer matrix (default 1 2 3); repeatable")
     parser.add_argument("--T", type=float, default=None, help="episode length (s, default 20)")
+    parser.add_argument("--set", dest="scenario", action="append", default=None, metavar="DOTTED=VALUE",
+                        help=SET_HELP)
     parser.add_argument("--batch-size", type=int, default=None, help="trials per batched call (default 16)")
     parser.add_argument("--sampler-seed", type=int, default=None, help="seed of the sampler (default 0)")
     parser.add_argument("--no-stage1", action="store_true", help="do not enqueue pole-placement gains")
@@ -99,6 +105,8 @@ def options(args: argparse.Namespace) -> TuneOptions:
     from tuning.launch import OPTION_KEYS, TuneOptions
 
     settings = {k: getattr(args, k) for k in OPTION_KEYS if getattr(args, k) is not None}
+    if "scenario" in settings:
+        settings["scenario"] = scenario_sets(settings["scenario"], reserved=TUNE_RESERVED)
     return TuneOptions(settings=settings, traj=args.traj, train=args.train, test=args.test,
                        robust_draws=args.robust_draws, objectives=args.objectives,
                        constraints=args.constraint, config=args.config, bounds=tuple(args.bound),
@@ -115,7 +123,7 @@ def _command(args: argparse.Namespace) -> list[str]:
         return [Path(sys.argv[0]).name, *sys.argv[1:]]
     out = ["capri", "tune"]
     for key, value in vars(args).items():
-        flag = "--" + key.replace("_", "-")
+        flag = "--set" if key == "scenario" else "--" + key.replace("_", "-")
         if key.startswith("_") or key == "command" or value is None or value is False or value == []:
             continue
         if value is True:

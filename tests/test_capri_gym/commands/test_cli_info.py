@@ -25,3 +25,13 @@ def test_info_bad_input_exit_code_2(capsys):
     assert main(["info", "--saturation", "7.5"]) == 2
     assert "--saturation '7.5'" in capsys.readouterr().err
     assert main(["nonsense"]) == 2
+
+
+def test_fields_lists_every_set_name_with_its_default(capsys):
+    from capri_gym.scenario import Scenario
+
+    assert main(["info", "--fields"]) == 0
+    out = capsys.readouterr().out
+    names = [ln.split()[0] for ln in out.splitlines() if ln.strip()]
+    assert names == list(Scenario.fields())
+    assert "  plant.k" in out and "50.0" in out.split("plant.k", 1)[1].splitlines()[0]

@@ -74,6 +74,11 @@ def test_text_summary_and_plot(capsys, tmp_path):
     (["--controller", "c4", "--T", "-1"], "T"),
     (["--controller", "c4", "--T", "abc"], "invalid float"),
     (["--traj", "1"], "--controller"),
+    (["--controller", "c4", "--set", "plant.kk=5"], "unknown scenario field 'plant.kk'; allowed: plant.m2"),
+    (["--controller", "c4", "--set", "plant.k=-5"], "PlantParams.k must be > 0"),
+    (["--controller", "c4", "--set", "plant.k"], "expected DOTTED=VALUE"),
+    (["--controller", "c4", "--set", "trajectory=2"], "trajectory is set by --traj"),
+    (["--controller", "c4", "--seeds", "0"], "--seeds 0"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, message):
     assert main(["simulate", *argv]) == 2
@@ -138,3 +143,25 @@ def test_a_gains_file_is_checked_against_the_bounds_it_records(capsys, tmp_path)
     wide.write_text(json.dumps({"controller": "sli", "gains": gains, "bounds": {"lam1": [2, 1200]}}))
     assert main(["simulate", "--controller", "sli", "--gains", str(wide), "--T", "1"]) == 2
     assert "outside the bounds [2, 1200] its file records" in capsys.readouterr().err
+
+
+def test_set_reruns_a_study_cell_to_its_bits(capsys):
+    """``--set`` gives the scenario of a study cell (the controller believes the plant as set):
+    the stiffness study's PD cell at k = 5 on the ideal profile, committed in results.json."""
+    rows = json.loads((ROOT / "results/studies/stiffness/results.json").read_text())["rows"]
+    row = next(r for r in rows if r["plant.k"] == 5.0 and r["controller"] == "pd" and r["trajectory"] == 1
+               and r["artefacts"] == "ideal" and r["gains"] == "frozen")
+    out = _json(capsys, "--controller", "pd", "--artefacts", "ideal", "--gains", "paper:1",
+                "--set", "plant.k=5.0", "--seeds", "1")
+    assert out["err2_mean"] == row["err2_mean"] and out["ic_rms2_mean"] == row["ic_rms2_mean"]
+    assert out["set"] == {"plant.k": 5.0} and out["seeds"] == [0]
+    # Without --set the plant is the rig's: another number.
+    rig = _json(capsys, "--controller", "pd", "--artefacts", "ideal", "--seeds", "1")
+    assert rig["err2_mean"] != row["err2_mean"]
+
+
+def test_seeds_gives_each_seed_and_the_means_over_those_that_did_not_fail(capsys):
+    out = _json(capsys, "--controller", "sli", "--T", "2", "--seeds", "2", "--seed", "3")
+    one = [_json(capsys, "--controller", "sli", "--T", "2", "--seed", str(s))["err2"] for s in (3, 4)]
+    assert out["seeds"] == [3, 4] and out["per_seed"]["err2"] == one
+    assert out["err2_mean"] == pytest.approx(sum(one) / 2) and out["n_failed"] == 0

@@ -2,7 +2,8 @@
 
 One row per cell and gain set (``frozen``: the paper's gains; ``retuned``: tuned at the
 point), with the seed statistics of the metrics of :func:`capri_gym.metrics.compute_metrics`.
-A gain set *fails* at a cell when at least half of its seeds failed (diverged, or err2 above
+A gain set *fails* at a cell when at least half of its seeds failed
+(:func:`capri_gym.seed_stats.seed_statistics`) (diverged, or err2 above
 :data:`capri_gym.metrics.FAIL_ERR2`), the rule of ``capri reproduce``; its err2 is then not
 used in any answer. The figures are :mod:`tuning.experiments.studies.figures`.
 """
@@ -16,23 +17,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from capri_gym.provenance import to_jsonable
+from capri_gym.seed_stats import SEED_STATISTICS, seed_statistics
 from tuning.experiments.studies.cells import Cell
 from tuning.experiments.studies.spec import StudySpec
 
 __all__ = ["Row", "table", "write_data", "fmt", "select"]
 
 Row = dict[str, Any]
-FAIL_FRACTION = 0.5
-_STATS = ("err1", "err2", "chattering1", "chattering2", "ic_rms1", "ic_rms2", "sat_frac2")
-
-
-def _mean(values: Sequence[Any], ok: np.ndarray) -> float:
-    a = np.array([np.nan if v is None else v for v in values], dtype=float)[ok]
-    a = a[np.isfinite(a)]
-    return float(a.mean()) if a.size else math.nan
 
 
 def table(spec: StudySpec, cells: Sequence[tuple[Cell, Mapping[str, Any]]]) -> list[Row]:
@@ -44,9 +36,7 @@ def table(spec: StudySpec, cells: Sequence[tuple[Cell, Mapping[str, Any]]]) -> l
         for label in ("frozen", "retuned"):
             if label not in res:
                 continue
-            m = res[label]["metrics"]
-            failed = np.array(m["failed"], dtype=bool)
-            n = failed.size
+            stats = seed_statistics(res[label]["metrics"])
             row: Row = {
                 "sweep": cell.point.sweep,
                 "point": cell.point.key,
@@ -56,14 +46,10 @@ def table(spec: StudySpec, cells: Sequence[tuple[Cell, Mapping[str, Any]]]) -> l
                 "trajectory": cell.trajectory,
                 "artefacts": cell.artefacts,
                 "gains": label,
-                "seeds": n,
-                "n_failed": int(failed.sum()),
-                "failed": bool(failed.sum() >= FAIL_FRACTION * n),
+                **{k: stats[k] for k in ("seeds", "n_failed", "failed")},
+                **{f"{k}_mean": stats[f"{k}_mean"] for k in SEED_STATISTICS},
+                "err2_median": stats["err2_median"],
             }
-            for k in _STATS:
-                row[f"{k}_mean"] = _mean(m[k], ~failed)
-            e2 = np.array([np.nan if v is None else v for v in m["err2"]], dtype=float)[~failed]
-            row["err2_median"] = float(np.median(e2)) if e2.size else math.nan
             row["gain_values"] = json.dumps(res[label]["gains"])
             t = res.get("tuning") or {}
             row["tuning_trials"] = t.get("trials") if label == "retuned" else None
