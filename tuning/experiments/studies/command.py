@@ -44,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the cells on a Dask distributed scheduler, e.g. tcp://host:8786",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="rewrite the report (answer, figures, README) from the folder's results.json: after "
+        "a change to the answer rules, no cell recomputed; the study file must be the one it was run with",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,6 +61,14 @@ def run(args: argparse.Namespace) -> int:
     command = (
         ["capri", "study", *sys.argv[2:]] if sys.argv[1:2] == ["study"] else ["capri", "study", args.name]
     )
+    if args.report_only:
+        from tuning.experiments.studies.run import rewrite_report
+
+        res = rewrite_report(args.name, args.quick, None if args.out is None else Path(args.out),
+                             [*command, *([] if "--report-only" in command else ["--report-only"])])
+        print(f"study {res.spec.name}: report rewritten from {res.out / 'results.json'} "
+              f"({len(res.rows)} rows, no cell recomputed); {res.out / 'README.md'}")
+        return 0
     res = run_named_study(
         args.name,
         args.quick,

@@ -16,6 +16,7 @@ The cell cache lives in ``<out>/.cache/`` (not committed): delete it to recomput
 
 from __future__ import annotations
 
+import json
 import shlex
 import time
 from collections.abc import Sequence
@@ -24,15 +25,15 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.config import load_config
-from capri_gym.provenance import provenance, write_json
+from capri_gym.provenance import provenance, to_jsonable, write_json
 from tuning.experiments.identify.study import is_identify
 from tuning.experiments.studies import answers
 from tuning.experiments.studies.cells import RunStats, plan_cells, run_log, run_study_cells
 from tuning.experiments.studies.figures import FIGURES
 from tuning.experiments.studies.spec import StudySpec, load_study, study_path
-from tuning.experiments.studies.table import table, write_data
+from tuning.experiments.studies.table import read_rows, table, write_data
 
-__all__ = ["StudyRun", "run_named_study", "default_out"]
+__all__ = ["StudyRun", "run_named_study", "default_out", "rewrite_report"]
 
 
 @dataclass
@@ -112,6 +113,40 @@ def run_named_study(
     return result
 
 
+def rewrite_report(name: str, quick: bool = False, out: Path | None = None,
+                   command: Sequence[str] = ("capri", "study", "--report-only")) -> StudyRun:
+    """The report of a study rewritten from its committed table, no cell recomputed.
+
+    For a change to the answer rules, the figures or the README (not to what a cell computes):
+    ``results.json``'s rows and ``provenance.json``'s record of the run that computed them are
+    kept; the answer, figures, README and data files are written anew, and ``provenance.json``
+    gains a ``report`` record (this commit, time, command).
+
+    Raises
+    ------
+    ValueError
+        No committed table in ``out``, or a study file that differs from the one the table was
+        computed with (then the cells must be rerun: ``capri study NAME``).
+    """
+    spec = load_study(name, quick)
+    out = Path(out) if out is not None else default_out(name, quick)
+    if not (out / "results.json").is_file() or not (out / "provenance.json").is_file():
+        raise ValueError(f"--report-only: no results.json and provenance.json in {str(out)!r}; "
+                         f"allowed: a folder written by `capri study {name}`")
+    stored = json.loads((out / "results.json").read_text())
+    if stored.get("study_file") != to_jsonable(spec.source):
+        raise ValueError(f"--report-only: the study file differs from the one {str(out / 'results.json')!r} "
+                         f"was computed with; rerun the cells: capri study {name}")
+    run_prov = json.loads((out / "provenance.json").read_text())
+    run_prov.pop("report", None)
+    rows = read_rows(out / "results.json")
+    stats = RunStats(total=run_prov.get("cells", 0), cached=run_prov.get("cells_cached", 0),
+                     computed=run_prov.get("cells_computed", 0), wall_s=stored.get("wall_s", 0.0))
+    answer = write_report(spec, rows, out, stats, stored.get("wall_s", 0.0), list(command),
+                          run_provenance=run_prov)
+    return StudyRun(spec, out, rows, answer, stats)
+
+
 def write_report(
     spec: StudySpec,
     rows: list[dict[str, Any]],
@@ -120,10 +155,16 @@ def write_report(
     wall_s: float,
     command: list[str],
     log: Sequence[dict[str, Any]] = (),
+    run_provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Figures, data files, provenance and README of a study; returns the answer's numbers."""
+    """Figures, data files, provenance and README of a study; returns the answer's numbers.
+
+    ``run_provenance``: the record of the run that computed the cells when this report is
+    rewritten from them (:func:`rewrite_report`); it stays ``provenance.json``'s, with this
+    report's own record under ``report``.
+    """
     kind = spec.report.get("kind", spec.name)
-    prov = provenance(  # before any file is rewritten: the work tree's state is the code's
+    mine = provenance(  # before any file is rewritten: the work tree's state is the code's
         study=spec.name,
         quick=spec.quick,
         seeds=list(spec.seeds),
@@ -134,6 +175,7 @@ def write_report(
         cells_computed=stats.computed,
         wall_s=wall_s,
     )
+    prov = mine if run_provenance is None else {**run_provenance, "report": mine}
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     for old in figures.glob("*.png"):
@@ -156,6 +198,8 @@ def write_report(
     failures = answers.failure_summary(rows)
     rerun = shlex.join(["capri", "study", spec.name, *(["--quick"] if spec.quick else [])])
     git = prov["git"]
+    wall = _wall(log, stats, wall_s, prov["host"]) if run_provenance is None else \
+        _rewritten(out, run_provenance, mine)
     lines = [
         f"# Study: {spec.title}{' (quick variant)' if spec.quick else ''}",
         "",
@@ -183,7 +227,7 @@ def write_report(
         "",
         *answers.what_ran(spec, stats),
         "",
-        *_wall(log, stats, wall_s, prov["host"]),
+        *wall,
         "",
         f"Provenance: capri-gym {prov['version']}, git commit {git.get('commit')}"
         f"{' (dirty work tree)' if git.get('dirty') else ''}; every library version, the study file "
@@ -226,6 +270,22 @@ def _wall(log: Sequence[dict[str, Any]], stats: RunStats, wall_s: float, host: s
     else:
         out[0] += f"{wall_s:.0f} s ({stats.computed} cells computed, {stats.cached} from the cache)."
     return out
+
+
+def _rewritten(out: Path, run: dict[str, Any], report: dict[str, Any]) -> list[str]:
+    """The wall-time lines of a report rewritten from its table: the first report's line (the
+    cells' run log is not committed, that line is its record) and what this rewrite did."""
+    readme = out / "README.md"
+    old = [ln for ln in (readme.read_text().splitlines() if readme.is_file() else [])
+           if ln.startswith(("Wall time", "The cells were computed"))][:1]
+    commit = str((run.get("git") or {}).get("commit"))[:10]
+    mine = str((report.get("git") or {}).get("commit"))[:10]
+    first = f"The cells were computed by the run recorded in `provenance.json` (commit {commit})."
+    return [*(old or [first]),
+            "",
+            f"This report was rewritten from the table in `results.json` at commit {mine} "
+            f"(`capri study {run.get('study')} --report-only`: the answer rules, figures and text; no "
+            "cell recomputed)."]
 
 
 def _cpus() -> int:

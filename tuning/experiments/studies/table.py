@@ -22,7 +22,7 @@ from capri_gym.seed_stats import SEED_STATISTICS, seed_statistics
 from tuning.experiments.studies.cells import Cell
 from tuning.experiments.studies.spec import StudySpec
 
-__all__ = ["Row", "table", "write_data", "fmt", "select"]
+__all__ = ["Row", "table", "write_data", "read_rows", "fmt", "select"]
 
 Row = dict[str, Any]
 
@@ -87,6 +87,14 @@ def write_data(out: Path, rows: Sequence[Row], extra: Mapping[str, Any]) -> None
         for r in rows:
             w.writerow({k: _csv(r.get(k)) for k in keys})
     (out / "results.json").write_text(json.dumps(to_jsonable({**extra, "rows": list(rows)})) + "\n")
+
+
+def read_rows(path: Path) -> list[Row]:
+    """The rows of a ``results.json`` as :func:`table` made them (JSON's null back to nan in
+    the statistics columns)."""
+    rows = json.loads(Path(path).read_text())["rows"]
+    stats = ("_mean", "_median")
+    return [{k: math.nan if v is None and k.endswith(stats) else v for k, v in r.items()} for r in rows]
 
 
 def _csv(v: Any) -> Any:
