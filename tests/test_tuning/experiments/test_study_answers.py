@@ -57,3 +57,41 @@ def test_a_changed_rule_is_seen(monkeypatch):
                         else real_err2(r))
     stored = json.loads((ROOT / "results" / "studies" / "stiffness" / "results.json").read_text())
     assert _as_stored(stiffness.numbers(spec, rows)) != stored["answer"]
+
+
+def test_report_only_rewrites_a_report_from_its_table_and_keeps_the_runs_record(tmp_path):
+    import shutil
+
+    from tuning.experiments.studies.run import rewrite_report
+
+    folder = tmp_path / "period"
+    shutil.copytree(ROOT / "results" / "studies" / "period", folder)
+    before = json.loads((folder / "results.json").read_text())
+    run_prov = json.loads((folder / "provenance.json").read_text())
+    rewrite_report("period", out=folder)
+    after = json.loads((folder / "results.json").read_text())
+    assert after["rows"] == before["rows"] and after["answer"] == before["answer"]
+    prov = json.loads((folder / "provenance.json").read_text())
+    assert prov["git"] == run_prov["git"] and prov["time_utc"] == run_prov["time_utc"]
+    assert prov["report"]["command"][-1] == "--report-only"
+    readme = (folder / "README.md").read_text()
+    assert readme.count("rewritten from the table in `results.json`") == 1
+    assert [ln for ln in readme.splitlines() if ln.startswith("Wall time")] == \
+        [ln for ln in (ROOT / "results/studies/period/README.md").read_text().splitlines()
+         if ln.startswith("Wall time")]
+
+
+def test_report_only_refuses_a_table_of_another_study_file(tmp_path):
+    import shutil
+
+    from tuning.experiments.studies.run import rewrite_report
+
+    folder = tmp_path / "period"
+    shutil.copytree(ROOT / "results" / "studies" / "period", folder)
+    stored = json.loads((folder / "results.json").read_text())
+    stored["study_file"]["seeds"] = 2
+    (folder / "results.json").write_text(json.dumps(stored))
+    with pytest.raises(ValueError, match="study file differs"):
+        rewrite_report("period", out=folder)
+    with pytest.raises(ValueError, match="no results.json"):
+        rewrite_report("period", out=tmp_path / "nowhere")

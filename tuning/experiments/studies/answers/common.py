@@ -11,16 +11,34 @@ from typing import Any
 
 import numpy as np
 
+from capri_gym.reproduce.usable import UsableRule
 from capri_gym.scenario import Scenario
 from tuning.experiments.studies.cells import RunStats
 from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
 
-__all__ = ["Section", "ok", "err2", "one", "cases", "ctrls", "gain_sets", "gain_text", "fixed_gains",
-           "failure_summary", "what_ran"]
+__all__ = ["Section", "case_filter", "ok", "usable", "why_unusable", "mark", "err2", "one", "cases",
+           "ctrls", "gain_sets", "gain_text", "fixed_gains", "failure_summary", "what_ran", "RULE",
+           "ERR2_FLOOR", "input_text"]
 
 FLEX = ("spb", "c1", "c3", "c4")
 """The flexible-joint designs (the paper's comparison against SLI)."""
+
+RULE = UsableRule.paper()
+"""The usable-run rule of every study (:mod:`capri_gym.reproduce.usable`): tracking within the
+worst err2 the paper printed for the trajectory, input within the worst saturation share and
+chattering of the runs the paper accepted."""
+
+
+def _err2_floor() -> float:
+    p = Scenario().artefacts.potentiometer
+    return 10.0 * p.sigma**2 / 1e-4
+
+
+ERR2_FLOOR = _err2_floor()
+"""The smallest err2 the rig's own p12 measurement resolves (1e-4 rad^2 s): the 10 s window
+times the potentiometer's noise variance (1.5 mrad RMS: 0.225). A ratio of err2 values is only
+formed where its denominator is above it; below it the rig could not tell the two apart."""
 
 
 @dataclass
@@ -37,6 +55,34 @@ def ok(r: Row | None) -> bool:
     return r is not None and not r["failed"] and math.isfinite(r["err2_mean"])
 
 
+def usable(r: Row | None) -> bool:
+    """The gain set ran at this cell and its tracking and input are within :data:`RULE`."""
+    return ok(r) and RULE.usable(r, r["trajectory"], "_mean")  # type: ignore[index]
+
+
+def why_unusable(r: Row | None) -> list[str]:
+    """The limits of :data:`RULE` a cell that ran crosses (``[]``: usable, failed or absent)."""
+    return RULE.reasons(r, r["trajectory"], "_mean") if ok(r) else []  # type: ignore[index]
+
+
+def mark(r: Row | None, digits: int = 3) -> str:
+    """err2 for a table: ``x`` failed, ``-`` absent, the value with ``u`` when unusable."""
+    if r is None:
+        return "-"
+    if not ok(r):
+        return "x"
+    return fmt(r["err2_mean"], digits) + ("" if usable(r) else " u")
+
+
+def input_text(r: Row | None) -> str:
+    """Joint 2's input at a cell for a table: saturation share (%) / chattering (A per sample)."""
+    if r is None:
+        return "-"
+    if not ok(r):
+        return "x"
+    return f"{fmt(100 * r['sat_frac2_mean'], 2)} % / {fmt(r['chattering2_mean'], 2)}"
+
+
 def err2(r: Row | None) -> float:
     """Mean err2 over the seeds (1e-4 rad^2 s), nan where the gain set failed."""
     return r["err2_mean"] if ok(r) else math.nan
@@ -51,6 +97,13 @@ def one(rows: Sequence[Row], **where: Any) -> Row | None:
 def cases(rows: Sequence[Row]) -> list[tuple[Any, str]]:
     """(trajectory, artefact profile) pairs in table order."""
     return list(dict.fromkeys((r["trajectory"], r["artefacts"]) for r in rows))
+
+
+def case_filter(key: str) -> dict[str, Any]:
+    """A case key of the numbers (``traj1/paper``) -> its row filter (trajectory, artefacts)."""
+    traj, art = key.split("/", 1)
+    t = traj.removeprefix("traj")
+    return {"trajectory": int(t) if t.isdigit() else t, "artefacts": art}
 
 
 def ctrls(rows: Sequence[Row]) -> list[str]:
@@ -82,7 +135,8 @@ def gain_text(spec: StudySpec) -> str:
 
 
 def fixed_gains(spec: StudySpec, rows: Sequence[Row]) -> Section:
-    """Question 5: frozen trajectory-1 gains against gains re-tuned at the same cell."""
+    """Question 5: frozen trajectory-1 gains against gains re-tuned at the same cell, per
+    sensor case (artefact profile), never pooled."""
     sec = Section()
     if spec.retune is None:
         sec.lines = [
@@ -93,81 +147,110 @@ def fixed_gains(spec: StudySpec, rows: Sequence[Row]) -> Section:
     sec.numbers = _fixed_gain_numbers(rows)
     sec.lines = [
         "err2 of the frozen gains divided by err2 of the gains re-tuned at the same cell (point, "
-        "trajectory, sensors), where both run; and the cells where only the frozen gains fail. A "
-        "ratio below 1 means the small re-tuning budget did not find the frozen gains' err2 (the "
-        "tuning objective also weighs inputs and chattering, and it tunes on fewer seeds than "
+        "trajectory), per sensor case, where both are usable and the re-tuned err2 is above the "
+        f"rig's measurement floor ({fmt(ERR2_FLOOR)}: below it the rig cannot tell two errors apart); "
+        "and the cells where only one gain set is usable (u: it ran, beyond the usable-run rule; "
+        "x: it failed). A ratio below 1 means the re-tuning did not find the frozen gains' err2 (the "
+        "tuning objective also weighs inputs and chattering, and it tunes on other seeds than "
         "the evaluation).",
         "",
-        "| controller | cells | median ratio | max ratio | worst at | ratio > 2 | ratio < 1 | frozen fail, "
-        "re-tuned ok | re-tuned fail, frozen ok | both fail |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| controller | sensors | cells | compared | median ratio | max ratio | worst at | ratio > 2 | "
+        "ratio < 1 | below floor | frozen not usable, re-tuned usable | re-tuned not usable, frozen usable | "
+        "neither usable |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for c, v in sec.numbers.items():
-        sec.lines.append(
-            f"| {c.upper()} | {v['cells']} | {fmt(v['median_ratio'])} | {fmt(v['max_ratio'])} | "
-            f"{v['worst_at'] or '-'} | {v['ratio_above_2']}/{v['compared']} | "
-            f"{v['ratio_below_1']}/{v['compared']} | "
-            f"{v['frozen_fail_retuned_ok']} | {v['retuned_fail_frozen_ok']} | {v['both_fail']} |"
-        )
+    for c, per in sec.numbers.items():
+        for art, v in per.items():
+            n = v["compared"]
+            sec.lines.append(
+                f"| {c.upper()} | {art} | {v['cells']} | {n} | {fmt(v['median_ratio'])} | "
+                f"{fmt(v['max_ratio'])} | "
+                f"{v['worst_at'] or '-'} | {v['ratio_above_2']}/{n} | {v['ratio_below_1']}/{n} | "
+                f"{v['below_floor']} | {v['frozen_not_usable_retuned_usable']} | "
+                f"{v['retuned_not_usable_frozen_usable']} | {v['neither_usable']} |"
+            )
     return sec
 
 
 def _fixed_gain_numbers(rows: Sequence[Row]) -> dict[str, Any]:
-    """Per controller: frozen/re-tuned err2 ratios over the cells where both run, and the
-    counts of cells where one or both fail."""
+    """Per controller and sensor case: frozen/re-tuned err2 ratios over the cells where both
+    are usable and the denominator is above :data:`ERR2_FLOOR`, and the counts of the rest."""
     per: dict[str, Any] = {}
     for ctrl in ctrls(rows):
-        ratios, frozen_only_fail, both_fail, cells, retuned_only_fail = [], 0, 0, 0, 0
-        worst = None
-        for f in select(rows, controller=ctrl, gains="frozen"):
-            t = one(rows, controller=ctrl, gains="retuned", point=f["point"], trajectory=f["trajectory"],
-                    artefacts=f["artefacts"])
-            if t is None:
+        per[ctrl] = {}
+        for art in dict.fromkeys(r["artefacts"] for r in rows):
+            ratios, frozen_only, retuned_only, neither, cells, below = [], 0, 0, 0, 0, 0
+            worst = None
+            for f in select(rows, controller=ctrl, gains="frozen", artefacts=art):
+                t = one(rows, controller=ctrl, gains="retuned", point=f["point"], trajectory=f["trajectory"],
+                        artefacts=art)
+                if t is None:
+                    continue
+                cells += 1
+                uf, ut = usable(f), usable(t)
+                if not uf and ut:
+                    frozen_only += 1
+                elif uf and not ut:
+                    retuned_only += 1
+                elif not uf and not ut:
+                    neither += 1
+                elif t["err2_mean"] <= ERR2_FLOOR:
+                    below += 1
+                else:
+                    r = f["err2_mean"] / t["err2_mean"]
+                    ratios.append(r)
+                    if worst is None or r > worst[0]:
+                        worst = (r, f"{f['point']} traj {f['trajectory']}")
+            if not cells:
                 continue
-            cells += 1
-            if not ok(f) and ok(t):
-                frozen_only_fail += 1
-            elif not ok(f) and not ok(t):
-                both_fail += 1
-            elif ok(f) and not ok(t):
-                retuned_only_fail += 1
-            elif ok(f) and ok(t) and t["err2_mean"] > 0:
-                r = f["err2_mean"] / t["err2_mean"]
-                ratios.append(r)
-                if worst is None or r > worst[0]:
-                    worst = (r, f"{f['point']} traj {f['trajectory']} {f['artefacts']}")
-        a = np.array(ratios)
-        per[ctrl] = {
-            "cells": cells,
-            "median_ratio": float(np.median(a)) if a.size else math.nan,
-            "max_ratio": float(a.max()) if a.size else math.nan,
-            "worst_at": worst[1] if worst else None,
-            "frozen_fail_retuned_ok": frozen_only_fail,
-            "retuned_fail_frozen_ok": retuned_only_fail,
-            "both_fail": both_fail,
-            "ratio_below_1": int((a < 1).sum()),
-            "ratio_above_2": int((a > 2).sum()),
-            "compared": int(a.size),
-        }
+            a = np.array(ratios)
+            per[ctrl][art] = {
+                "cells": cells,
+                "compared": int(a.size),
+                "median_ratio": float(np.median(a)) if a.size else math.nan,
+                "max_ratio": float(a.max()) if a.size else math.nan,
+                "worst_at": worst[1] if worst else None,
+                "below_floor": below,
+                "frozen_not_usable_retuned_usable": frozen_only,
+                "retuned_not_usable_frozen_usable": retuned_only,
+                "neither_usable": neither,
+                "ratio_below_1": int((a < 1).sum()),
+                "ratio_above_2": int((a > 2).sum()),
+            }
     return per
 
 
 def failure_summary(rows: Sequence[Row]) -> list[str]:
-    """Counts of failed gain sets per controller (never presented as values)."""
+    """Counts of failed and of unusable gain sets per controller (never presented as values),
+    with the limits the unusable ones cross."""
+    lim = RULE.describe()
     out = [
         "A gain set fails at a cell when half of its seeds or more diverge or end with err2 above the "
-        "failure level; failed cells are marked x in the figures and tables.",
+        "failure level (x in the figures and tables). It is unusable (u) when it runs but its seed "
+        "means are beyond the worst the paper accepted (`capri_gym/reproduce/usable.py`): err2 above "
+        f"{', '.join(f'{v:g} on trajectory {k}' for k, v in lim['err2'].items())} (1e-4 rad^2 s), "
+        f"a joint saturated for more than {', '.join(f'{100 * v:g} %' for v in lim['sat_frac'].values())} "
+        "of the periods (joints 1, 2), or chattering above "
+        f"{', '.join(f'{v:g}' for v in lim['chattering'].values())} A per sample. No summary counts a "
+        "failed or unusable gain set as a win.",
         "",
-        "| controller | gains | failed / cells | failed seeds / seeds |",
-        "| --- | --- | --- | --- |",
+        "| controller | gains | failed / cells | failed seeds / seeds | unusable / cells | why (cells) |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for c in ctrls(rows):
         for g in gain_sets(rows):
             rs = select(rows, controller=c, gains=g)
             if rs:
+                why: dict[str, int] = {}
+                for r in rs:
+                    for reason in why_unusable(r):
+                        key = reason.split()[0]
+                        why[key] = why.get(key, 0) + 1
+                bad = sum(1 for r in rs if ok(r) and not usable(r))
                 out.append(
                     f"| {c.upper()} | {g} | {sum(r['failed'] for r in rs)}/{len(rs)} | "
-                    f"{sum(r['n_failed'] for r in rs)}/{sum(r['seeds'] for r in rs)} |"
+                    f"{sum(r['n_failed'] for r in rs)}/{sum(r['seeds'] for r in rs)} | {bad}/{len(rs)} | "
+                    + (", ".join(f"{k} {n}" for k, n in why.items()) or "-") + " |"
                 )
     return out
 

@@ -1,5 +1,6 @@
 """The period study's answer: the largest control period keeping err2 within 2x of its 1 ms
-value, per controller, and whether C2 is stabilised at the shortest period."""
+value with a usable run (:data:`common.RULE`), per controller, and whether C2 is stabilised at
+the shortest period."""
 
 from __future__ import annotations
 
@@ -8,14 +9,19 @@ from collections.abc import Sequence
 from typing import Any
 
 from tuning.experiments.studies.answers.common import (
+    ERR2_FLOOR,
+    case_filter,
     cases,
     ctrls,
     err2,
     gain_sets,
     gain_text,
+    input_text,
+    mark,
     nominal_value,
     ok,
     one,
+    usable,
 )
 from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
@@ -33,8 +39,9 @@ def nominal_period(spec: StudySpec) -> float:
 
 def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
     """Per (trajectory, sensors), gain set and controller: err2 at the rig's period, the largest
-    period from it up within 2x of that err2, the periods where it runs, err2 and failures per
-    period."""
+    period from it up within 2x of that err2 (usable runs; an err2 below the measurement floor
+    counts as the floor), the periods where it is usable and where it runs, err2, input and
+    failures per period."""
     field = axis(spec)
     nominal = nominal_period(spec)
     Ts = sorted({r[field] for r in rows})
@@ -48,16 +55,20 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                 e = {t: one(rs, controller=ctrl, gains=g, **{field: t}) for t in Ts}
                 ref = e.get(nominal)
                 largest = None
-                if ok(ref):
+                if usable(ref):
                     for t in (t for t in Ts if t >= nominal):
-                        if not (ok(e[t]) and err2(e[t]) <= 2.0 * err2(ref)):
+                        if not (usable(e[t]) and err2(e[t]) <= 2.0 * max(err2(ref), ERR2_FLOOR)):
                             break
                         largest = t
                 per[ctrl] = {
                     "err2_at_nominal": err2(ref),
                     "largest_within_2x_s": largest,
-                    "works_at_s": [t for t in Ts if ok(e[t])],
+                    "works_at_s": [t for t in Ts if usable(e[t])],
+                    "usable": [usable(e[t]) for t in Ts],
+                    "runs_at_s": [t for t in Ts if ok(e[t])],
                     "err2": [err2(e[t]) for t in Ts],
+                    "sat_frac2": [e[t]["sat_frac2_mean"] if ok(e[t]) else math.nan for t in Ts],
+                    "chattering2": [e[t]["chattering2_mean"] if ok(e[t]) else math.nan for t in Ts],
                     "n_failed": [None if e[t] is None else e[t]["n_failed"] for t in Ts],
                     "seeds": [None if e[t] is None else e[t]["seeds"] for t in Ts],
                 }
@@ -78,16 +89,25 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
     ]
     for key, case in numbers["cases"].items():
         out += [
-            f"**{key}** ({gains} gains): err2 (1e-4 rad^2 s; x = failed) and the largest period "
-            f"keeping err2 within 2x of the {fmt(nominal * 1e3)} ms value",
+            f"**{key}** ({gains} gains): err2 (1e-4 rad^2 s; x = failed, u = unusable) and the "
+            f"largest period keeping a usable err2 within 2x of the {fmt(nominal * 1e3)} ms value; then "
+            "joint 2's input (saturation share % / chattering A per sample)",
             "",
             "| controller | " + " | ".join(f"{fmt(t * 1e3)} ms" for t in Ts) + " | largest (ms) |",
             "|" + " --- |" * (len(Ts) + 2),
         ]
+        rs = select(rows, gains=gains, **case_filter(key))
+        field = axis(spec)
         for ctrl, v in case.get(gains, {}).items():
             lg = v["largest_within_2x_s"]
-            out.append(f"| {ctrl.upper()} | " + " | ".join(fmt(x) for x in v["err2"])
-                       + f" | {fmt(None if lg is None else lg * 1e3)} |")
+            cells = [mark(one(rs, controller=ctrl, **{field: t})) for t in Ts]
+            largest = fmt(None if lg is None else lg * 1e3)
+            out.append(f"| {ctrl.upper()} | " + " | ".join(cells) + f" | {largest} |")
+        out += ["", "| input | " + " | ".join(f"{fmt(t * 1e3)} ms" for t in Ts) + " |",
+                "|" + " --- |" * (len(Ts) + 1)]
+        for ctrl in case.get(gains, {}):
+            out.append(f"| {ctrl.upper()} | "
+                       + " | ".join(input_text(one(rs, controller=ctrl, **{field: t})) for t in Ts) + " |")
         out.append("")
     out += ["Answer:", ""]
     for key, case in numbers["cases"].items():
@@ -100,6 +120,10 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
                 f"  C2 at {fmt(Ts[0] * 1e3)} ms: "
                 + (
                     f"stabilised, err2 {fmt(c2['err2'][0])}"
+                    + ("" if c2["usable"][0] else
+                       f", but unusable (joint 2 saturated {fmt(100 * c2['sat_frac2'][0], 2)} % of the "
+                       "periods, "
+                       f"chattering {fmt(c2['chattering2'][0], 2)} A per sample)")
                     if math.isfinite(c2["err2"][0])
                     else f"not stabilised ({c2['n_failed'][0]}/{c2['seeds'][0]} seeds failed)"
                 )
@@ -113,8 +137,9 @@ def _largest(ctrl: str, v: dict[str, Any], nominal: float) -> str:
     if lg is not None:
         return f"{ctrl.upper()} {fmt(lg * 1e3)} ms"
     works = v["works_at_s"]
-    return f"{ctrl.upper()} " + (
-        f"needs <= {fmt(max(works) * 1e3)} ms (fails at {fmt(nominal * 1e3)} ms)"
-        if works
-        else "fails at every period"
-    )
+    runs = v.get("runs_at_s", works)
+    if works:
+        return f"{ctrl.upper()} needs <= {fmt(max(works) * 1e3)} ms (not usable at {fmt(nominal * 1e3)} ms)"
+    if runs:
+        return f"{ctrl.upper()} runs at {', '.join(fmt(t * 1e3) for t in runs)} ms but is usable at no period"
+    return f"{ctrl.upper()} fails at every period"

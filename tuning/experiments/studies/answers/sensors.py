@@ -1,5 +1,6 @@
 """The sensors study's answer: by what factor each controller's Ic2 chattering drops with better
-sensors, and whether C1 and C3 become competitive with PD and SLI."""
+sensors, and whether C1 and C3 become competitive with PD and SLI (usable runs only,
+:data:`common.RULE`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,16 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from tuning.experiments.studies.answers.common import cases, ctrls, err2, gain_sets, gain_text, ok
+from tuning.experiments.studies.answers.common import (
+    cases,
+    ctrls,
+    err2,
+    gain_sets,
+    gain_text,
+    ok,
+    usable,
+    why_unusable,
+)
 from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
 
@@ -26,7 +36,8 @@ def setting(r: Row, axes: Sequence[tuple[str, Any]]) -> str:
 
 def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
     """Per (trajectory, sensors), gain set and controller: the rig chain's chattering and err2,
-    and at every other setting the factor by which the chattering drops, with err2 there."""
+    and at every other setting the factor by which the chattering drops, with err2, the
+    saturation share and whether the run is usable there; the largest drop among usable runs."""
     base = [r for r in rows if r["nominal"]]
     ax = axes(spec)
     out: dict[str, Any] = {"cases": {}}
@@ -45,11 +56,14 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                     ch0 = b["chattering2_mean"] if ok(b) else math.nan
                     factor = ch0 / r["chattering2_mean"] if ok(r) and r["chattering2_mean"] > 0 else math.nan
                     pts.append({"point": r["point"], "setting": setting(r, ax), "factor": factor,
-                                "err2": err2(r), "chattering2": r["chattering2_mean"] if ok(r) else math.nan})
-                fin = [p for p in pts if math.isfinite(p["factor"])]
+                                "err2": err2(r), "chattering2": r["chattering2_mean"] if ok(r) else math.nan,
+                                "sat_frac2": r["sat_frac2_mean"] if ok(r) else math.nan,
+                                "usable": usable(r), "unusable_because": why_unusable(r)})
+                fin = [p for p in pts if math.isfinite(p["factor"]) and p["usable"]]
                 per[ctrl] = {
                     "baseline_chattering2": b["chattering2_mean"] if ok(b) else math.nan,
                     "baseline_err2": err2(b),
+                    "baseline_usable": usable(b),
                     "points": pts,
                     "best": max(fin, key=lambda p: p["factor"]) if fin else None,
                 }
@@ -75,7 +89,7 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
             out += [
                 f"**{key}, {g} gains** ({what}): Ic2 chattering (A/sample) and err2 (1e-4 rad^2 s) with "
                 "the rig's chain and with all three changes, the factor by which the chattering drops, "
-                "and the largest drop over every setting",
+                "and the largest drop over every setting where the run is usable (u: unusable, x: failed)",
                 "",
                 "| controller | chattering (rig) | err2 (rig) | chattering (all three) | drop (all three) | "
                 "err2 (all three) | largest drop | at | err2 there |",
@@ -85,15 +99,21 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
                 b = v["best"]
                 c = _combined(v)
                 out.append(
-                    f"| {ctrl.upper()} | {fmt(v['baseline_chattering2'])} | {fmt(v['baseline_err2'])} | "
+                    f"| {ctrl.upper()} | {fmt(v['baseline_chattering2'])} | "
+                    f"{_u(v['baseline_err2'], v['baseline_usable'])} | "
                     f"{fmt(c['chattering2']) if c else '-'} | {fmt(c['factor']) if c else '-'} | "
-                    f"{fmt(c['err2']) if c else '-'} | "
+                    f"{_u(c['err2'], c['usable']) if c else '-'} | "
                     f"{fmt(b['factor']) if b else 'x'} | {b['setting'] if b else '-'} | "
                     f"{fmt(b['err2']) if b else 'x'} |"
                 )
             out.append("")
             out += _competitive(per, f"{key}, {g} gains")
     return out
+
+
+def _u(e: float, good: bool) -> str:
+    """err2 with ``u`` when the run is unusable (``x`` when it failed)."""
+    return fmt(e) + ("" if good or not math.isfinite(e) else " u")
 
 
 def _combined(v: dict[str, Any]) -> dict[str, Any] | None:
@@ -107,7 +127,7 @@ def _competitive(per: dict[str, Any], key: str) -> list[str]:
     comb = {c: _combined(v) for c, v in per.items()}
     if not any(comb.values()):
         return out
-    ref = {c: comb[c]["err2"] for c in ("pd", "sli") if comb.get(c) and math.isfinite(comb[c]["err2"])}
+    ref = {c: comb[c]["err2"] for c in ("pd", "sli") if comb.get(c) and comb[c]["usable"]}
     best_ref = min(ref.values()) if ref else math.nan
     for c in ("c1", "c3"):
         p = comb.get(c)
@@ -116,12 +136,14 @@ def _competitive(per: dict[str, Any], key: str) -> list[str]:
         e = p["err2"]
         verdict = (
             "competitive"
-            if math.isfinite(e) and (not math.isfinite(best_ref) or e <= 2 * best_ref)
-            else "not competitive"
+            if p["usable"] and (not math.isfinite(best_ref) or e <= 2 * best_ref)
+            else "not competitive" + (f" (unusable: {', '.join(p['unusable_because'])})"
+                                      if math.isfinite(e) and not p["usable"] else "")
         )
         out.append(
-            f"- {key}, all three sensor changes: {c.upper()} err2 {fmt(e)} against the best of PD/SLI "
-            f"{fmt(best_ref)}: {verdict} (rule: err2 within 2x of the better of PD and SLI); "
+            f"- {key}, all three sensor changes: {c.upper()} err2 {fmt(e)} against the best usable of "
+            f"PD/SLI {fmt(best_ref)}: {verdict} (rule: a usable run with err2 within 2x of the better of "
+            "PD and SLI); "
             + (
                 f"chattering down {fmt(p['factor'])}x."
                 if math.isfinite(p["factor"])

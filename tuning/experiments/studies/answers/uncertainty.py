@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from capri_gym.metrics import FAIL_ERR2
-from tuning.experiments.studies.answers.common import cases, ctrls, err2, ok, one
+from tuning.experiments.studies.answers.common import ERR2_FLOOR, cases, ctrls, err2, ok, one, usable
 from tuning.experiments.studies.spec import StudySpec, salib_problem
 from tuning.experiments.studies.table import Row, fmt, select
 
@@ -34,7 +34,9 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
         for ctrl in ctrls(rs):
             nom = next((r for r in rs if r["controller"] == ctrl and r["nominal"]), None)
             e0 = err2(nom)
-            v: dict[str, Any] = {"err2_nominal": e0, "nominal_failed": not ok(nom)}
+            v: dict[str, Any] = {"err2_nominal": e0, "nominal_failed": not ok(nom),
+                                 "nominal_usable": usable(nom), "nominal_above_floor": bool(e0 > ERR2_FLOOR)}
+            e0 = e0 if e0 > ERR2_FLOOR else math.nan  # no ratio to an error the rig cannot resolve
             if mc is not None:
                 v.update(_draws(mc, [r for r in rs if r["controller"] == ctrl and r["sweep"] == mc.name], e0))
             if oat is not None:
@@ -54,18 +56,21 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
 def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
     """Statistics of one controller's joint draws (a failed draw counts as +inf)."""
     draws = sorted(rows, key=lambda r: int(r["point"].split("[")[1].rstrip("]")))
-    ratio = np.array([err2(r) / e0 if ok(r) and math.isfinite(e0) else math.inf for r in draws])
+    ratio = np.array([(err2(r) / e0 if ok(r) else math.inf) if math.isfinite(e0) else math.nan
+                      for r in draws])
     failed = np.array([not ok(r) for r in draws])
+    not_usable = np.array([not usable(r) for r in draws])
     values = np.array([err2(r) if ok(r) else math.inf for r in draws])
     v: dict[str, Any] = {
         "draws": len(draws),
         "failure_rate": float(failed.mean()) if len(draws) else math.nan,
+        "not_usable_rate": float(not_usable.mean()) if len(draws) else math.nan,
         "median_ratio": quantile(ratio, 0.5),
         "p90_ratio": quantile(ratio, 0.9),
         "median_err2": quantile(values, 0.5),
         "p90_err2": quantile(values, 0.9),
     }
-    if mc.design in ("morris", "sobol") and len(draws) and math.isfinite(e0):
+    if mc.design in ("morris", "sobol") and len(draws):
         y = np.array([math.log10(min(err2(r), FAIL_ERR2)) if ok(r) else math.log10(FAIL_ERR2)
                       for r in draws])
         v["sensitivity"] = _salib(mc, draws, y)
@@ -108,25 +113,33 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
         f"time: {', '.join(fmt(x) for x in (oat.axes[0].values if oat else ()))}; jointly: "
         f"{mc.design if mc else '-'} design, {n_draws} "
         "draws (SALib). A draw fails when half of its seeds fail; its err2 and err2 ratio count as "
-        "infinite (a quantile reads 'failed' when that many draws failed). The ratio is err2 over the "
-        "nominal plant's err2 for the same controller; the sensitivity index is of log10 err2 (a "
-        "failed draw at the failure level). A controller that already fails at the nominal plant (C2; C1 "
-        "with the rig's sensors) has no ratio.",
+        "infinite (a quantile reads 'failed' when that many draws failed); 'not usable' counts the draws "
+        "that fail or are beyond the usable-run rule (see Failures). The ratio is err2 over the "
+        "nominal plant's err2 for the same controller, formed only where that nominal err2 is above the "
+        f"rig's measurement floor ({fmt(ERR2_FLOOR)}); the sensitivity index is of log10 err2 (a "
+        "failed draw at the failure level). A controller that fails at the nominal plant (C2; C1 "
+        "with the rig's sensors) or tracks below the floor there has no ratio.",
         "",
     ]
+    if mc is not None and mc.design == "morris":
+        out[-2] += (" The quantiles are over the points of the Morris trajectories (a grid of levels), "
+                    "not over draws of a distribution; the index is Morris' mu* (mean absolute "
+                    "elementary effect), not a Sobol index.")
+    index = {"morris": "mu*", "sobol": "S_T"}.get(mc.design if mc else "", "-")
     for key, case in numbers["cases"].items():
         out += [
             f"**{key}**",
             "",
-            "| controller | err2 nominal | failure rate | median err2 | 90th pct err2 | median ratio | "
-            "90th pct ratio | most sensitive to (mu* / S_T) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+            "| controller | err2 nominal | failure rate | not usable | median err2 | 90th pct err2 | "
+            f"median ratio | 90th pct ratio | most sensitive to ({index}) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for ctrl, v in case.items():
             s = v.get("sensitivity", {})
             top = max(s.items(), key=lambda kv: kv[1])[0] if s else "-"
             out.append(
-                f"| {ctrl.upper()} | {fmt(v['err2_nominal'])} | {fmt(v.get('failure_rate'), 2)} | "
+                f"| {ctrl.upper()} | {fmt(v['err2_nominal'])}{_u_mark(v)} | "
+                f"{fmt(v.get('failure_rate'), 2)} | {fmt(v.get('not_usable_rate'), 2)} | "
                 f"{_inf(v.get('median_err2'))} | {_inf(v.get('p90_err2'))} | "
                 f"{_inf(v.get('median_ratio'))} | {_inf(v.get('p90_ratio'))} | {top} |"
             )
@@ -135,14 +148,19 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
     return out
 
 
+def _u_mark(v: dict[str, Any]) -> str:
+    """`` u`` after the nominal err2 when that run is unusable."""
+    return "" if v["nominal_usable"] or v["nominal_failed"] else " u"
+
+
 def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
     """'Controllers 1, 3 and 4 suffer a much higher sensitivity than SLI' (and SPB): a
-    controller is more sensitive when it fails in more draws, or, failing as often, when its
-    90th-percentile err2 ratio is higher."""
+    controller is more sensitive when more of its draws are not usable (failed or beyond the
+    usable-run rule), or, as many, when its 90th-percentile err2 ratio is higher."""
 
     def score(c: str) -> tuple[float, float]:
         v = case.get(c, {})
-        return (v.get("failure_rate", math.nan), v.get("p90_ratio", math.nan))
+        return (v.get("not_usable_rate", math.nan), v.get("p90_ratio", math.nan))
 
     def more(c: str, ref: str) -> bool:
         (fa, ra), (fb, rb) = score(c), score(ref)
@@ -152,7 +170,7 @@ def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
     out = []
     for ref in (c for c in ("sli", "spb") if c in case):
         parts = [
-            f"{c.upper()} {'more' if more(c, ref) else 'not more'} sensitive (failure rate "
+            f"{c.upper()} {'more' if more(c, ref) else 'not more'} sensitive (not-usable rate "
             f"{fmt(score(c)[0], 2)} vs {fmt(score(ref)[0], 2)}, 90th pct ratio {fmt(score(c)[1])} vs "
             f"{fmt(score(ref)[1])})"
             for c in mine
