@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = keyword_scenario(ctrl, args.traj, args.T, "offset" if args.x0 == "offset" else None,
                                 saturation, args.artefacts, None, sim)
     if sets:  # as a study cell: the controller believes the plant as set, unless belief.* is set
-        scenario = _field_error_as_usage(scenario.replace, belief=None, **sets)
+        scenario = _field_error_as_usage(scenario.replace, **{"belief": None, **sets})
     if _numba_cache.is_cold():
         print(COMPILE_NOTICE, file=sys.stderr, flush=True)
     if args.seeds is not None:

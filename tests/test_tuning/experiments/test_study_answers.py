@@ -95,3 +95,36 @@ def test_report_only_refuses_a_table_of_another_study_file(tmp_path):
         rewrite_report("period", out=folder)
     with pytest.raises(ValueError, match="no results.json"):
         rewrite_report("period", out=tmp_path / "nowhere")
+
+
+def _by_hand(readme: str) -> list[tuple[dict, list[str]]]:
+    """(the row's key, the command's arguments after ``capri``) of every cell the report reruns."""
+    import re
+    import shlex
+
+    out, key = [], None
+    for ln in readme.split("## Rerun one cell by hand", 1)[1].splitlines():
+        m = re.match(r"- (\w+), point (\S+), trajectory (\S+), (\w+) sensors:", ln)
+        if m:
+            key = {"controller": m[1].lower(), "point": m[2], "trajectory": m[3], "artefacts": m[4]}
+        elif ln.strip().startswith("capri simulate"):
+            out.append((key, shlex.split(ln.strip())[1:]))
+    return out
+
+
+@pytest.mark.parametrize("name", STUDIES)
+def test_a_cell_reruns_by_hand_from_its_report_to_its_numbers(name, capsys):
+    """The `capri simulate --set ...` commands a committed report prints give that report's rows,
+    to the bit (the frozen gains)."""
+    from capri_gym.cli import main
+
+    folder = ROOT / "results" / "studies" / name
+    rows = json.loads((folder / "results.json").read_text())["rows"]
+    found = _by_hand((folder / "README.md").read_text())
+    assert len(found) == len({r["artefacts"] for r in rows})
+    for key, argv in found:
+        row = next(r for r in rows if r["gains"] == "frozen" and all(str(r[k]) == v for k, v in key.items()))
+        assert main(argv) == 0
+        out = json.loads(capsys.readouterr().out)
+        for k in ("err2_mean", "err1_mean", "chattering2_mean", "ic_rms2_mean", "sat_frac2_mean", "n_failed"):
+            assert out[k] == row[k], (name, key, k)

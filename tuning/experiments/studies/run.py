@@ -28,6 +28,7 @@ from capri_gym.config import load_config
 from capri_gym.provenance import provenance, to_jsonable, write_json
 from tuning.experiments.identify.study import is_identify
 from tuning.experiments.studies import answers
+from tuning.experiments.studies.by_hand import by_hand_lines
 from tuning.experiments.studies.cells import RunStats, plan_cells, run_log, run_study_cells
 from tuning.experiments.studies.figures import FIGURES
 from tuning.experiments.studies.spec import StudySpec, load_study, study_path
@@ -242,9 +243,13 @@ def write_report(
         rerun,
         "```",
         "",
-        "Cells are cached by the hash of their settings in `.cache/` beside this file (not committed): a "
-        "rerun reads them back, an edited study file recomputes only the cells it changes.",
+        "Cells are cached by the hash of their settings and of the code that computes them in `.cache/` "
+        "beside this file (not committed): a rerun reads them back, an edited study file recomputes only "
+        "the cells it changes, an edited simulator all of them.",
         "",
+        "## Rerun one cell by hand",
+        "",
+        *by_hand_lines(spec, rows),
     ]
     (out / "README.md").write_text("\n".join(lines))
     return {"answer": section.numbers, "fixed_gains": fixed.numbers}
