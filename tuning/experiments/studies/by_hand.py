@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import shlex
 from collections.abc import Sequence
-from typing import Any
 
 from capri_gym.commands.checks import set_flags
 from tuning.experiments.studies.cells import Cell, plan_cells
