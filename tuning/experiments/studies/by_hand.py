@@ -74,7 +74,8 @@ def by_hand_lines(spec: StudySpec, rows: Sequence[Row]) -> list[str]:
     for r in example_rows(rows):
         numbers = ", ".join(f"{k} {fmt(r[k], 6)}" for k in ("err2_mean", "chattering2_mean", "sat_frac2_mean")
                             if isinstance(r.get(k), float) and math.isfinite(r[k]))
+        failed = f"{r['n_failed']}/{r['seeds']} seeds failed"
         out += [f"- {r['controller'].upper()}, point {r['point']}, trajectory {r['trajectory']}, "
-                f"{r['artefacts']} sensors: {numbers or 'failed'} ({r['n_failed']}/{r['seeds']} seeds failed)",
+                f"{r['artefacts']} sensors: {numbers or 'failed'} ({failed})",
                 "", "  ```bash", f"  {shlex.join(cell_command(spec, r))}", "  ```", ""]
     return out
