@@ -271,3 +271,21 @@ def test_quick_variant_writes_a_report(tmp_path, name):
     assert data["rows"] and data["study"] == name
     assert list((out / "figures").glob("*.png"))
     assert json.loads((out / "provenance.json").read_text())["git"]["commit"]
+
+
+def test_restarts_give_the_winner_and_an_interval_over_restarts_and_seeds(tmp_path):
+    from tuning.experiments.studies.table import table
+
+    retune = {"trials": 3, "batch_size": 3, "seeds": 1, "restarts": 2}
+    data = _small(axes={"plant.k": [50.0]}, seeds=2, gains={"frozen": "paper:1", "retune": retune})
+    spec = load_study(_write(tmp_path, data))
+    cells, _ = run_study_cells(spec, tmp_path / "cache", progress=False)
+    (cell, res), = cells
+    objectives = [r["tuning_objective"] for r in res["restarts"]]
+    assert len(objectives) == 2 and res["tuning"]["restart"] == int(np.argmin(objectives))
+    assert res["retuned"] == {k: res["restarts"][res["tuning"]["restart"]][k] for k in ("gains", "metrics")}
+    rows = {r["gains"]: r for r in table(spec, cells)}
+    assert rows["retuned"]["interval"] == "2 restarts x 2 seeds" and rows["frozen"]["interval"] == "2 seeds"
+    for r in rows.values():
+        assert r["err2_lo"] <= r["err2_hi"] and len(r["err2_seeds"]) == 2
+    assert len(rows["retuned"]["restart_err2_means"]) == 2

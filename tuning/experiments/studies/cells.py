@@ -43,7 +43,7 @@ from capri_gym.metrics import METRIC_NAMES
 from capri_gym.provenance import git_commit, to_jsonable
 from capri_gym.scenario import Scenario
 from capri_gym.sources import code_digest
-from tuning.engine import Budget, Job, prepare_study, run_job
+from tuning.engine import Budget, Job, prepare_restarts, restart_names, run_job
 from tuning.experiments.studies.spec import Point, Retune, StudySpec
 from tuning.objective import Objective
 from tuning.space import SearchSpace
@@ -69,10 +69,10 @@ CELL_CODE = ("tuning.experiments.studies.cells",)
 """The modules whose import closure computes a cell: their code digest is part of every cell
 hash, so an edit to the simulator, a controller or the engine recomputes the cells."""
 
-ENGINE_VERSION = 2
+ENGINE_VERSION = 3
 """Bumped when a cell's computation changes meaning; part of every cell hash (2: the re-tuning
 goes through the tuning engine, TPE's start-up phase sized to the cell's budget, tuning
-seeds apart from the evaluation seeds)."""
+seeds apart from the evaluation seeds; 3: restarts, each evaluated on the evaluation seeds)."""
 
 _KEEP = tuple(m for m in METRIC_NAMES)
 
@@ -296,26 +296,36 @@ def run_cell(task: CellTask) -> dict[str, Any]:
     Returns
     -------
     dict
-        JSON-ready: ``frozen`` and ``retuned`` ({gains, metrics per seed}), ``tuning``
-        (trials, best objective, origin of the best), ``wall_s``.
+        JSON-ready: ``frozen`` and ``retuned`` ({gains, metrics per seed}; ``retuned`` is the
+        restart with the best tuning objective), ``restarts`` (with ``retune.restarts`` > 1:
+        every restart's gains, tuning objective and metrics per seed, the winner included),
+        ``tuning`` (trials, best objective, origin of the best), ``wall_s``.
     """
     t0 = time.perf_counter()
     scenario = Scenario().replace(**task.overrides)
     ctrl = scenario.controller(task.controller)
     frozen = ctrl.gains(task.frozen, scenario.paper_trajectory, False)
-    sets = {"frozen": frozen}
+    sets = [frozen]
     tuning: dict[str, Any] | None = None
+    restarts: list[tuple[np.ndarray, float]] = []
     if task.retune is not None:
-        tuned, tuning = _retune(scenario, task)
-        sets["retuned"] = tuned
+        restarts, tuning = _retune(scenario, task)
+        sets += [g for g, _ in restarts]
     S = len(task.seeds)
-    G = np.repeat(np.array(list(sets.values())), S, axis=0)
+    G = np.repeat(np.array(sets), S, axis=0)
     seeds = np.tile(np.asarray(task.seeds, dtype=np.int64), len(sets))
     lanes = scenario.lane_inputs(ctrl, G, seeds, check_bounds=False)
     m = _metrics(scenario, lanes.run())
-    out: dict[str, Any] = {"seeds": list(task.seeds)}
-    for i, (label, g) in enumerate(sets.items()):
-        out[label] = {"gains": ctrl.spec.as_dict(g), "metrics": _metrics_lists(m, slice(i * S, (i + 1) * S))}
+
+    def entry(i: int) -> dict[str, Any]:
+        return {"gains": ctrl.spec.as_dict(sets[i]), "metrics": _metrics_lists(m, slice(i * S, (i + 1) * S))}
+
+    out: dict[str, Any] = {"seeds": list(task.seeds), "frozen": entry(0)}
+    if restarts:
+        winner = int(np.argmin([v for _, v in restarts]))
+        out["retuned"] = entry(1 + winner)
+        if len(restarts) > 1:
+            out["restarts"] = [{**entry(1 + i), "tuning_objective": v} for i, (_, v) in enumerate(restarts)]
     out["tuning"] = tuning
     out["wall_s"] = time.perf_counter() - t0
     return out
@@ -326,9 +336,14 @@ def _metrics(scenario: Scenario, res: Any) -> dict[str, np.ndarray]:
     return scenario.metrics(res.err, res.cmd, res.status, res.t_end)
 
 
-def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, Any]]:
+def _retune(scenario: Scenario, task: CellTask) -> tuple[list[tuple[np.ndarray, float]], dict[str, Any]]:
     """Re-tune at the point through the tuning engine (:func:`tuning.engine.run_job`), from
-    the frozen gains and the nearest tuned neighbour (enqueued)."""
+    the frozen gains and the nearest tuned neighbour (enqueued in every restart).
+
+    Returns
+    -------
+    list of (gains, tuning objective), one per restart; the tuning record.
+    """
     import optuna
 
     r = task.retune
@@ -350,24 +365,32 @@ def _retune(scenario: Scenario, task: CellTask) -> tuple[np.ndarray, dict[str, A
     else:
         spec = parse_storage(r.storage)
         storage = open_storage(spec)
-    study = prepare_study(storage, task.name, space, initial)
-    left = max(0, r.trials - len(study.get_trials(deepcopy=False)))
-    if left:
-        job = Job(objective, space, spec, task.name, r.sampler, 0, r.batch_size, trials=r.trials)
+    studies = prepare_restarts(storage, task.name, space, initial, 1, r.restarts)
+    left = tuple(max(0, r.trials - len(s.get_trials(deepcopy=False))) for s in studies)
+    if any(left):
+        job = Job(objective, space, spec, task.name, r.sampler, 0, r.batch_size, restarts=r.restarts,
+                  trials=r.trials)
         run_job(job, Budget(left), storage=storage)
-    study = optuna.load_study(study_name=task.name, storage=storage)
-    best = study.best_trial
-    info = {
-        "trials": len(study.trials),
-        "best_objective": float(best.value),
-        "origin": best.user_attrs.get("origin", r.sampler),
-        "start_objectives": {
-            t.user_attrs.get("origin"): t.value
-            for t in study.trials
-            if t.user_attrs.get("origin") in (task.frozen, "neighbour")
-        },
-    }
-    return space.vector(best.params), info
+    out, info = [], []
+    for name in restart_names(task.name, r.restarts):
+        study = optuna.load_study(study_name=name, storage=storage)
+        best = study.best_trial
+        out.append((space.vector(best.params), float(best.value)))
+        info.append({
+            "trials": len(study.trials),
+            "best_objective": float(best.value),
+            "origin": best.user_attrs.get("origin", r.sampler),
+            "start_objectives": {
+                t.user_attrs.get("origin"): t.value
+                for t in study.trials
+                if t.user_attrs.get("origin") in (task.frozen, "neighbour")
+            },
+        })
+    winner = int(np.argmin([v for _, v in out]))
+    record = {**info[winner], "restart": winner}
+    if r.restarts > 1:
+        record["restarts"] = info
+    return out, record
 
 
 # ---- the cache and the executors ----------------------------------------------------------------

@@ -210,6 +210,10 @@ def write_report(
         "",
         "## The answer",
         "",
+        *([] if any("err2_lo" in r for r in rows) else [
+            "The cells of this table were computed before the studies had intervals: each number is a "
+            "mean over its seeds from one tuner restart, with no interval, so every claim below is a "
+            "point estimate (a rerun with `restarts` gives the intervals).", ""]),
         *section.lines,
         "",
         "## Fixed gains (question 5)",

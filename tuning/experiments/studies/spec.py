@@ -87,7 +87,7 @@ _TOP_KEYS = (
 _SWEEP_KEYS = ("name", "design", "axes", "draws", "seed")
 _AXIS_KEYS = ("values", "log", "linear", "points", "range", "relative", "label")
 _GAIN_KEYS = ("frozen", "retune")
-_RETUNE_KEYS = ("trials", "batch_size", "seeds", "sampler", "storage", "objective")
+_RETUNE_KEYS = ("trials", "batch_size", "seeds", "sampler", "storage", "objective", "restarts")
 
 
 def _encoder_p12(lines: float) -> dict[str, Any]:
@@ -171,13 +171,17 @@ class Retune:
         Number of tuning seeds, taken after the evaluation seeds (never one of them;
         deterministic profiles use seed 0 only).
     sampler
-        ``tpe``, ``cmaes`` or ``random``.
+        ``tpe``, ``cma`` (the engine's CMA-ES), ``cmaes`` (Optuna's) or ``random``.
     storage
         ``None`` (in memory: the point cache is what persists), or an Optuna storage URL of
         :func:`tuning.storage.parse_storage` (SQLite, journal, PostgreSQL) holding every
         point's study under its own name.
     objective
         Weights of the tuning objective (:class:`tuning.objective.ObjectiveConfig`).
+    restarts
+        Independent searches per cell, each with its own sampler seed (batched together): the
+        cell's re-tuned gains are the restart with the best tuning objective, and every
+        restart is evaluated on the evaluation seeds, for the interval over restarts and seeds.
     """
 
     trials: int = 24
@@ -186,6 +190,7 @@ class Retune:
     sampler: str = "tpe"
     storage: str | None = None
     objective: ObjectiveConfig = ObjectiveConfig()
+    restarts: int = 1
 
 
 @dataclass(frozen=True)
@@ -410,8 +415,8 @@ def _retune(gains: Any, where: str) -> Retune | None:
     r = _mapping(r, f"{where}: gains.retune")
     check_keys(r, _RETUNE_KEYS, f"key(s) of {where}: gains.retune")
     sampler = r.get("sampler", "tpe")
-    if sampler not in ("tpe", "cmaes", "random"):
-        raise ValueError(f"{where}: gains.retune.sampler={sampler!r}; allowed: tpe, cmaes, random")
+    if sampler not in ("tpe", "cma", "cmaes", "random"):
+        raise ValueError(f"{where}: gains.retune.sampler={sampler!r}; allowed: tpe, cma, cmaes, random")
     storage = r.get("storage")
     if storage is not None:
         parse_storage(str(storage))
@@ -423,6 +428,7 @@ def _retune(gains: Any, where: str) -> Retune | None:
         sampler=str(sampler),
         storage=None if storage is None else str(storage),
         objective=ObjectiveConfig.from_mapping(r.get("objective")),
+        restarts=_int(r.get("restarts", 1), f"{where}: gains.retune.restarts", 1),
     )
 
 

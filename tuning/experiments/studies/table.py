@@ -17,9 +17,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from capri_gym.provenance import to_jsonable
 from capri_gym.seed_stats import SEED_STATISTICS, seed_statistics
 from tuning.experiments.studies.cells import Cell
+from tuning.experiments.studies.intervals import selection_interval
 from tuning.experiments.studies.spec import StudySpec
 
 __all__ = ["Row", "table", "write_data", "read_rows", "fmt", "select"]
@@ -50,12 +53,36 @@ def table(spec: StudySpec, cells: Sequence[tuple[Cell, Mapping[str, Any]]]) -> l
                 **{f"{k}_mean": stats[f"{k}_mean"] for k in SEED_STATISTICS},
                 "err2_median": stats["err2_median"],
             }
+            row.update(_interval(res, label))
             row["gain_values"] = json.dumps(res[label]["gains"])
             t = res.get("tuning") or {}
             row["tuning_trials"] = t.get("trials") if label == "retuned" else None
             row["cell_wall_s"] = res.get("wall_s")
             rows.append(row)
     return rows
+
+
+def _seed_err2(metrics: Mapping[str, Any]) -> list[float]:
+    """err2 per seed, nan where the seed failed."""
+    return [math.nan if f or v is None else float(v) for v, f in zip(metrics["err2"], metrics["failed"])]
+
+
+def _interval(res: Mapping[str, Any], label: str) -> Row:
+    """err2 per seed, per restart, and the 95 % interval of the cell's err2
+    (:func:`tuning.experiments.studies.intervals.selection_interval`)."""
+    restarts = res.get("restarts") if label == "retuned" else None
+    sets = restarts or [res[label]]
+    values = np.array([_seed_err2(s["metrics"]) for s in sets])
+    tuning = np.array([s.get("tuning_objective", 0.0) for s in sets])
+    lo, hi = selection_interval(values, tuning)
+    out: Row = {"err2_lo": lo, "err2_hi": hi,
+                "interval": f"{len(sets)} restarts x {values.shape[1]} seeds" if restarts
+                else f"{values.shape[1]} seeds",
+                "err2_seeds": _seed_err2(res[label]["metrics"])}
+    if restarts:
+        out["restart_err2_means"] = [seed_statistics(s["metrics"])["err2_mean"] for s in sets]
+        out["restart_tuning_objectives"] = [float(t) for t in tuning]
+    return out
 
 
 def is_nominal(spec: StudySpec, cell: Cell) -> bool:
@@ -91,10 +118,17 @@ def write_data(out: Path, rows: Sequence[Row], extra: Mapping[str, Any]) -> None
 
 def read_rows(path: Path) -> list[Row]:
     """The rows of a ``results.json`` as :func:`table` made them (JSON's null back to nan in
-    the statistics columns)."""
+    the statistics columns, to +inf at an interval's end)."""
     rows = json.loads(Path(path).read_text())["rows"]
-    stats = ("_mean", "_median")
-    return [{k: math.nan if v is None and k.endswith(stats) else v for k, v in r.items()} for r in rows]
+
+    def back(k: str, v: Any) -> Any:
+        if v is not None:
+            return v
+        if k.endswith(("_lo", "_hi")):
+            return math.inf  # an interval end stored as null: its replicates failed
+        return math.nan if k.endswith(("_mean", "_median")) else v
+
+    return [{k: back(k, v) for k, v in r.items()} for r in rows]
 
 
 def _csv(v: Any) -> Any:

@@ -19,7 +19,7 @@ from tuning.experiments.studies.table import Row, fmt, select
 
 __all__ = ["Section", "case_filter", "ok", "usable", "why_unusable", "mark", "err2", "one", "cases",
            "ctrls", "gain_sets", "gain_text", "fixed_gains", "failure_summary", "what_ran", "RULE",
-           "ERR2_FLOOR", "input_text"]
+           "ERR2_FLOOR", "input_text", "err2_lo", "err2_hi"]
 
 FLEX = ("spb", "c1", "c3", "c4")
 """The flexible-joint designs (the paper's comparison against SLI)."""
@@ -65,13 +65,27 @@ def why_unusable(r: Row | None) -> list[str]:
     return RULE.reasons(r, r["trajectory"], "_mean") if ok(r) else []  # type: ignore[index]
 
 
+def err2_lo(r: Row | None) -> float:
+    """The low end of err2's 95 % interval (seeds x restarts; the value itself for rows
+    without one), nan where the gain set failed."""
+    return r.get("err2_lo", r["err2_mean"]) if ok(r) else math.nan  # type: ignore[union-attr]
+
+
+def err2_hi(r: Row | None) -> float:
+    """The high end of err2's 95 % interval, nan where the gain set failed."""
+    return r.get("err2_hi", r["err2_mean"]) if ok(r) else math.nan  # type: ignore[union-attr]
+
+
 def mark(r: Row | None, digits: int = 3) -> str:
-    """err2 for a table: ``x`` failed, ``-`` absent, the value with ``u`` when unusable."""
+    """err2 for a table: ``x`` failed, ``-`` absent, the value with its 95 % interval when it
+    has width, and ``u`` when unusable."""
     if r is None:
         return "-"
     if not ok(r):
         return "x"
-    return fmt(r["err2_mean"], digits) + ("" if usable(r) else " u")
+    lo, hi = err2_lo(r), err2_hi(r)
+    band = f" [{fmt(lo, 2)}, {fmt(hi, 2) if math.isfinite(hi) else 'fails'}]" if hi > lo else ""
+    return fmt(r["err2_mean"], digits) + band + ("" if usable(r) else " u")
 
 
 def input_text(r: Row | None) -> str:

@@ -14,6 +14,8 @@ from tuning.experiments.studies.answers.common import (
     cases,
     ctrls,
     err2,
+    err2_hi,
+    err2_lo,
     gain_sets,
     gain_text,
     input_text,
@@ -39,8 +41,9 @@ def nominal_period(spec: StudySpec) -> float:
 
 def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
     """Per (trajectory, sensors), gain set and controller: err2 at the rig's period, the largest
-    period from it up within 2x of that err2 (usable runs; an err2 below the measurement floor
-    counts as the floor), the periods where it is usable and where it runs, err2, input and
+    period from it up within 2x of that err2 (usable runs; at the 95 % intervals' unfavourable
+    ends, the period's high end against the rig period's low end; an err2 below the
+    measurement floor counts as the floor), the periods where it is usable and where it runs, err2, input and
     failures per period."""
     field = axis(spec)
     nominal = nominal_period(spec)
@@ -57,7 +60,7 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                 largest = None
                 if usable(ref):
                     for t in (t for t in Ts if t >= nominal):
-                        if not (usable(e[t]) and err2(e[t]) <= 2.0 * max(err2(ref), ERR2_FLOOR)):
+                        if not (usable(e[t]) and err2_hi(e[t]) <= 2.0 * max(err2_lo(ref), ERR2_FLOOR)):
                             break
                         largest = t
                 per[ctrl] = {
@@ -90,7 +93,8 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
     for key, case in numbers["cases"].items():
         out += [
             f"**{key}** ({gains} gains): err2 (1e-4 rad^2 s; x = failed, u = unusable) and the "
-            f"largest period keeping a usable err2 within 2x of the {fmt(nominal * 1e3)} ms value; then "
+            f"largest period keeping a usable err2 within 2x of the {fmt(nominal * 1e3)} ms value (at the "
+            "intervals' unfavourable ends); then "
             "joint 2's input (saturation share % / chattering A per sample)",
             "",
             "| controller | " + " | ".join(f"{fmt(t * 1e3)} ms" for t in Ts) + " | largest (ms) |",

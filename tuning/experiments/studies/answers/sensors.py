@@ -12,6 +12,8 @@ from tuning.experiments.studies.answers.common import (
     cases,
     ctrls,
     err2,
+    err2_hi,
+    err2_lo,
     gain_sets,
     gain_text,
     ok,
@@ -56,7 +58,8 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                     ch0 = b["chattering2_mean"] if ok(b) else math.nan
                     factor = ch0 / r["chattering2_mean"] if ok(r) and r["chattering2_mean"] > 0 else math.nan
                     pts.append({"point": r["point"], "setting": setting(r, ax), "factor": factor,
-                                "err2": err2(r), "chattering2": r["chattering2_mean"] if ok(r) else math.nan,
+                                "err2": err2(r), "err2_lo": err2_lo(r), "err2_hi": err2_hi(r),
+                                "chattering2": r["chattering2_mean"] if ok(r) else math.nan,
                                 "sat_frac2": r["sat_frac2_mean"] if ok(r) else math.nan,
                                 "usable": usable(r), "unusable_because": why_unusable(r)})
                 fin = [p for p in pts if math.isfinite(p["factor"]) and p["usable"]]
@@ -127,7 +130,8 @@ def _competitive(per: dict[str, Any], key: str) -> list[str]:
     comb = {c: _combined(v) for c, v in per.items()}
     if not any(comb.values()):
         return out
-    ref = {c: comb[c]["err2"] for c in ("pd", "sli") if comb.get(c) and comb[c]["usable"]}
+    ref = {c: comb[c].get("err2_lo", comb[c]["err2"]) for c in ("pd", "sli")
+           if comb.get(c) and comb[c]["usable"]}
     best_ref = min(ref.values()) if ref else math.nan
     for c in ("c1", "c3"):
         p = comb.get(c)
@@ -136,14 +140,14 @@ def _competitive(per: dict[str, Any], key: str) -> list[str]:
         e = p["err2"]
         verdict = (
             "competitive"
-            if p["usable"] and (not math.isfinite(best_ref) or e <= 2 * best_ref)
+            if p["usable"] and (not math.isfinite(best_ref) or p.get("err2_hi", e) <= 2 * best_ref)
             else "not competitive" + (f" (unusable: {', '.join(p['unusable_because'])})"
                                       if math.isfinite(e) and not p["usable"] else "")
         )
         out.append(
             f"- {key}, all three sensor changes: {c.upper()} err2 {fmt(e)} against the best usable of "
-            f"PD/SLI {fmt(best_ref)}: {verdict} (rule: a usable run with err2 within 2x of the better of "
-            "PD and SLI); "
+            f"PD/SLI {fmt(best_ref)}: {verdict} (rule: a usable run whose err2 interval's high end is within "
+            "2x of the better low end of PD and SLI); "
             + (
                 f"chattering down {fmt(p['factor'])}x."
                 if math.isfinite(p["factor"])

@@ -20,6 +20,8 @@ from tuning.experiments.studies.answers.common import (
     cases,
     ctrls,
     err2,
+    err2_hi,
+    err2_lo,
     gain_sets,
     gain_text,
     input_text,
@@ -74,18 +76,21 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
             sli = {k: one(rs, controller="sli", gains=g, **{AXIS: k}) for k in ks}
             beats: dict[str, Any] = {}
             for d in (x for x in FLEX if x in ctrls(rs)):
-                wins = []
+                wins, point_wins = [], []
                 for k in ks:
                     rd = one(rs, controller=d, gains=g, **{AXIS: k})
                     wins.append(usable(rd) and (not usable(sli[k])
-                                                or 2.0 * max(err2(rd), ERR2_FLOOR) <= err2(sli[k])))
+                                                or 2.0 * max(err2_hi(rd), ERR2_FLOOR) <= err2_lo(sli[k])))
+                    point_wins.append(usable(rd) and (not usable(sli[k])
+                                                      or 2.0 * max(err2(rd), ERR2_FLOOR) <= err2(sli[k])))
                 below = None
                 for k, w in zip(ks, wins):
                     if not w:
                         break
                     below = k
                 beats[d] = {"below_k": below, "wins_at_k": [k for k, w in zip(ks, wins) if w],
-                            "win_ranges": ranges(ks, wins)}
+                            "win_ranges": ranges(ks, wins),
+                            "too_close_at_k": [k for k, w, p in zip(ks, wins, point_wins) if p and not w]}
             cell = {c: [one(rs, controller=c, gains=g, **{AXIS: k}) for k in ks] for c in ctrls(rs)}
             case[g] = {
                 "beats_sli_2x": beats,
@@ -115,7 +120,8 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
         f"Gains: {gain_text(spec)}.",
         "",
         "Largest k below which each flexible-joint design beats SLI by 2x in err2 at every grid "
-        "point (x: not even at the smallest k), the k ranges where it does, with "
+        "point (x: not even at the smallest k), the k ranges where it does (at the 95 % intervals' "
+        "unfavourable ends: the design's high end against SLI's low end), with "
         f"{gains} gains, and the k where SLI fails or is unusable. A win needs a usable run "
         "(tracking and input within the worst the paper accepted, see Failures); SLI failing or "
         f"unusable counts as beaten; an err2 below the rig's measurement floor ({fmt(ERR2_FLOOR)}) counts "
@@ -156,7 +162,9 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
 def _beats(v: dict[str, Any]) -> str:
     """The 2x cell: the k from the bottom, then the ranges where it wins."""
     r = "; ".join(fmt(a) if a == b else f"{fmt(a)}-{fmt(b)}" for a, b in v.get("win_ranges", []))
-    return f"{fmt(v['below_k'])} (wins at {r or 'none'})"
+    close = v.get("too_close_at_k") or []
+    return (f"{fmt(v['below_k'])} (wins at {r or 'none'}"
+            + (f"; too close to call at {', '.join(fmt(k) for k in close)}" if close else "") + ")")
 
 
 def _headline(numbers: dict[str, Any], gains: str) -> list[str]:
