@@ -128,3 +128,44 @@ def test_a_cell_reruns_by_hand_from_its_report_to_its_numbers(name, capsys):
         out = json.loads(capsys.readouterr().out)
         for k in ("err2_mean", "err1_mean", "chattering2_mean", "ic_rms2_mean", "sat_frac2_mean", "n_failed"):
             assert out[k] == row[k], (name, key, k)
+
+
+def test_model_dependence_names_the_stages_a_conclusion_depends_on():
+    from tuning.experiments.studies.answers.common import dependence_lines, differing_stages
+
+    assert differing_stages("all_nosat") == ["tachometers"]
+    fitted = "results/studies/identify/fitted_profile.yaml"
+    assert set(differing_stages(str(ROOT / fitted))) == \
+        {"potentiometer", "velocity", "tachometers", "delay_s", "friction"}
+    models = ["paper", "all_nosat", str(ROOT / fitted)]
+    wins = {"paper": "5-73.4", "all_nosat": "5-500", models[2]: "5-73.4"}
+    never = {m: "nowhere" for m in models}
+    lines = dependence_lines({"C4 beats SLI by 2x at k": wins, "SLI fails at k": never}, models)
+    table = {ln.split(" | ")[0].lstrip("| "): ln.rstrip(" |").split(" | ")[-1] for ln in lines
+             if ln.startswith(("| C4", "| SLI"))}
+    assert table == {"C4 beats SLI by 2x at k": "depends on tachometers",
+                     "SLI fails at k": "holds under every model"}
+    assert "not measured here" in dependence_lines({}, ["paper"])[-1]
+
+
+def test_a_study_under_two_rig_models_labels_each_conclusion(tmp_path):
+    """A small stiffness study on the default profile and without tachometer clipping: the
+    answer carries the model-dependence table, every row labelled."""
+    import yaml
+
+    from tuning.experiments.studies.cells import run_study_cells
+    from tuning.experiments.studies.table import table
+
+    data = {"title": "t", "question": "q?", "axes": {"plant.k": [20.0, 50.0]}, "nominal": {"plant.k": 50.0},
+            "controllers": ["sli", "c4"], "trajectories": [1], "artefacts": ["paper", "all_nosat"],
+            "seeds": 2,
+            "scenario": {"sim.T": 1.0}, "report": {"kind": "stiffness"}, "gains": {"frozen": "paper:1"}}
+    path = tmp_path / "models.yaml"
+    path.write_text(yaml.safe_dump(data))
+    spec = load_study(path)
+    cells, _ = run_study_cells(spec, tmp_path / "cache", progress=False)
+    section = answers.answer("stiffness", spec, table(spec, cells))
+    rows = [ln for ln in section.lines if ln.startswith("| traj1: ")]
+    assert len(rows) == 2  # C4's 2x wins and SLI's failures (the other designs are not in this study)
+    assert all("| 20" in ln for ln in rows)  # a value under each model
+    assert all(ln.rstrip(" |").endswith(("holds under every model", "depends on tachometers")) for ln in rows)

@@ -4,7 +4,7 @@ sections every study report has (fixed gains, failures, what ran)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,8 @@ from tuning.experiments.studies.table import Row, fmt, select
 
 __all__ = ["Section", "case_filter", "ok", "usable", "why_unusable", "mark", "err2", "one", "cases",
            "ctrls", "gain_sets", "gain_text", "fixed_gains", "failure_summary", "what_ran", "RULE",
-           "ERR2_FLOOR", "input_text", "err2_lo", "err2_hi"]
+           "ERR2_FLOOR", "input_text", "err2_lo", "err2_hi", "rig_models", "differing_stages",
+           "dependence_lines", "DEFAULT_MODEL", "per_model"]
 
 FLEX = ("spb", "c1", "c3", "c4")
 """The flexible-joint designs (the paper's comparison against SLI)."""
@@ -28,6 +29,69 @@ RULE = UsableRule.paper()
 """The usable-run rule of every study (:mod:`capri_gym.reproduce.usable`): tracking within the
 worst err2 the paper printed for the trajectory, input within the worst saturation share and
 chattering of the runs the paper accepted."""
+
+
+DEFAULT_MODEL = "paper"
+"""The default rig model: the package's ``paper`` profile (case (c) of capri-artefacts.md)."""
+
+
+def rig_models(rows: Sequence[Row]) -> list[str]:
+    """The artefact profiles of a table that model the rig (every one but ``ideal``/``none``),
+    the default first."""
+    arts = [a for a in dict.fromkeys(r["artefacts"] for r in rows) if a not in ("ideal", "none")]
+    return sorted(arts, key=lambda a: a != DEFAULT_MODEL)
+
+
+def differing_stages(model: str, base: str = DEFAULT_MODEL) -> list[str]:
+    """The stages (and scalars: delay, saturation) in which profile ``model`` differs from
+    ``base``: what a conclusion that changes between them depends on."""
+    from capri_gym.artefacts import get_profile
+
+    a, b = get_profile(base).to_dict(), get_profile(model).to_dict()
+    return [k for k in a if k != "name" and a[k] != b.get(k)]
+
+
+def dependence_lines(conclusions: Mapping[str, Mapping[str, str]], models: Sequence[str]) -> list[str]:
+    """The model-dependence table: each conclusion under every rig model, labelled "holds under
+    every model" or "depends on <stages>" (those of the models where it differs from the
+    default model's).
+
+    Parameters
+    ----------
+    conclusions
+        {conclusion: {rig model: the conclusion's value in words}}.
+    models
+        The rig models (:func:`rig_models`).
+    """
+    out = ["Model dependence: each conclusion under every rig model of this table (the default "
+           f"`{DEFAULT_MODEL}` profile first)."]
+    if len(models) < 2:
+        only = ", ".join(models) or "none"
+        return out + ["", f"This table has one rig model ({only}): how its conclusions depend on the model "
+                      "is not measured here."]
+    out += ["", "| conclusion | " + " | ".join(f"`{m}`" for m in models) + " | label |",
+            "|" + " --- |" * (len(models) + 2)]
+    for what, by_model in conclusions.items():
+        ref = by_model.get(models[0])
+        differ = [m for m in models[1:] if by_model.get(m) != ref]
+        stages = list(dict.fromkeys(st for m in differ for st in differing_stages(m, models[0])))
+        label = "holds under every model" if not differ else f"depends on {', '.join(stages) or 'the model'}"
+        out.append(f"| {what} | " + " | ".join(by_model.get(m, "-") for m in models) + f" | {label} |")
+    return out
+
+
+def per_model(cases: Mapping[str, Any], models: Sequence[str],
+              read: Any) -> dict[str, dict[str, str]]:
+    """Conclusions of every case (``traj<t>/<model>``) of the rig models, gathered per
+    trajectory: ``read(case) -> {conclusion: value}`` -> {"traj<t>: conclusion": {model: value}}."""
+    out: dict[str, dict[str, str]] = {}
+    for key, case in cases.items():
+        traj, model = key.split("/", 1)
+        if model not in models:
+            continue
+        for what, value in read(case).items():
+            out.setdefault(f"{traj}: {what}", {})[model] = value
+    return out
 
 
 def _err2_floor() -> float:

@@ -13,6 +13,7 @@ from tuning.experiments.studies.answers.common import (
     case_filter,
     cases,
     ctrls,
+    dependence_lines,
     err2,
     err2_hi,
     err2_lo,
@@ -23,6 +24,8 @@ from tuning.experiments.studies.answers.common import (
     nominal_value,
     ok,
     one,
+    per_model,
+    rig_models,
     usable,
 )
 from tuning.experiments.studies.spec import StudySpec
@@ -133,7 +136,17 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
                 )
                 + "."
             )
-    return out
+    return out + _model_lines(rows, numbers, gains, nominal)
+
+
+def _model_lines(rows: Sequence[Row], numbers: dict[str, Any], gains: str, nominal: float) -> list[str]:
+    models = rig_models(rows)
+
+    def read(case: dict[str, Any]) -> dict[str, str]:
+        return {f"{c.upper()}: largest period within 2x": _largest(c, v, nominal).split(" ", 1)[1]
+                for c, v in case.get(gains, {}).items()}
+
+    return ["", *dependence_lines(per_model(numbers["cases"], models, read), models)]
 
 
 def _largest(ctrl: str, v: dict[str, Any], nominal: float) -> str:

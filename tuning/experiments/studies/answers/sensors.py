@@ -11,12 +11,15 @@ from typing import Any
 from tuning.experiments.studies.answers.common import (
     cases,
     ctrls,
+    dependence_lines,
     err2,
     err2_hi,
     err2_lo,
     gain_sets,
     gain_text,
     ok,
+    per_model,
+    rig_models,
     usable,
     why_unusable,
 )
@@ -111,7 +114,19 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
                 )
             out.append("")
             out += _competitive(per, f"{key}, {g} gains")
-    return out
+    models = rig_models(rows)
+
+    def read(case: dict[str, Any]) -> dict[str, str]:
+        got = {}
+        for g, per in case.items():
+            comb = {c: _combined(v) for c, v in per.items()}
+            for c in ("c1", "c3"):
+                if comb.get(c):
+                    got[f"{c.upper()} competitive with all three changes ({g})"] = \
+                        _verdict(comb[c], _best_ref(comb))
+        return got
+
+    return [*out, *dependence_lines(per_model(numbers["cases"], models, read), models)]
 
 
 def _u(e: float, good: bool) -> str:
@@ -124,26 +139,36 @@ def _combined(v: dict[str, Any]) -> dict[str, Any] | None:
     return next((p for p in v["points"] if p["point"].startswith("combined")), None)
 
 
+def _best_ref(comb: dict[str, Any]) -> float:
+    """The lower interval end of the better usable of PD and SLI at the combined point."""
+    ref = [comb[c].get("err2_lo", comb[c]["err2"]) for c in ("pd", "sli")
+           if comb.get(c) and comb[c]["usable"]]
+    return min(ref) if ref else math.nan
+
+
+def _verdict(p: dict[str, Any], best_ref: float) -> str:
+    """C1 or C3 at the combined point: competitive when usable with its interval's high end
+    within 2x of the better of PD and SLI."""
+    e = p["err2"]
+    if p["usable"] and (not math.isfinite(best_ref) or p.get("err2_hi", e) <= 2 * best_ref):
+        return "competitive"
+    return "not competitive" + (f" (unusable: {', '.join(p['unusable_because'])})"
+                                if math.isfinite(e) and not p["usable"] else "")
+
+
 def _competitive(per: dict[str, Any], key: str) -> list[str]:
     """C1 and C3 at the combined point against the better of PD and SLI there."""
     out = []
     comb = {c: _combined(v) for c, v in per.items()}
     if not any(comb.values()):
         return out
-    ref = {c: comb[c].get("err2_lo", comb[c]["err2"]) for c in ("pd", "sli")
-           if comb.get(c) and comb[c]["usable"]}
-    best_ref = min(ref.values()) if ref else math.nan
+    best_ref = _best_ref(comb)
     for c in ("c1", "c3"):
         p = comb.get(c)
         if p is None:
             continue
         e = p["err2"]
-        verdict = (
-            "competitive"
-            if p["usable"] and (not math.isfinite(best_ref) or p.get("err2_hi", e) <= 2 * best_ref)
-            else "not competitive" + (f" (unusable: {', '.join(p['unusable_because'])})"
-                                      if math.isfinite(e) and not p["usable"] else "")
-        )
+        verdict = _verdict(p, best_ref)
         out.append(
             f"- {key}, all three sensor changes: {c.upper()} err2 {fmt(e)} against the best usable of "
             f"PD/SLI {fmt(best_ref)}: {verdict} (rule: a usable run whose err2 interval's high end is within "

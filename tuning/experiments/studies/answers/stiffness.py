@@ -19,6 +19,7 @@ from tuning.experiments.studies.answers.common import (
     case_filter,
     cases,
     ctrls,
+    dependence_lines,
     err2,
     err2_hi,
     err2_lo,
@@ -29,6 +30,8 @@ from tuning.experiments.studies.answers.common import (
     nominal_value,
     ok,
     one,
+    per_model,
+    rig_models,
     usable,
 )
 from tuning.experiments.studies.spec import StudySpec
@@ -156,14 +159,27 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
             out.append(f"| {fmt(k)} | {fmt(float(f(k)))} | " + " | ".join(mark(cell[c]) for c in e) + " | "
                        + " | ".join(input_text(cell[c]) for c in e) + " |")
         out.append("")
-    return out + _headline(numbers, gains)
+    out += _headline(numbers, gains)
+    models = rig_models(rows)
+
+    def read(case: dict[str, Any]) -> dict[str, str]:
+        b = case.get(gains, {}).get("beats_sli_2x", {})
+        got = {f"{d.upper()} beats SLI by 2x at k": _ranges(v["win_ranges"]) for d, v in b.items()}
+        bad = case.get(gains, {}).get("sli_fails_at_k", []) + case.get(gains, {}).get("sli_unusable_at_k", [])
+        return {**got, "SLI fails or is unusable at k": ", ".join(fmt(k) for k in sorted(bad)) or "nowhere"}
+
+    return [*out, "", *dependence_lines(per_model(numbers["cases"], models, read), models)]
+
+
+def _ranges(r: Sequence[Sequence[float]]) -> str:
+    return "; ".join(fmt(a) if a == b else f"{fmt(a)}-{fmt(b)}" for a, b in r) or "none"
 
 
 def _beats(v: dict[str, Any]) -> str:
     """The 2x cell: the k from the bottom, then the ranges where it wins."""
-    r = "; ".join(fmt(a) if a == b else f"{fmt(a)}-{fmt(b)}" for a, b in v.get("win_ranges", []))
+    r = _ranges(v.get("win_ranges", []))
     close = v.get("too_close_at_k") or []
-    return (f"{fmt(v['below_k'])} (wins at {r or 'none'}"
+    return (f"{fmt(v['below_k'])} (wins at {r}"
             + (f"; too close to call at {', '.join(fmt(k) for k in close)}" if close else "") + ")")
 
 
@@ -177,8 +193,7 @@ def _headline(numbers: dict[str, Any], gains: str) -> list[str]:
             else None
         )
         elsewhere = [
-            f"{d.upper()} at k = "
-            + ", ".join(fmt(a) if a == z else f"{fmt(a)}-{fmt(z)}" for a, z in v["win_ranges"])
+            f"{d.upper()} at k = " + _ranges(v["win_ranges"])
             for d, v in b.items() if v["win_ranges"] and v["below_k"] is None
         ]
         fails = case.get(gains, {}).get("sli_fails_at_k", [])

@@ -10,7 +10,18 @@ from typing import Any
 import numpy as np
 
 from capri_gym.metrics import FAIL_ERR2
-from tuning.experiments.studies.answers.common import ERR2_FLOOR, cases, ctrls, err2, ok, one, usable
+from tuning.experiments.studies.answers.common import (
+    ERR2_FLOOR,
+    cases,
+    ctrls,
+    dependence_lines,
+    err2,
+    ok,
+    one,
+    per_model,
+    rig_models,
+    usable,
+)
 from tuning.experiments.studies.spec import StudySpec, salib_problem
 from tuning.experiments.studies.table import Row, fmt, select
 
@@ -145,7 +156,7 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
             )
         out.append("")
         out += _paper_claim(case, key)
-    return out
+    return out + _model_lines(rows, numbers)
 
 
 def _u_mark(v: dict[str, Any]) -> str:
@@ -153,27 +164,39 @@ def _u_mark(v: dict[str, Any]) -> str:
     return "" if v["nominal_usable"] or v["nominal_failed"] else " u"
 
 
-def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
+def _more(case: dict[str, Any], c: str, ref: str) -> bool:
     """'Controllers 1, 3 and 4 suffer a much higher sensitivity than SLI' (and SPB): a
     controller is more sensitive when more of its draws are not usable (failed or beyond the
     usable-run rule), or, as many, when its 90th-percentile err2 ratio is higher."""
+    (fa, ra), (fb, rb) = _score(case, c), _score(case, ref)
+    return fa > fb or (fa == fb and ra > rb)
 
-    def score(c: str) -> tuple[float, float]:
-        v = case.get(c, {})
-        return (v.get("not_usable_rate", math.nan), v.get("p90_ratio", math.nan))
 
-    def more(c: str, ref: str) -> bool:
-        (fa, ra), (fb, rb) = score(c), score(ref)
-        return fa > fb or (fa == fb and ra > rb)
+def _score(case: dict[str, Any], c: str) -> tuple[float, float]:
+    v = case.get(c, {})
+    return (v.get("not_usable_rate", math.nan), v.get("p90_ratio", math.nan))
 
+
+def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
+    """The claim of :func:`_more` for C1, C3, C4 against SLI and SPB, with the numbers."""
     mine = [c for c in ("c1", "c3", "c4") if c in case]
     out = []
     for ref in (c for c in ("sli", "spb") if c in case):
         parts = [
-            f"{c.upper()} {'more' if more(c, ref) else 'not more'} sensitive (not-usable rate "
-            f"{fmt(score(c)[0], 2)} vs {fmt(score(ref)[0], 2)}, 90th pct ratio {fmt(score(c)[1])} vs "
-            f"{fmt(score(ref)[1])})"
+            f"{c.upper()} {'more' if _more(case, c, ref) else 'not more'} sensitive (not-usable rate "
+            f"{fmt(_score(case, c)[0], 2)} vs {fmt(_score(case, ref)[0], 2)}, 90th pct ratio "
+            f"{fmt(_score(case, c)[1])} vs {fmt(_score(case, ref)[1])})"
             for c in mine
         ]
         out.append(f"- {key}, against {ref.upper()}: " + "; ".join(parts) + ".")
     return [*out, ""] if mine else []
+
+
+def _model_lines(rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
+    models = rig_models(rows)
+
+    def read(case: dict[str, Any]) -> dict[str, str]:
+        return {f"{c.upper()} more sensitive than {ref.upper()}": "more" if _more(case, c, ref) else
+                "not more" for ref in ("sli", "spb") if ref in case for c in ("c1", "c3", "c4") if c in case}
+
+    return dependence_lines(per_model(numbers["cases"], models, read), models)
