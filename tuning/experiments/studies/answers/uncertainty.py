@@ -84,22 +84,45 @@ def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
     if mc.design in ("morris", "sobol") and len(draws):
         y = np.array([math.log10(min(err2(r), FAIL_ERR2)) if ok(r) else math.log10(FAIL_ERR2)
                       for r in draws])
-        v["sensitivity"] = _salib(mc, draws, y)
+        v["sensitivity"], v["sensitivity_conf"] = _salib(mc, draws, y)
     return v
 
 
-def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> dict[str, float]:
+def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float]]:
+    """Each parameter's index and the half-width of its 95 % confidence interval (SALib's
+    bootstrap): Morris mu* and mu*_conf, or Sobol's total index S_T and S_T_conf."""
     problem = salib_problem(sweep)
     X = np.array([[r[a.field] for a in sweep.axes] for r in draws], dtype=float)
     if sweep.design == "morris":
         from SALib.analyze import morris
 
         res = morris.analyze(problem, X, y, num_levels=4, print_to_console=False, seed=sweep.seed)
-        return {n: float(v) for n, v in zip(problem["names"], res["mu_star"])}
-    from SALib.analyze import sobol
+        index, conf = res["mu_star"], res["mu_star_conf"]
+    else:
+        from SALib.analyze import sobol
 
-    res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed)
-    return {n: float(v) for n, v in zip(problem["names"], res["ST"])}
+        res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed)
+        index, conf = res["ST"], res["ST_conf"]
+    names = problem["names"]
+    return ({n: float(v) for n, v in zip(names, index)}, {n: float(c) for n, c in zip(names, conf)})
+
+
+def _top(v: dict[str, Any]) -> str:
+    """The most sensitive parameter with its index and interval, and whether its interval is
+    clear of the runner-up's (else the two are not separated)."""
+    s, c = v.get("sensitivity", {}), v.get("sensitivity_conf", {})
+    if not s:
+        return "-"
+    ranked = sorted(s, key=lambda n: s[n], reverse=True)
+    first = ranked[0]
+    if s[first] == 0.0:
+        return "none (log10 err2 does not vary over the draws)"
+    text = f"{first} {fmt(s[first], 2)} +- {fmt(c.get(first, math.nan), 2)}"
+    if len(ranked) > 1 and first in c:
+        second = ranked[1]
+        if s[first] - c[first] <= s[second] + c.get(second, 0.0):
+            text += f" (not separated from {second} {fmt(s[second], 2)} +- {fmt(c.get(second, math.nan), 2)})"
+    return text
 
 
 def quantile(a: np.ndarray, q: float) -> float:
@@ -142,12 +165,11 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
             f"**{key}**",
             "",
             "| controller | err2 nominal | failure rate | not usable | median err2 | 90th pct err2 | "
-            f"median ratio | 90th pct ratio | most sensitive to ({index}) |",
+            f"median ratio | 90th pct ratio | most sensitive to ({index} +- 95 % half-width) |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for ctrl, v in case.items():
-            s = v.get("sensitivity", {})
-            top = max(s.items(), key=lambda kv: kv[1])[0] if s else "-"
+            top = _top(v)
             out.append(
                 f"| {ctrl.upper()} | {fmt(v['err2_nominal'])}{_u_mark(v)} | "
                 f"{fmt(v.get('failure_rate'), 2)} | {fmt(v.get('not_usable_rate'), 2)} | "
