@@ -126,7 +126,7 @@ CAPRI_GYM_FLOORS = (
 )
 # The floors of tuning: the library (its engine below the runs), then the experiments on top.
 TUNING_FLOORS = (
-    ("space", "storage", "aggregation", "evaluator", "objective", "poles", "restarts", "config",
+    ("space", "storage", "aggregation", "intervals", "evaluator", "objective", "poles", "restarts", "config",
      "report", "transfer", "trainset"),
     ("engine",),
     ("tune", "summary"),

@@ -55,8 +55,9 @@ def spread(space: SearchSpace, gains: np.ndarray, search: Sequence[float], held_
     -------
     dict
         JSON-ready: ``restarts``, ``winner``, ``held_out`` and ``search`` ({values, min,
-        median, max, max_over_min}), ``gains`` ({name: {min, max, max_over_min}}) and
-        ``at_bounds`` (per restart, the gains at a bound).
+        median, max, max_over_min}), ``gains`` ({name: {min, max, max_over_min}}),
+        ``best_gains`` (each restart's best gains by name) and ``at_bounds`` (per restart, the
+        gains at a bound).
     """
     def stats(v: Sequence[float]) -> dict[str, Any]:
         a = np.asarray(v, dtype=float)
@@ -70,6 +71,7 @@ def spread(space: SearchSpace, gains: np.ndarray, search: Sequence[float], held_
         "gains": {n: {"min": float(g[:, j].min()), "max": float(g[:, j].max()),
                       "max_over_min": float(g[:, j].max() / g[:, j].min())}
                   for j, n in enumerate(space.names)},
+        "best_gains": [space.params(row) for row in g],
         "at_bounds": [[b["gain"] for b in space.at_bounds(row)] for row in g],
     }
 

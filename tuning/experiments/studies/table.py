@@ -22,8 +22,8 @@ import numpy as np
 from capri_gym.provenance import to_jsonable
 from capri_gym.seed_stats import SEED_STATISTICS, seed_statistics
 from tuning.experiments.studies.cells import Cell
-from tuning.experiments.studies.intervals import selection_interval
 from tuning.experiments.studies.spec import StudySpec
+from tuning.intervals import selection_interval
 
 __all__ = ["Row", "table", "write_data", "read_rows", "fmt", "select"]
 
@@ -69,7 +69,7 @@ def _seed_err2(metrics: Mapping[str, Any]) -> list[float]:
 
 def _interval(res: Mapping[str, Any], label: str) -> Row:
     """err2 per seed, per restart, and the 95 % interval of the cell's err2
-    (:func:`tuning.experiments.studies.intervals.selection_interval`)."""
+    (:func:`tuning.intervals.selection_interval`)."""
     restarts = res.get("restarts") if label == "retuned" else None
     sets = restarts or [res[label]]
     values = np.array([_seed_err2(s["metrics"]) for s in sets])

@@ -1,4 +1,4 @@
-"""Intervals on a study's numbers: a bootstrap over noise seeds and tuner restarts.
+"""Intervals on tuned numbers: a bootstrap over noise seeds and tuner restarts.
 
 A cell's re-tuned err2 is one draw of a random process: the restart that won (the best tuning
 objective among R independent searches) evaluated on S noise seeds. Its interval is that of
@@ -18,6 +18,8 @@ Examples
 True
 >>> selection_interval(np.array([[5.0]]), np.array([0.0]))
 (5.0, 5.0)
+>>> ratio_interval(np.array([[2.0, 2.0]]), np.array([0.0]), np.array([4.0, 4.0]))
+(0.5, 0.5)
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 
 from capri_gym.seed_stats import FAIL_FRACTION
 
-__all__ = ["selection_interval", "LEVEL", "N_BOOT"]
+__all__ = ["selection_interval", "ratio_interval", "LEVEL", "N_BOOT"]
 
 LEVEL = 0.95
 """Coverage of every interval."""
@@ -56,19 +58,63 @@ def selection_interval(values: np.ndarray, tuning: np.ndarray, level: float = LE
     (low, high)
         ``inf`` where the replicates fail (half of the drawn seeds failed).
     """
+    stat, _ = _replicates(values, tuning, None, n_boot, seed)
+    return _ends(stat, level)
+
+
+def ratio_interval(values: np.ndarray, tuning: np.ndarray, reference: np.ndarray, level: float = LEVEL,
+                   n_boot: int = N_BOOT, seed: int = 0) -> tuple[float, float]:
+    """The interval of (winning restart's statistic) / (reference's statistic), the two paired
+    on the same noise seeds: each replicate draws the restarts as :func:`selection_interval`
+    and one set of seed indices for both.
+
+    Parameters
+    ----------
+    values, tuning
+        As in :func:`selection_interval`.
+    reference
+        (S,) the reference gains' metric on the same S seeds (``nan`` where a seed failed).
+
+    Returns
+    -------
+    (low, high)
+        ``inf`` where the tuned replicates fail; ``nan`` where the reference's do.
+    """
+    stat, ref = _replicates(values, tuning, np.asarray(reference, dtype=float).reshape(-1), n_boot, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(np.isfinite(ref), stat / ref, math.nan)
+    if np.isnan(ratio).any():
+        return math.nan, math.nan
+    return _ends(ratio, level)
+
+
+def _replicates(values: np.ndarray, tuning: np.ndarray, reference: np.ndarray | None, n_boot: int,
+                seed: int) -> tuple[np.ndarray, np.ndarray | None]:
     values = np.atleast_2d(np.asarray(values, dtype=float))
     tuning = np.asarray(tuning, dtype=float).reshape(-1)
     R, S = values.shape
     if tuning.shape != (R,):
         raise ValueError(f"tuning has {tuning.size} values for {R} restarts")
+    if reference is not None and reference.shape != (S,):
+        raise ValueError(f"reference has {reference.size} seeds, values {S}")
     rng = np.random.default_rng(seed)
     picks = rng.integers(R, size=(n_boot, R))
     chosen = picks[np.arange(n_boot), np.argmin(tuning[picks], axis=1)]
-    draws = values[chosen[:, None], rng.integers(S, size=(n_boot, S))]
+    idx = rng.integers(S, size=(n_boot, S))
+    stat = _seed_mean(values[chosen[:, None], idx])
+    return stat, None if reference is None else _seed_mean(reference[idx])
+
+
+def _seed_mean(draws: np.ndarray) -> np.ndarray:
+    """Per replicate, the mean over the seeds that did not fail (+inf when half failed)."""
+    S = draws.shape[1]
     finite = np.isfinite(draws)
     n_ok = finite.sum(axis=1)
     sums = np.where(finite, draws, 0.0).sum(axis=1)
-    stat = np.where(S - n_ok >= FAIL_FRACTION * S, math.inf, sums / np.maximum(n_ok, 1))
+    return np.where(S - n_ok >= FAIL_FRACTION * S, math.inf, sums / np.maximum(n_ok, 1))
+
+
+def _ends(stat: np.ndarray, level: float) -> tuple[float, float]:
     q = (1.0 - level) / 2.0
     lo, hi = np.quantile(stat, [q, 1.0 - q], method="inverted_cdf")
     return float(lo), float(hi)
