@@ -18,6 +18,8 @@ from typing import Any
 
 from capri_gym.config import check_keys, load_config
 from capri_gym.sim.cores import CORES
+from capri_gym.trajectories import make_reference
+from capri_gym.trajectories.families import parse_family_spec
 from tuning.aggregation import check_aggregation
 from tuning.objective import ObjectiveConfig
 from tuning.trainset import RobustConfig, parse_constraint, parse_objectives
@@ -31,7 +33,8 @@ random, scipy DE + local polish."""
 MULTI_SAMPLERS = ("tpe", "nsga2", "random")
 """Samplers that take several objectives or constraints (``--objectives``, ``--constraint``)."""
 RUNTIME_KEYS = ("trials", "time_budget", "workers", "storage", "batch_size", "progress", "plots",
-                "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets", "restarts_for")
+                "heartbeat_interval", "grace_period", "max_retry", "restarts", "budgets", "restarts_for",
+                "test_family_seed")
 """Settings that do not change the study (not part of the run id)."""
 _TRANSFER_KEYS = ("train", "test", "members", "family_seed", "train_aggregation", "train_alpha", "robust",
                   "robust_config", "objectives", "constraints")
@@ -102,6 +105,9 @@ class TuneConfig:
         the trajectory given to :func:`tuning.tune.tune` alone, as before.
     test
         Held-out trajectories of the transfer matrix (empty: ``transfer_trajectories``).
+    test_family_seed
+        Seed of the members a ``--test family:NAME`` column draws (``None``: ``family_seed + 1``,
+        members the study never trained on); an evaluation setting, not part of the run id.
     members, family_seed
         Members drawn per ``family:`` item and their seed (the same for every trial).
     train_aggregation, train_alpha
@@ -170,6 +176,7 @@ class TuneConfig:
     test: tuple[Any, ...] = ()
     members: int = 4
     family_seed: int = 0
+    test_family_seed: int | None = None
     train_aggregation: str = "mean"
     train_alpha: float = 0.25
     robust: bool = False
@@ -246,7 +253,17 @@ class TuneConfig:
         seed = self.family_seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ValueError(f"family_seed must be an integer >= 0, got {self.family_seed!r}")
+        t = self.test_family_seed
+        if t is not None and (isinstance(t, bool) or not isinstance(t, int) or t < 0):
+            raise ValueError(f"test_family_seed must be an integer >= 0 or None, got {t!r}")
         check_aggregation(self.train_aggregation, self.train_alpha, "train_aggregation")
+        for item in self.test:  # before any study runs: a bad test column would cost the whole run
+            if parse_family_spec(item) is None:
+                try:
+                    make_reference(item)
+                except (ValueError, OSError) as exc:
+                    raise ValueError(f"test item {item!r}: {exc}; allowed: 1, 2, 3, a user trajectory file "
+                                     "or family:NAME") from None
         RobustConfig.from_mapping(self.robust_config)
         if self.objectives:
             parse_objectives(self.objectives)
@@ -260,9 +277,9 @@ class TuneConfig:
 
     @property
     def extended(self) -> bool:
-        """A transfer study (several training trajectories, a family, robust, several objectives
-        or constraints) rather than the plain one-trajectory study."""
-        return bool(self.train or self.robust or self.objectives or self.constraints)
+        """A transfer study (several training trajectories, a family, held-out test columns,
+        robust, several objectives or constraints) rather than the plain one-trajectory study."""
+        return bool(self.train or self.test or self.robust or self.objectives or self.constraints)
 
     @property
     def seed_list(self) -> tuple[int, ...]:

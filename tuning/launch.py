@@ -39,7 +39,8 @@ __all__ = ["TuneOptions", "OPTION_KEYS", "controllers_named", "train_specs", "me
            "FrozenTransfer", "frozen_transfer"]
 
 OPTION_KEYS = ("sampler", "trials", "time_budget", "seeds", "artefacts", "retune", "workers", "storage",
-               "T", "batch_size", "sampler_seed", "members", "family_seed", "train_aggregation", "robust",
+               "T", "batch_size", "sampler_seed", "members", "family_seed", "test_family_seed",
+               "train_aggregation", "robust",
                "core", "restarts", "scenario")
 """Settings of :class:`tuning.config.TuneConfig` that a command line may set directly."""
 _RESUMED_BUDGET = ("trials", "restarts")

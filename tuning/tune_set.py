@@ -37,6 +37,7 @@ from optuna.trial import TrialState
 from capri_gym.controllers import Controller
 from capri_gym.provenance import provenance, to_jsonable, write_json
 from capri_gym.trajectories import paper_trajectory
+from capri_gym.trajectories.families import parse_family_spec
 from tuning import report
 from tuning.config import TuneConfig
 from tuning.engine import prepare_restarts
@@ -176,10 +177,18 @@ def transfer_columns(setting: Setting, cfg: TuneConfig, columns: Mapping[str, Se
 
 
 def _test_items(cfg: TuneConfig, train: Sequence[TrainItem]) -> list[TrainItem]:
+    """The held-out columns: ``cfg.test`` (default the transfer trajectories) that are not
+    training columns; a ``family:NAME`` item draws ``cfg.members`` members of the test family
+    seed (default ``family_seed + 1``: members no study trained on). Raises ``ValueError`` for
+    an unknown item, before any study runs."""
     specs = cfg.test or cfg.transfer_trajectories
     labels = {i.label for i in train}
+    seed = cfg.family_seed + 1 if cfg.test_family_seed is None else cfg.test_family_seed
     out = []
     for spec in specs:
+        if parse_family_spec(spec) is not None:
+            out += [i for i in resolve_train((spec,), cfg.members, seed, cfg.T) if i.label not in labels]
+            continue
         t = resolve_traj(spec)
         if traj_label(t) not in labels:
             out.append(TrainItem(traj_label(t), t))
@@ -260,6 +269,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
     if resume and not (run_dir / "config.json").is_file():
         raise ValueError(f"--resume: no run to resume at {run_dir}; allowed: an existing run "
                          f"(run the same command without --resume to start it)")
+    test_items = _test_items(cfg, items)  # a bad --test item fails here, before the study
     objective = build_objective(base, items, cfg, paper)
     reported = build_objective(base.with_core(cfg.report_core), items, cfg, paper)
     storage_spec = storage_for(cfg, run_dir)
@@ -289,7 +299,7 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
                            run_id)
         report.write_trials_csv(studies, space.names, run_dir / "trials.csv")
         result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
-        columns = {"train": items, "test": _test_items(cfg, items)}
+        columns = {"train": items, "test": test_items}
         data = transfer_columns(base.with_core(cfg.report_core), cfg, columns,
                                 {"tuned": space.vector(best["gains"])}, paper_label, paper,
                                 cfg.held_out_seeds)

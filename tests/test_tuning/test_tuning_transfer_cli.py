@@ -154,3 +154,17 @@ def test_transfer_set_evaluates_on_the_scenario_as_set(tmp_path, capsys):
     assert json.dumps(out["soft"]["matrix"]) != json.dumps(out["rig"]["matrix"])
     assert main([*base, "--set", "plant.k=0"]) == 2
     assert "PlantParams.k must be > 0" in capsys.readouterr().err
+
+
+def test_a_test_family_draws_members_no_study_trained_on(tmp_path, capsys):
+    args = [*TINY, "--train", "family:sines", "--members", "2", "--trials", "2", "--test", "1", "family:sines"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    transfer = json.loads((_run(tmp_path / "a") / "transfer.json").read_text())
+    assert transfer["columns"] == {"train": ["sines-s0-m0", "sines-s0-m1"],
+                                   "test": ["traj1", "sines-s1-m0", "sines-s1-m1"]}
+    assert main([*args, "--test-family-seed", "7", "--out", str(tmp_path / "b")]) == 0
+    transfer = json.loads((_run(tmp_path / "b") / "transfer.json").read_text())
+    assert transfer["columns"]["test"] == ["traj1", "sines-s7-m0", "sines-s7-m1"]
+    # An unknown --test item stops before the study runs: nothing is written.
+    assert main([*TINY, "--train", "1", "--trials", "2", "--test", "family:waves", "--out", str(tmp_path / "c")]) == 2
+    assert "waves" in capsys.readouterr().err and not list((tmp_path / "c").rglob("study.db"))

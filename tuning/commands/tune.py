@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "several are aggregated, each divided by the paper gains' value on it")
     parser.add_argument("--test", nargs="+", default=None, metavar="TRAJ",
                         help="held-out trajectories of the transfer matrix (default: 1 2 3 not trained on)")
+    parser.add_argument("--test-family-seed", type=int, default=None, metavar="S",
+                        help="seed of the members a --test family:NAME column draws (default: the training "
+                             "family seed + 1, members no study trained on)")
     parser.add_argument("--members", type=int, default=None, metavar="K",
                         help="members drawn per family:NAME (default 4, the same for every trial)")
     parser.add_argument("--family-seed", type=int, default=None,
