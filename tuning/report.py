@@ -41,11 +41,12 @@ def atomic_write_text(path: Path, text: str) -> Path:
 
 
 def write_trials_csv(studies: optuna.Study | Sequence[optuna.Study], names: Sequence[str],
-                     path: Path) -> Path:
+                     path: Path, objectives: Sequence[str] = ()) -> Path:
     """One row per trial of every restart: restart, number, state, value, origin, worker, gains,
-    criteria."""
+    criteria; a multi-objective study (``objectives`` named) also gets one column per
+    objective."""
     studies = [studies] if isinstance(studies, optuna.Study) else list(studies)
-    header = ["restart", "number", "state", "value", "origin", "worker", *names, *_CSV_CRITERIA]
+    header = ["restart", "number", "state", "value", *objectives, "origin", "worker", *names, *_CSV_CRITERIA]
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -54,7 +55,9 @@ def write_trials_csv(studies: optuna.Study | Sequence[optuna.Study], names: Sequ
             for t in study.get_trials(deepcopy=False):
                 crit = t.user_attrs.get("criteria") or {}
                 value = "" if t.values is None else " ".join(repr(v) for v in t.values)  # several: objectives
-                w.writerow([r, t.number, t.state.name, value,
+                each = ([repr(v) for v in t.values] if t.values is not None and objectives
+                        else [""] * len(objectives))
+                w.writerow([r, t.number, t.state.name, value, *each,
                             t.user_attrs.get("origin", ""), t.user_attrs.get("worker", ""),
                             *[repr(t.params[n]) if n in t.params else "" for n in names],
                             *["" if crit.get(k) is None else crit[k] for k in _CSV_CRITERIA]])

@@ -137,6 +137,23 @@ def _commands(run_dir: Path, command: Sequence[str]) -> list[str]:
     return [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
 
 
+def _front_lines(b: dict[str, Any]) -> list[str]:
+    """The Pareto front of a multi-objective run, best.json's point marked."""
+    front = b.get("pareto")
+    if not front:
+        return []
+    names = list(b["study_objective"]["metrics"])
+    rows = [["row", "trial", *names, "feasible", ""]]
+    rows += [[str(i), str(r["number"]), *(_g(r[n]) for n in names), str(r["feasible"]),
+              "best.json" if r["number"] == b["trial"] and list(b["trial_values"]) == [r[n] for n in names]
+              else ""] for i, r in enumerate(front)]
+    rows.append(["paper", b["paper_label"], *(_g(b["paper_objectives"][n]) for n in names), "", ""])
+    return [f"Pareto front ({len(front)} points; `pareto.csv`, every point on every column in "
+            "`front.json`); `tune --resume RUN_DIR --pick N` (or `--pick knee`) writes row N as a gains "
+            "file:",
+            "", report.markdown_table(rows)]
+
+
 def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
     """``summary.md`` in the run directory: tuned vs paper gains and the transfer matrix."""
     b = result.best
@@ -171,6 +188,7 @@ def write_run_summary(result: RunResult, command: Sequence[str]) -> Path:
         "",
         report.markdown_table(report.transfer_table(result.transfer)) if result.transfer else "(none)\n",
         *_legend_lines(result.transfer),
+        *_front_lines(b),
         f"capri-gym {prov['version']}, commit {prov['git']['commit']} (dirty: {prov['git']['dirty']}), "
         + ", ".join(f"{k} {v}" for k, v in prov["versions"].items() if v) + f", {prov['time_utc']}.",
         "",

@@ -5,8 +5,10 @@
 plant draws (``robust``), several objectives (``objectives``) or constraints. The run
 directory is ``<out>/<controller>/<train label>/<run id>/`` with the files of a plain run
 (``config.json``, ``command.txt``, ``provenance.json``, the study, ``trials.csv``,
-``best.json``, ``transfer.json``) and, for a multi-objective study, ``pareto.csv`` and
-``pareto.png``.
+``best.json``, ``transfer.json``) and, for a multi-objective study, ``pareto.csv``,
+``pareto.png`` (trials with a failed lane left out, axes with units) and ``front.json`` (every
+front point on the training and test columns, held-out seeds); ``tune --pick knee|N`` writes a
+front point as a gains file (:func:`pick_front_point`).
 
 ``best.json`` rule. Single objective: the best trial (with constraints: the best feasible
 trial, else the least infeasible). Several objectives: among the feasible Pareto-front
@@ -72,7 +74,13 @@ from tuning.tune import (
     write_command,
 )
 
-__all__ = ["tune_set", "build_objective", "select_best", "pareto_front"]
+__all__ = ["tune_set", "build_objective", "select_best", "pareto_front", "pick_front_point",
+           "OBJECTIVE_UNITS"]
+
+OBJECTIVE_UNITS = {"tracking": "err2, 1e-4 rad^2 s", "effort": "Ic1 + Ic2 RMS, A",
+                   "chattering": "chattering1 + chattering2, A per sample",
+                   "saturation": "max saturated share, -", "cost": "weighted objective"}
+"""Axis labels of the objectives (:data:`tuning.trainset.OBJECTIVES`)."""
 
 
 def build_objective(base: Setting, items: Sequence[TrainItem], cfg: TuneConfig,
@@ -213,6 +221,53 @@ def write_pareto(done: Sequence[optuna.trial.FrozenTrial], space: SearchSpace, n
     return rows
 
 
+def pick_front_point(run_dir: Path, which: str) -> Path:
+    """Write a Pareto-front point of a multi-objective run as a gains file (best.json's form):
+    ``which`` is ``knee`` (the front point with the smallest largest ratio to the paper's
+    values over the objectives) or ``N`` (row N of ``pareto.csv``, from 0).
+
+    Returns
+    -------
+    Path
+        ``<run_dir>/pick-<which>.json`` (``--gains FILE`` of simulate, transfer, rl).
+
+    Raises
+    ------
+    ValueError
+        Not a multi-objective run, or a row outside the front.
+    """
+    best = json.loads((Path(run_dir) / "best.json").read_text())
+    front = best.get("pareto")
+    if not front:
+        raise ValueError(f"--pick {which}: {run_dir} is not a multi-objective run (no Pareto front in "
+                         "best.json); allowed: a run of --objectives A,B")
+    names = list(best["study_objective"]["metrics"])
+    paper = np.array([best["paper_objectives"][n] for n in names], dtype=float)
+    if which == "knee":
+        ratios = [float(np.max(np.array([r[n] for n in names]) / paper)) for r in front]
+        index = int(np.argmin(ratios))
+        rule = "knee: the front point with the smallest largest ratio to the paper's values"
+    else:
+        try:
+            index = int(which)
+        except ValueError:
+            raise ValueError(f"--pick {which!r}: allowed: knee or a row of pareto.csv, "
+                             f"0-{len(front) - 1}") from None
+        if not 0 <= index < len(front):
+            raise ValueError(f"--pick {which}: the front has rows 0-{len(front) - 1}")
+        rule = f"row {index} of pareto.csv"
+    row = front[index]
+    gains = {k.removeprefix("gain_"): v for k, v in row.items() if k.startswith("gain_")}
+    out = {"controller": best["controller"], "gain_scale": best.get("gain_scale"), "gains": gains,
+           "objectives": {n: row[n] for n in names}, "paper_objectives": dict(zip(names, paper.tolist())),
+           "paper_label": best["paper_label"], "rule": rule, "front_row": index, "trial": row["number"],
+           "feasible": row.get("feasible"), "run_id": best["run_id"], "trajectory": best["trajectory"],
+           "provenance": provenance(run_id=best["run_id"], picked=which)}
+    path = Path(run_dir) / f"pick-{which}.json"
+    report.atomic_write_text(path, json.dumps(to_jsonable(out), indent=2) + "\n")
+    return path
+
+
 def _plot_pareto(done: Sequence[Any], front: Sequence[Any], names: Sequence[str], paper: Sequence[float],
                  best: Any, path: Path, title: str) -> None:
     plt = report.pyplot()
@@ -221,10 +276,12 @@ def _plot_pareto(done: Sequence[Any], front: Sequence[Any], names: Sequence[str]
     cost = [((t.user_attrs.get("criteria") or {}).get("per_trajectory", {}).get("cost") or {}) for t in done]
     score = [np.mean(list(c.values())) if c else np.inf for c in cost]
     single = done[int(np.argmin(score))] if done else None
+    ran = [t for t in done if not (t.user_attrs.get("criteria") or {}).get("n_failed")]
     for ax, (i, j) in zip(axes[0], pairs):
-        v = np.array([t.values for t in done])
+        v = np.array([t.values for t in ran]).reshape(len(ran), -1)
         f = np.array([t.values for t in front])
-        ax.scatter(v[:, j], v[:, i], s=6, alpha=0.3, color="0.5", label="trial")
+        ax.scatter(v[:, j], v[:, i], s=6, alpha=0.3, color="0.5",
+                   label=f"trial ({len(done) - len(ran)} with a failed lane left out)")
         order = np.argsort(f[:, j])
         ax.plot(f[order, j], f[order, i], "o-", ms=3, color="C0", label="Pareto front")
         ax.scatter([paper[j]], [paper[i]], marker="*", s=160, color="C3", zorder=5, label="paper gains")
@@ -235,8 +292,8 @@ def _plot_pareto(done: Sequence[Any], front: Sequence[Any], names: Sequence[str]
                        edgecolor="k", zorder=6, label="lowest weighted objective")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel(names[j])
-        ax.set_ylabel(names[i])
+        ax.set_xlabel(f"{names[j]} ({OBJECTIVE_UNITS.get(names[j], '-')})")
+        ax.set_ylabel(f"{names[i]} ({OBJECTIVE_UNITS.get(names[i], '-')})")
         ax.legend(fontsize=7)
     fig.suptitle(title)
     fig.tight_layout()
@@ -297,7 +354,8 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
         added, studies = run_budget(job, storage, cfg, more, run_dir, f"{ctrl.name} on {label}", log)
         best = _write_best(run_dir, studies, space, reported, ctrl, cfg, label, items, (paper_label, paper),
                            run_id)
-        report.write_trials_csv(studies, space.names, run_dir / "trials.csv")
+        report.write_trials_csv(studies, space.names, run_dir / "trials.csv",
+                                objectives=objective.metrics if objective.multi else ())
         result = RunResult(run_dir, best, trials_added=added, stage1=stage1_info)
         columns = {"train": items, "test": test_items}
         data = transfer_columns(base.with_core(cfg.report_core), cfg, columns,
@@ -308,6 +366,17 @@ def tune_set(controller: str, traj: Any, cfg: TuneConfig, out: Path, command: Se
                                                "note": "noise seeds the study never saw",
                                                "provenance": provenance(seeds=list(cfg.held_out_seeds),
                                                                         run_dir=str(run_dir))})
+        if objective.multi and best.get("pareto"):
+            front = {f"front:{i}": np.array([row[f"gain_{n}"] for n in space.names], dtype=float)
+                     for i, row in enumerate(best["pareto"])}
+            fdata = transfer_columns(base.with_core(cfg.report_core), cfg, columns, front, paper_label, paper,
+                                     cfg.held_out_seeds)
+            write_json(run_dir / "front.json", {"controller": ctrl.name, "tuned_on": label,
+                                                "seeds": list(cfg.held_out_seeds), **fdata,
+                                                "note": "every Pareto-front point (row i of pareto.csv) on "
+                                                        "the training and test columns, held-out seeds",
+                                                "provenance": provenance(seeds=list(cfg.held_out_seeds),
+                                                                         run_dir=str(run_dir))})
         result.transfer = data["matrix"]
         if cfg.plots:
             report.plot_transfer(data["matrix"], run_dir / "transfer.png",

@@ -157,7 +157,8 @@ def test_transfer_set_evaluates_on_the_scenario_as_set(tmp_path, capsys):
 
 
 def test_a_test_family_draws_members_no_study_trained_on(tmp_path, capsys):
-    args = [*TINY, "--train", "family:sines", "--members", "2", "--trials", "2", "--test", "1", "family:sines"]
+    args = [*TINY, "--train", "family:sines", "--members", "2", "--trials", "2",
+            "--test", "1", "family:sines"]
     assert main([*args, "--out", str(tmp_path / "a")]) == 0
     transfer = json.loads((_run(tmp_path / "a") / "transfer.json").read_text())
     assert transfer["columns"] == {"train": ["sines-s0-m0", "sines-s0-m1"],
@@ -166,5 +167,32 @@ def test_a_test_family_draws_members_no_study_trained_on(tmp_path, capsys):
     transfer = json.loads((_run(tmp_path / "b") / "transfer.json").read_text())
     assert transfer["columns"]["test"] == ["traj1", "sines-s7-m0", "sines-s7-m1"]
     # An unknown --test item stops before the study runs: nothing is written.
-    assert main([*TINY, "--train", "1", "--trials", "2", "--test", "family:waves", "--out", str(tmp_path / "c")]) == 2
+    bad = [*TINY, "--train", "1", "--trials", "2", "--test", "family:waves", "--out", str(tmp_path / "c")]
+    assert main(bad) == 2
     assert "waves" in capsys.readouterr().err and not list((tmp_path / "c").rglob("study.db"))
+
+
+def test_a_front_point_picked_as_gains_and_every_front_point_on_the_test_columns(tmp_path, capsys):
+    args = [*TINY, "--train", "1", "--objectives", "tracking,effort", "--test", "2", "--trials", "6",
+            "--out", str(tmp_path)]
+    assert main(args) == 0
+    run = _run(tmp_path)
+    with (run / "pareto.csv").open() as fh:
+        front = list(csv.DictReader(fh))
+    fronts = json.loads((run / "front.json").read_text())
+    assert set(fronts["matrix"]["traj2"]) >= {f"front:{i}" for i in range(len(front))}
+    header = (run / "trials.csv").read_text().splitlines()[0].split(",")
+    assert header[:6] == ["restart", "number", "state", "value", "tracking", "effort"]
+    assert "Pareto front" in (run / "summary.md").read_text()
+    capsys.readouterr()
+    assert main(["tune", "--resume", str(run), "--more", "0", "--no-progress", "--pick", "0"]) == 0
+    picked = json.loads((run / "pick-0.json").read_text())
+    assert picked["controller"] == "pd" and picked["trial"] == int(front[0]["number"])
+    assert picked["gains"] == {k.removeprefix("gain_"): float(v) for k, v in front[0].items()
+                               if k.startswith("gain_")}
+    assert main(["transfer", "--controller", "pd", "--gains", str(run / "pick-0.json"), "--traj", "1",
+                 "--T", "2", "--seeds", "1"]) == 0  # a gains file every command reads
+    assert main(["tune", "--resume", str(run), "--more", "0", "--no-progress", "--pick", "knee"]) == 0
+    assert (run / "pick-knee.json").is_file()
+    assert main(["tune", "--resume", str(run), "--more", "0", "--no-progress", "--pick", "99"]) == 2
+    assert "the front has rows 0-" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from capri_gym.commands.checks import SET_HELP, scenario_sets
 from capri_gym.controllers import controller_names
@@ -98,6 +98,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=SET_HELP)
     parser.add_argument("--batch-size", type=int, default=None, help="trials per batched call (default 16)")
     parser.add_argument("--sampler-seed", type=int, default=None, help="seed of the sampler (default 0)")
+    parser.add_argument("--pick", default=None, metavar="knee|N",
+                        help="a multi-objective run: write Pareto-front row N of pareto.csv (or the knee) "
+                             "as a gains file pick-N.json in the run directory (best.json form), e.g. with "
+                             "--resume RUN_DIR --more 0")
     parser.add_argument("--no-stage1", action="store_true", help="do not enqueue pole-placement gains")
     parser.add_argument("--no-plots", action="store_true", help="do not write PNGs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -150,16 +154,30 @@ def run(args: argparse.Namespace) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     command = _command(args)
     check_more(args.more)
+    if args.pick is not None and args.pick != "knee" and not args.pick.isdigit():
+        raise ValueError(f"--pick {args.pick!r}: allowed: knee or a row number of pareto.csv (0, 1, ...)")
     if args.resume:
-        print_run_summary(resume_run(Path(args.resume), options(args), command, args.controller))
+        result = resume_run(Path(args.resume), options(args), command, args.controller)
+        print_run_summary(result)
+        _pick(args.pick, [result])
         return 0
-    _, summary = tune_controllers(args.controller, options(args), Path(args.out), command,
-                                  resume=args.resume == "",
-                                  check_out=lambda out: writable_dir(out, "--out"),
-                                  on_result=print_run_summary)
+    results, summary = tune_controllers(args.controller, options(args), Path(args.out), command,
+                                        resume=args.resume == "",
+                                        check_out=lambda out: writable_dir(out, "--out"),
+                                        on_result=print_run_summary)
+    _pick(args.pick, list(results.values()))
     if summary is not None:
         print(f"\nsummary of every controller: {summary}")
     return 0
+
+
+def _pick(which: str | None, results: Sequence[Any]) -> None:
+    """``--pick``: write the front point of every run as a gains file."""
+    from tuning.tune_set import pick_front_point
+
+    for result in results if which is not None else ():
+        path = pick_front_point(result.run_dir, which)
+        print(f"--pick {which}: wrote {path} (use it as --gains {path})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
