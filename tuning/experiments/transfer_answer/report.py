@@ -196,13 +196,27 @@ def _search(tune: Mapping[str, Any]) -> str:
     return sampler if restarts == 1 else f"{sampler}, best of {restarts} restarts"
 
 
+_RENAMED = {"python -m tuning.answer": "python -m tuning.experiments.transfer_answer"}
+"""Module paths of the commands recorded in answer.json -> today's (the package was reorganised)."""
+
+
+def _today(command: str) -> str:
+    for old, new in _RENAMED.items():
+        if command == old or command.startswith(old + " "):
+            return new + command[len(old):]
+    return command
+
+
 def _head(data: Mapping[str, Any]) -> list[str]:
     s, prov = data["settings"], data["provenance"]
     extra = sorted({c["command"] for c in data.get("steps_check", {}).values()})
+    renamed = _today(data["command"]) != data["command"]
     return [
         "# Tuning for transfer: do tuned gains carry over? (issue 15)", "",
-        "Regenerate (about the wall time below on this shared 2-core machine):", "",
-        f"    {data['command']}", *(f"    {c}" for c in extra),
+        "Regenerate (about the wall time below on this shared 2-core machine)"
+        + (f"; `answer.json` records the commands as run, `{data['command']}`, before the module moved"
+           if renamed else "") + ":", "",
+        f"    {_today(data['command'])}", *(f"    {_today(c)}" for c in extra),
         "    python -m tuning.experiments.transfer_answer.report results/tuning/transfer", "",
         f"Every study: {_search(data.get('tune', {}))}, {s['trials']} trials in batches of 16, noise seeds "
         f"0-{s['seeds'] - 1} "
@@ -222,7 +236,7 @@ def _head(data: Mapping[str, Any]) -> list[str]:
 
 def _robust_section(ctrls: Mapping[str, Any], out: Path) -> list[str]:
     rows = [["controller", "paper:1 failed", "tuned:1 (nominal) failed", "robust:1 failed",
-             "median err2 nominal", "median err2 robust"]]
+             "median err2 paper:1", "median err2 nominal", "median err2 robust"]]
     with (out / "robust.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["controller", "gains", "failed", "draws", "rate", "err2_median"])
@@ -231,7 +245,7 @@ def _robust_section(ctrls: Mapping[str, Any], out: Path) -> list[str]:
             for k, v in r.items():
                 w.writerow([name, k, v["failed"], v["draws"], v["rate"], v["err2_median"]])
             counts = (f"{r[k]['failed']}/{r[k]['draws']}" for k in ("paper:1", "tuned:1", "robust:1"))
-            rows.append([name, *counts,
+            rows.append([name, *counts, _g(r["paper:1"]["err2_median"]),
                          _g(r["tuned:1"]["err2_median"]), _g(r["robust:1"]["err2_median"])])
     return ["## 3. Robust tuning: failures on 100 held-out plant draws", "",
             "Trajectory 1, noise seed of the evaluation, each draw +-10 % on the parameters above "
