@@ -60,8 +60,9 @@ from tuning.storage import (
 )
 from tuning.transfer import traj_label, transfer_matrix
 
-__all__ = ["tune", "RunResult", "resolve_traj", "make_setting", "paper_gains", "stage1_gains", "stage1_line",
-           "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete", "make_job"]
+__all__ = ["tune", "RunResult", "best_tail", "resolve_traj", "make_setting", "paper_gains", "stage1_gains",
+           "stage1_line", "storage_for", "evaluate_gains", "write_command", "plan_budget", "n_complete",
+           "make_job"]
 
 
 COMPILE_NOTICE = ("compiling the simulation kernels (first run only: about 80 s for the fast and exact "
@@ -459,6 +460,16 @@ def _n_stored(storage: optuna.storages.BaseStorage, study_name: str) -> int:
     return len(storage.get_all_trials(study_id, deepcopy=False))
 
 
+def best_tail(cfg: TuneConfig, ctrl: Controller, restarts: dict[str, Any], trajectory: Any,
+              run_id: str) -> dict[str, Any]:
+    """The keys every best.json ends with (a plain run's and a transfer study's): the restart
+    spread, the cores, the run's setting and provenance."""
+    return {"restarts": restarts, "cores": {"search": cfg.core, "reported": cfg.report_core},
+            "trajectory": trajectory, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
+            "controller_options": ctrl.describe(),
+            "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list))}
+
+
 def _lowest(done: Sequence[optuna.trial.FrozenTrial]) -> tuple[optuna.trial.FrozenTrial, str]:
     return min(done, key=lambda t: t.value), "lowest objective"
 
@@ -496,11 +507,7 @@ def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpa
         "held_out": {"seeds": list(held), "objective": hv[f"restart {winner}"]["objective"],
                      "paper_objective": hv[paper_label]["objective"],
                      "note": "the same objective on noise seeds the study never saw"},
-        "restarts": restarts,
-        "cores": {"search": cfg.core, "reported": cfg.report_core},
-        "trajectory": traj, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
-        "controller_options": ctrl.describe(),
-        "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),
+        **best_tail(cfg, ctrl, restarts, traj, run_id),
     }
     text = json.dumps(_jsonable(best), indent=2) + "\n"
     report.atomic_write_text(run_dir / "best.json", text)

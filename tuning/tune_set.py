@@ -61,6 +61,7 @@ from tuning.trainset import (
 from tuning.transfer import CELL_KEYS, traj_label
 from tuning.tune import (
     RunResult,
+    best_tail,
     check_run_storage,
     make_job,
     make_setting,
@@ -435,11 +436,7 @@ def _write_best(run_dir: Path, studies: Sequence[optuna.Study], space: SearchSpa
                      "paper_objective": held[paper_label]["objective"],
                      "paper_objectives": held[paper_label]["objectives"],
                      "note": "the same objective on noise seeds the study never saw"},
-        "restarts": restarts,
-        "cores": {"search": cfg.core, "reported": cfg.report_core},
-        "trajectory": label, "artefacts": cfg.artefacts, "T": cfg.T, "run_id": run_id,
-        "controller_options": ctrl.describe(),
-        "provenance": provenance(run_id=run_id, seeds=list(cfg.seed_list)),
+        **best_tail(cfg, ctrl, restarts, label, run_id),
     }
     if objective.multi:
         merged = [t for s in studies for t in s.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
