@@ -107,7 +107,7 @@ def run_controller(name: str, cfg: TuneConfig, work: Path, seeds: Sequence[int],
         gains = np.array([[g[n] for n in spec.names] for g in block["best_gains"]])
         search = block["search"]["values"]
         values = evaluate(name, cfg, gains, paper, seeds)
-        out[label] = {"train": [str(t) for t in train], "verdicts": verdicts(values, search),
+        out[label] = {"train": [str(t) for t in train], "verdicts": _tagged(verdicts(values, search)),
                       "winner": int(np.argmin(search)), "search": search,
                       "gains": block["best_gains"], "run_id": best["run_id"],
                       "trials_per_restart": cfg.trials, "restarts": len(search),
@@ -115,7 +115,7 @@ def run_controller(name: str, cfg: TuneConfig, work: Path, seeds: Sequence[int],
                       "wall_s": time.monotonic() - t0}
         v = out[label]["verdicts"]["err2"]
         log(f"{name} {label}: {out[label]['wall_s']:.0f} s; err2 ratio upper ends "
-            + ", ".join(f"t{t} {p['high']:.3g}" for t, p in v["trajectories"].items()))
+            + ", ".join(f"t{t} {_fmt(p['high'])}" for t, p in v["trajectories"].items()))
     return out
 
 
@@ -129,7 +129,7 @@ def report(data: Mapping[str, Any], out: Path) -> Path:
         f"Command: `{data['command']}`. Budget: {data['settings']['trials']} trials per restart, "
         f"{data['restarts_note']}; {data['settings']['seeds']} tuning seeds; evaluation seeds "
         f"{data['eval_seeds'][0]}-{data['eval_seeds'][-1]} (no run saw them). Wall time "
-        f"{data['wall_s'] / 60:.1f} min on this machine (2 cores).",
+        f"{data['wall_s'] / 60:.1f} min on this machine (2 cores, shared with other jobs).",
         "",
     ]
     for metric, what in (("err2", "err2 (the paper's tracking measure)"),
@@ -158,15 +158,34 @@ def _answer(data: Mapping[str, Any]) -> list[str]:
             out.append(f"- {name.upper()}: trained on {', '.join(good)}, no worse than the paper's "
                        "trajectory-1 gains in err2 on trajectories 1-3 at the intervals' upper ends.")
         else:
-            best = min(sets, key=lambda k: sets[k]["verdicts"]["err2"]["worst_high"])
+            best = min(sets, key=lambda k: _number(sets[k]["verdicts"]["err2"]["worst_high"]))
             out.append(f"- {name.upper()}: no training set is; the closest, {best}, misses with a worst "
                        f"upper end of {_fmt(sets[best]['verdicts']['err2']['worst_high'])} (1 = as good "
                        "as the paper's gains).")
     return out + [""]
 
 
-def _fmt(x: float) -> str:
-    return "fails" if math.isinf(x) else "x" if math.isnan(x) else f"{x:.3g}"
+def _fmt(x: float | str | None) -> str:
+    """A ratio for the tables: ``fails`` where the tuned gains fail (``inf``; JSON's null of a
+    file written before the tags), ``x`` where the paper's gains fail (``nan``)."""
+    if x is None or x == "inf" or (isinstance(x, float) and math.isinf(x)):
+        return "fails"
+    if x == "nan" or (isinstance(x, float) and math.isnan(x)):
+        return "x"
+    return f"{float(x):.3g}"
+
+
+def _number(x: Any) -> float:
+    return math.inf if x is None or x in ("inf", "nan") else float(x)
+
+
+def _tagged(x: Any) -> Any:
+    """Non-finite floats as the strings ``inf``/``nan`` (JSON has no such numbers)."""
+    if isinstance(x, dict):
+        return {k: _tagged(v) for k, v in x.items()}
+    if isinstance(x, float) and not math.isfinite(x):
+        return "nan" if math.isnan(x) else "inf"
+    return x
 
 
 def _cell(p: Mapping[str, float]) -> str:
@@ -182,9 +201,9 @@ def _plot(data: Mapping[str, Any], path: Path) -> None:
         for i, (label, s) in enumerate(sets.items()):
             tr = s["verdicts"]["err2"]["trajectories"]
             x = np.arange(len(tr)) + (i - (len(sets) - 1) / 2) * 0.22
-            mid = [min(p["ratio"], 1e3) for p in tr.values()]
-            lo = [min(p["low"], 1e3) for p in tr.values()]
-            hi = [min(p["high"], 1e3) for p in tr.values()]
+            mid = [min(_number(p["ratio"]), 1e3) for p in tr.values()]
+            lo = [min(_number(p["low"]), 1e3) for p in tr.values()]
+            hi = [min(_number(p["high"]), 1e3) for p in tr.values()]
             ax.errorbar(x, mid, yerr=[np.subtract(mid, lo), np.subtract(hi, mid)], fmt="o", ms=4, capsize=3,
                         label=label)
         ax.axhline(1.0, color="0.4", lw=0.8, ls="--")

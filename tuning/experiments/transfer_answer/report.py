@@ -213,6 +213,10 @@ def _head(data: Mapping[str, Any]) -> list[str]:
     renamed = _today(data["command"]) != data["command"]
     return [
         "# Tuning for transfer: do tuned gains carry over? (issue 15)", "",
+        "The answer in err2 with 95 % intervals, tuned by the engine with restarts on training sets "
+        "that never hold trajectory 2 or 3, is [held_out.md](held_out.md) "
+        "(`python -m tuning.experiments.transfer_answer.held_out`). The tables below are the first "
+        "engine's (one TPE study per set, 96 trials, no spread): read them as one draw each.", "",
         "Regenerate (about the wall time below on this shared 2-core machine)"
         + (f"; `answer.json` records the commands as run, `{data['command']}`, before the module moved"
            if renamed else "") + ":", "",
