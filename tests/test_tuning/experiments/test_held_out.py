@@ -37,7 +37,8 @@ def test_the_verdict_holds_only_where_every_upper_end_is_at_most_one():
 def test_the_committed_report_rewrites_from_its_json(tmp_path):
     data = json.loads((ROOT / "results/tuning/transfer/held_out.json").read_text())
     held_out.report(data, tmp_path)
-    assert (tmp_path / "held_out.md").read_text() == (ROOT / "results/tuning/transfer/held_out.md").read_text()
+    committed = (ROOT / "results/tuning/transfer/held_out.md").read_text()
+    assert (tmp_path / "held_out.md").read_text() == committed
     assert set(data["controllers"]) == {"sli", "spb", "c3", "c4"}
     for sets in data["controllers"].values():
         assert not any(t in ("2", "3") for s in sets.values() for t in s["train"])  # never trained on 2-3
