@@ -12,7 +12,15 @@ from typing import Any
 import numpy as np
 
 from tuning.experiments.studies.answers import period, sensors, stiffness, uncertainty
-from tuning.experiments.studies.answers.common import cases, ctrls, gain_sets, nominal_value, ok, one
+from tuning.experiments.studies.answers.common import (
+    cases,
+    ctrls,
+    gain_sets,
+    nominal_value,
+    ok,
+    one,
+    profile_label,
+)
 from tuning.experiments.studies.answers.sensors import setting
 from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
@@ -29,8 +37,8 @@ def stiffness_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, A
     secondary = (lambda k: f(k), lambda hz: (np.asarray(hz, dtype=float) / c) ** 2, "flexible mode (Hz)")
     return [
         plot_err2(select(rows, trajectory=traj, artefacts=art), stiffness.AXIS,
-                  folder / f"err2_traj{traj}_{art}.png",
-                  f"err2 against joint stiffness, trajectory {traj}, {art} sensors",
+                  folder / f"err2_traj{traj}_{profile_label(art)}.png",
+                  f"err2 against joint stiffness, trajectory {traj}, {profile_label(art)} sensors",
                   nominal=nominal_value(spec, stiffness.AXIS), secondary=secondary,
                   xlabel="joint stiffness k (N m/rad)")
         for traj, art in cases(rows)
@@ -42,8 +50,9 @@ def period_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]
     """err2 against the control period (ms) per (trajectory, sensors)."""
     field = period.axis(spec)
     return [
-        plot_err2(select(rows, trajectory=traj, artefacts=art), field, folder / f"err2_traj{traj}_{art}.png",
-                  f"err2 against the control period, trajectory {traj}, {art} sensors",
+        plot_err2(select(rows, trajectory=traj, artefacts=art), field,
+                  folder / f"err2_traj{traj}_{profile_label(art)}.png",
+                  f"err2 against the control period, trajectory {traj}, {profile_label(art)} sensors",
                   nominal=period.nominal_period(spec) * 1e3, x_of=lambda r: r[field] * 1e3,
                   xlabel="control period Ts (ms)")
         for traj, art in cases(rows)
@@ -58,18 +67,19 @@ def sensors_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any
     out = []
     for traj, art in cases(rows):
         rs = select(rows, trajectory=traj, artefacts=art)
+        lab = profile_label(art)
         for sname, a in axes:
             sw = [r for r in rs if r["sweep"] == sname]
             if len({r[a.field] for r in sw}) < 2:
                 continue
             kw = _axis_style(spec, sw, a)
-            out.append(plot_err2(sw, a.field, folder / f"err2_{sname}_traj{traj}_{art}.png",
+            out.append(plot_err2(sw, a.field, folder / f"err2_{sname}_traj{traj}_{lab}.png",
                                  f"err2 against {a.label}, trajectory {traj}", **kw))
-            out.append(plot_metric(sw, a.field, folder / f"chattering2_{sname}_traj{traj}_{art}.png",
+            out.append(plot_metric(sw, a.field, folder / f"chattering2_{sname}_traj{traj}_{lab}.png",
                                    f"Ic2 chattering against {a.label}, trajectory {traj}",
                                    metric="chattering2_mean", ylabel="chattering Ic2 (A/sample)", **kw))
-        out.append(_sensor_bars(rs, axes, folder / f"chattering2_all_traj{traj}_{art}.png",
-                                f"Ic2 chattering per sensor setting, trajectory {traj}, {art} base"))
+        out.append(_sensor_bars(rs, axes, folder / f"chattering2_all_traj{traj}_{lab}.png",
+                                f"Ic2 chattering per sensor setting, trajectory {traj}, {lab} base"))
     return out
 
 
@@ -96,12 +106,13 @@ def uncertainty_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str,
     out = []
     for traj, art in cases(rows):
         case = numbers["cases"][f"traj{traj}/{art}"]
+        lab = profile_label(art)
         if oat is not None:
-            out.append(_tornado(case, oat, folder / f"tornado_traj{traj}_{art}.png",
-                                f"err2 / nominal err2, one parameter at a time, trajectory {traj}, {art}"))
+            out.append(_tornado(case, oat, folder / f"tornado_traj{traj}_{lab}.png",
+                                f"err2 / nominal err2, one parameter at a time, trajectory {traj}, {lab}"))
         if mc is not None and any("sensitivity" in v for v in case.values()):
-            out.append(_sens_bars(case, mc, folder / f"sensitivity_traj{traj}_{art}.png",
-                                  f"{mc.design} sensitivity of log10 err2, trajectory {traj}, {art}"))
+            out.append(_sens_bars(case, mc, folder / f"sensitivity_traj{traj}_{lab}.png",
+                                  f"{mc.design} sensitivity of log10 err2, trajectory {traj}, {lab}"))
     return out
 
 

@@ -17,8 +17,8 @@ from tuning.experiments.studies.cells import RunStats
 from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
 
-__all__ = ["Section", "case_filter", "ok", "usable", "why_unusable", "mark", "err2", "one", "cases",
-           "ctrls", "gain_sets", "gain_text", "fixed_gains", "failure_summary", "what_ran", "RULE",
+__all__ = ["Section", "case_filter", "profile_label", "ok", "usable", "why_unusable", "mark", "err2", "one",
+           "cases", "ctrls", "gain_sets", "gain_text", "fixed_gains", "failure_summary", "what_ran", "RULE",
            "ERR2_FLOOR", "input_text", "err2_lo", "err2_hi", "rig_models", "differing_stages",
            "dependence_lines", "DEFAULT_MODEL", "per_model"]
 
@@ -175,6 +175,13 @@ def one(rows: Sequence[Row], **where: Any) -> Row | None:
 def cases(rows: Sequence[Row]) -> list[tuple[Any, str]]:
     """(trajectory, artefact profile) pairs in table order."""
     return list(dict.fromkeys((r["trajectory"], r["artefacts"]) for r in rows))
+
+
+def profile_label(art: str) -> str:
+    """A short name of an artefact profile for file names and titles: a profile file's stem
+    (``fitted_profile`` for ``results/studies/identify/fitted_profile.yaml``), else its name."""
+    p = Path(str(art))
+    return p.stem if p.suffix.lower() in (".yaml", ".yml", ".json") else str(art)
 
 
 def case_filter(key: str) -> dict[str, Any]:
