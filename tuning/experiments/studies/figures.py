@@ -20,6 +20,7 @@ from tuning.experiments.studies.answers.common import (
     ok,
     one,
     profile_label,
+    usable,
 )
 from tuning.experiments.studies.answers.sensors import setting
 from tuning.experiments.studies.spec import StudySpec
@@ -35,14 +36,36 @@ def stiffness_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, A
     f = stiffness.flex_hz()
     c = float(f(1.0))
     secondary = (lambda k: f(k), lambda hz: (np.asarray(hz, dtype=float) / c) ** 2, "flexible mode (Hz)")
+    gains = stiffness.reported_gains(rows)
     return [
         plot_err2(select(rows, trajectory=traj, artefacts=art), stiffness.AXIS,
                   folder / f"err2_traj{traj}_{profile_label(art)}.png",
                   f"err2 against joint stiffness, trajectory {traj}, {profile_label(art)} sensors",
                   nominal=nominal_value(spec, stiffness.AXIS), secondary=secondary,
-                  xlabel="joint stiffness k (N m/rad)")
+                  xlabel="joint stiffness k (N m/rad)",
+                  guides=_stiffness_guides(select(rows, trajectory=traj, artefacts=art, gains=gains),
+                                           numbers["cases"][f"traj{traj}/{art}"].get(gains, {}), gains))
         for traj, art in cases(rows)
     ]
+
+
+def _stiffness_guides(rows: Sequence[Row], case: dict[str, Any], gains: str) -> Callable[[Any], None]:
+    """The 2x band (below SLI's err2 / 2, where a design beats SLI by 2x) and, per design, the
+    largest k below which it does at every grid point (the crossover)."""
+    def draw(ax: Any) -> None:
+        sli = sorted((r for r in rows if r["controller"] == "sli" and ok(r)), key=lambda r: r[stiffness.AXIS])
+        if sli:
+            k = [r[stiffness.AXIS] for r in sli]
+            half = [r["err2_mean"] / 2.0 for r in sli]
+            y0, y1 = ax.get_ylim()
+            ax.fill_between(k, [y0] * len(k), half, color="0.85", alpha=0.5, lw=0,
+                            label=f"2x band: below SLI's err2 / 2 ({gains})")
+            ax.set_ylim(y0, y1)
+        for j, (d, v) in enumerate(case.get("beats_sli_2x", {}).items()):
+            if v.get("below_k") is not None:
+                ax.axvline(v["below_k"], color="0.3", lw=0.9, ls=(0, (1, 2 + j)),
+                           label=f"{d.upper()} beats SLI 2x up to k = {fmt(v['below_k'])}")
+    return draw
 
 
 def period_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any],
@@ -227,10 +250,12 @@ def plot_metric(
     x_of: Callable | None = None,
     ticks: Sequence[tuple[float, str]] | None = None,
     xlabel: str | None = None,
+    guides: Callable[[Any], None] | None = None,
 ) -> Path:
     """``metric`` (log) against ``axis``, one colour per controller, frozen gains solid and
-    re-tuned dashed, failed points as x at their last value (or the axis top), the nominal
-    value as a vertical line.
+    re-tuned dashed, failed points as x above the curves, unusable points (they ran, beyond
+    the usable-run rule) circled, the nominal value as a vertical line; ``guides(ax)`` draws
+    a study's own marks (the 2x band, crossovers).
 
     Parameters
     ----------
@@ -244,7 +269,7 @@ def plot_metric(
         Optional (x, label) tick marks (categorical axes).
     """
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10.0, 4.8), constrained_layout=True)
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
     ymax = max([r[metric] for r in rows if not r["failed"] and np.isfinite(r[metric])] or [1.0])
     x_of = x_of or (lambda r: r[axis])
@@ -264,6 +289,9 @@ def plot_metric(
                 ms=3,
                 label=f"{c.upper()} {'paper gains' if label == 'frozen' else 're-tuned'}",
             )
+            unusable = np.array([ok(r) and not usable(r) for r in rs])
+            if unusable.any():
+                ax.plot(x[unusable], y[unusable], "o", mfc="none", color=f"C{j}", ms=8, mew=1.2)
             bad = np.array([r["failed"] for r in rs])
             if bad.any():
                 lift = ymax * 3.0 * 1.35 ** (2 * j + (label == "retuned"))  # one row per controller
@@ -284,13 +312,15 @@ def plot_metric(
         ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     if nominal is not None:
         ax.axvline(nominal, color="k", lw=0.8, ls=":", label="rig (nominal)")
+    if guides is not None:
+        guides(ax)
     if ticks:
         ax.set_xticks([t for t, _ in ticks], [s for _, s in ticks], rotation=30, ha="right")
     ax.set_xlabel(xlabel or axis)
-    ax.set_ylabel(f"{ylabel}; x on top = failed (thick: paper gains)")
+    ax.set_ylabel(f"{ylabel}\nx on top: failed (thick: paper gains); circled: unusable")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="best")
+    ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     if secondary is not None:
         fwd, inv, lab = secondary
         sec = ax.secondary_xaxis("top", functions=(fwd, inv))
