@@ -169,3 +169,10 @@ def test_a_study_under_two_rig_models_labels_each_conclusion(tmp_path):
     assert len(rows) == 2  # C4's 2x wins and SLI's failures (the other designs are not in this study)
     assert all("| 20" in ln for ln in rows)  # a value under each model
     assert all(ln.rstrip(" |").endswith(("holds under every model", "depends on tachometers")) for ln in rows)
+
+
+def test_the_committed_index_is_generated_from_the_committed_tables():
+    from tuning.experiments.studies.index import index_lines
+
+    root = ROOT / "results" / "studies"
+    assert (root / "README.md").read_text() == "\n".join(index_lines(root))
