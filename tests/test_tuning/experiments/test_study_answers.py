@@ -16,8 +16,9 @@ from _paths import ROOT
 
 from tuning.experiments.studies import answers
 from tuning.experiments.studies.spec import load_study
+from tuning.experiments.studies.table import read_rows
 
-STUDIES = ("stiffness", "period", "sensors", "uncertainty")
+STUDIES = ("stiffness", "stiffness_models", "period", "sensors", "uncertainty")
 
 
 def _as_stored(value):
@@ -36,7 +37,7 @@ def test_the_committed_answer_recomputes_from_its_rows(name):
     folder = ROOT / "results" / "studies" / name
     stored = json.loads((folder / "results.json").read_text())
     spec = load_study(name)
-    rows = stored["rows"]
+    rows = read_rows(folder / "results.json")  # as --report-only reads them
     section = answers.answer(spec.report.get("kind", spec.name), spec, rows)
     fixed = answers.fixed_gains(spec, rows)
     assert _as_stored(section.numbers) == stored["answer"]
@@ -104,7 +105,7 @@ def _by_hand(readme: str) -> list[tuple[dict, list[str]]]:
 
     out, key = [], None
     for ln in readme.split("## Rerun one cell by hand", 1)[1].splitlines():
-        m = re.match(r"- (\w+), point (\S+), trajectory (\S+), (\w+) sensors:", ln)
+        m = re.match(r"- (\w+), point (\S+), trajectory (\S+), (\S+) sensors:", ln)
         if m:
             key = {"controller": m[1].lower(), "point": m[2], "trajectory": m[3], "artefacts": m[4]}
         elif ln.strip().startswith("capri simulate"):
@@ -143,7 +144,7 @@ def test_model_dependence_names_the_stages_a_conclusion_depends_on():
     lines = dependence_lines({"C4 beats SLI by 2x at k": wins, "SLI fails at k": never}, models)
     table = {ln.split(" | ")[0].lstrip("| "): ln.rstrip(" |").split(" | ")[-1] for ln in lines
              if ln.startswith(("| C4", "| SLI"))}
-    assert table == {"C4 beats SLI by 2x at k": "depends on tachometers",
+    assert table == {"C4 beats SLI by 2x at k": "depends on tachometers (`all_nosat`)",
                      "SLI fails at k": "holds under every model"}
     assert "not measured here" in dependence_lines({}, ["paper"])[-1]
 
@@ -168,7 +169,8 @@ def test_a_study_under_two_rig_models_labels_each_conclusion(tmp_path):
     rows = [ln for ln in section.lines if ln.startswith("| traj1: ")]
     assert len(rows) == 2  # C4's 2x wins and SLI's failures (the other designs are not in this study)
     assert all("| 20" in ln for ln in rows)  # a value under each model
-    assert all(ln.rstrip(" |").endswith(("holds under every model", "depends on tachometers")) for ln in rows)
+    assert all(ln.rstrip(" |").endswith(("holds under every model", "depends on tachometers (`all_nosat`)"))
+               for ln in rows)
 
 
 def test_the_committed_index_is_generated_from_the_committed_tables():

@@ -53,8 +53,8 @@ def differing_stages(model: str, base: str = DEFAULT_MODEL) -> list[str]:
 
 def dependence_lines(conclusions: Mapping[str, Mapping[str, str]], models: Sequence[str]) -> list[str]:
     """The model-dependence table: each conclusion under every rig model, labelled "holds under
-    every model" or "depends on <stages>" (those of the models where it differs from the
-    default model's).
+    every model" or "depends on <stages> (<model>)" for each model where it differs from the
+    default model's (the stages in which that model's profile differs from the default).
 
     Parameters
     ----------
@@ -69,13 +69,14 @@ def dependence_lines(conclusions: Mapping[str, Mapping[str, str]], models: Seque
         only = ", ".join(models) or "none"
         return out + ["", f"This table has one rig model ({only}): how its conclusions depend on the model "
                       "is not measured here."]
-    out += ["", "| conclusion | " + " | ".join(f"`{m}`" for m in models) + " | label |",
+    out += ["", "| conclusion | " + " | ".join(f"`{profile_label(m)}`" for m in models) + " | label |",
             "|" + " --- |" * (len(models) + 2)]
     for what, by_model in conclusions.items():
         ref = by_model.get(models[0])
         differ = [m for m in models[1:] if by_model.get(m) != ref]
-        stages = list(dict.fromkeys(st for m in differ for st in differing_stages(m, models[0])))
-        label = "holds under every model" if not differ else f"depends on {', '.join(stages) or 'the model'}"
+        why = [f"{', '.join(differing_stages(m, models[0])) or 'the model'} (`{profile_label(m)}`)"
+               for m in differ]
+        label = "holds under every model" if not differ else "depends on " + "; ".join(why)
         out.append(f"| {what} | " + " | ".join(by_model.get(m, "-") for m in models) + f" | {label} |")
     return out
 
