@@ -1,6 +1,9 @@
 # Study `sensors` (capri study sensors): better p12 and p12' measurements against the rig's
 # chain (the `paper` profile: potentiometer 1.5 mrad RMS, 50 Hz p12' estimate, clipping
-# tachometers). One change at a time, then all three together.
+# tachometers). One change at a time, then all three together, on the three trajectories; the
+# re-tuned cells run two restarts (16 trials each) for intervals over restarts and seeds. The
+# sensor changes are made on the default rig model only: on another base profile the sweep's
+# "rig" point would not be that model's chain.
 title: Sensors
 question: |
   "The main limitation of the nonlinear controllers 1, 2, 3, 4, and SPB is due to the input
@@ -29,12 +32,12 @@ sweeps:
 nominal: {artefacts.potentiometer.sigma: 0.0015, artefacts.velocity.cutoff_hz: 50.0,
           artefacts.tachometers.clip: true}
 controllers: [pd, sli, spb, c1, c3, c4]
-trajectories: [1]   # the tuning trajectory, where the paper measured the chattering
+trajectories: [1, 2, 3]   # the paper measured the chattering on trajectory 1; 2 and 3 for coverage
 artefacts: [paper]
 seeds: 4
 gains:
   frozen: "paper:1"
-  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe}
+  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe, restarts: 2}   # restarts: the intervals
 quick:
   sweeps:
     - name: rig
