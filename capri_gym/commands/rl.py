@@ -35,7 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t = sub.add_parser("train", help="train an agent; writes model, config, provenance, curves")
     t.add_argument("--algo", required=True, choices=("sac", "td3", "ppo"))
     t.add_argument("--traj", default="1", help="training trajectory: 1, 2, 3 or a user file (default 1)")
-    t.add_argument("--timesteps", type=int, default=20_000, help="training steps of 1 ms (default 20000)")
+    t.add_argument("--timesteps", type=int, default=None,
+                   help="training steps of 1 ms (default: the hyper-parameter file's n_timesteps, "
+                        "else 20000)")
+    t.add_argument("--hyperparams", default="zoo", metavar="zoo|none|DIR",
+                   help="hyper-parameters in the RL Zoo layout: zoo (default: configs/rl/hyperparams/"
+                        "<algo>.yml, the entry of the env id when there is one), a folder of <algo>.yml "
+                        "files, or none; an option given on the command line wins")
     t.add_argument("--residual", default=None, metavar="CONTROLLER",
                    help=f"residual RL on this controller ({', '.join(controller_names())})")
     t.add_argument("--gains", default="paper", metavar="FILE|paper|paper:N",
@@ -71,7 +77,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     t.add_argument("--cost-cap", default=None, metavar="C|none",
                    help="training reward: cap of each tracking term per step (default 2.5 = a 0.5 rad "
                         "error, none with --variant; none: the env's reward)")
-    t.add_argument("--net", default="64,64", metavar="H1,H2", help="hidden layers (default 64,64)")
+    t.add_argument("--net", default=None, metavar="H1,H2",
+                   help="hidden layers (default: the hyper-parameter file's net_arch, else 64,64)")
     t.add_argument("--hyper", action="append", default=[], metavar="KEY=VALUE",
                    help="SB3 hyperparameter override, e.g. learning_rate=1e-3 (repeatable)")
     t.add_argument("--out", default=None, metavar="DIR",
@@ -169,12 +176,44 @@ def _traj(value: str) -> Any:
     return n if n is not None else value
 
 
-def _train(args: argparse.Namespace) -> int:
-    from capri_gym.commands.simulate import parse_options
-    from capri_gym.rl import Residual, RLConfig, train
+def _zoo(args: argparse.Namespace) -> dict[str, Any]:
+    """The RL Zoo entry of the run's env id (``--hyperparams``) as RLConfig options, or {}."""
+    from capri_gym.rl.zoo import hyperparams_dir, to_rl_options, zoo_entry
 
+    if args.hyperparams == "none":
+        return {}
+    folder = hyperparams_dir() if args.hyperparams == "zoo" else Path(args.hyperparams)
+    env_id = args.variant or "CapriArm-v0"
+    entry = zoo_entry(args.algo, env_id, folder)
+    if entry is None:
+        if args.hyperparams != "zoo":
+            raise UsageError(f"--hyperparams {args.hyperparams!r}: no entry for {env_id} in "
+                             f"{folder / (args.algo + '.yml')}; allowed: zoo, none or a folder with one")
+        return {}
     try:
-        net = tuple(int(n) for n in args.net.split(","))
+        return to_rl_options(entry, f"{folder / (args.algo + '.yml')}: {env_id}")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _train(args: argparse.Namespace) -> int:
+    from capri_gym.rl import train
+
+    config = train_config(args)
+    out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
+    train(config, out)
+    return 0
+
+
+def train_config(args: argparse.Namespace) -> Any:
+    """The :class:`capri_gym.rl.RLConfig` of ``capri rl train``'s arguments: the hyper-parameter
+    file's entry of the env id, the options given on the command line over it."""
+    from capri_gym.commands.simulate import parse_options
+    from capri_gym.rl import Residual, RLConfig
+
+    zoo = _zoo(args)
+    try:
+        net = tuple(int(n) for n in args.net.split(",")) if args.net else zoo.get("net_arch", (64, 64))
     except ValueError:
         raise UsageError(f"--net {args.net!r}: expected comma-separated layer sizes, e.g. 64,64") from None
     traj = _traj(args.traj)
@@ -187,17 +226,17 @@ def _train(args: argparse.Namespace) -> int:
         cost_cap = None if cap_arg.strip().lower() == "none" else float(cap_arg)
     except ValueError:
         raise UsageError(f"--cost-cap {args.cost_cap!r}: expected a number or 'none'") from None
-    config = RLConfig(algo=args.algo, traj=traj, timesteps=args.timesteps, seed=args.seed,
+    timesteps = args.timesteps if args.timesteps is not None else zoo.get("timesteps", 20_000)
+    hyper = {**zoo.get("hyperparams", {}), **_numbers(parse_options(args.hyper))}
+    config = RLConfig(algo=args.algo, traj=traj, timesteps=timesteps, seed=args.seed,
                       artefacts=args.artefacts, residual=residual, episode_length=args.episode_length,
-                      n_envs=args.n_envs, eval_every=args.eval_every, eval_seeds=args.eval_seeds,
-                      net_arch=net, cost_cap=cost_cap, hyperparams=_numbers(parse_options(args.hyper)),
+                      n_envs=args.n_envs or zoo.get("n_envs", 0), eval_every=args.eval_every,
+                      eval_seeds=args.eval_seeds, net_arch=net, cost_cap=cost_cap, hyperparams=hyper,
                       variant=args.variant, env_overrides=_numbers(parse_options(args.env)),
                       wall_budget_s=args.wall_budget, normalize_reward=args.normalize_reward,
                       raw_observation=args.raw_observation,
                       scenario=scenario_sets(args.set, reserved=RL_RESERVED))
-    out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
-    train(config, out)
-    return 0
+    return config
 
 
 def _eval(args: argparse.Namespace) -> int:
