@@ -1,5 +1,6 @@
 # Study `period` (capri study period): the control period from 0.2 to 5 ms (values that
-# divide the 20 s episode), RK4 substeps of at most 0.5 ms (axis sim.period).
+# divide the 20 s episode), RK4 substeps of at most 0.5 ms (axis sim.period), on ideal sensors
+# and two rig models; the re-tuned cells run two restarts (16 trials each) for intervals.
 title: Sampling period
 question: |
   "Some measurements have shown that the sampling period (1 ms) could have been decreased to
@@ -14,11 +15,11 @@ axes:
 nominal: {sim.period: 0.001}
 controllers: [pd, sli, spb, c1, c2, c3, c4]
 trajectories: [1]
-artefacts: [ideal, paper]
+artefacts: [ideal, paper, all_nosat]   # all_nosat: the rig without tachometer clipping (a second rig model)
 seeds: 4
 gains:
   frozen: "paper:1"
-  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe}
+  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe, restarts: 2}   # restarts: the intervals
 quick:
   axes: {sim.period: [0.0005, 0.001]}
   controllers: [sli, c2]
