@@ -65,11 +65,11 @@ def test_report_only_rewrites_a_report_from_its_table_and_keeps_the_runs_record(
 
     from tuning.experiments.studies.run import rewrite_report
 
-    folder = tmp_path / "period"
-    shutil.copytree(ROOT / "results" / "studies" / "period", folder)
+    folder = tmp_path / "stiffness"
+    shutil.copytree(ROOT / "results" / "studies" / "stiffness", folder)
     before = json.loads((folder / "results.json").read_text())
     run_prov = json.loads((folder / "provenance.json").read_text())
-    rewrite_report("period", out=folder)
+    rewrite_report("stiffness", out=folder)
     after = json.loads((folder / "results.json").read_text())
     assert after["rows"] == before["rows"] and after["answer"] == before["answer"]
     prov = json.loads((folder / "provenance.json").read_text())
@@ -78,7 +78,7 @@ def test_report_only_rewrites_a_report_from_its_table_and_keeps_the_runs_record(
     readme = (folder / "README.md").read_text()
     assert readme.count("rewritten from the table in `results.json`") == 1
     assert [ln for ln in readme.splitlines() if ln.startswith("Wall time")] == \
-        [ln for ln in (ROOT / "results/studies/period/README.md").read_text().splitlines()
+        [ln for ln in (ROOT / "results/studies/stiffness/README.md").read_text().splitlines()
          if ln.startswith("Wall time")]
 
 

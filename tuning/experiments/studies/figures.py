@@ -27,7 +27,11 @@ from tuning.experiments.studies.spec import StudySpec
 from tuning.experiments.studies.table import Row, fmt, select
 from tuning.report import pyplot
 
-__all__ = ["plot_metric", "plot_err2", "FIGURES"]
+__all__ = ["plot_metric", "plot_err2", "FIGURES", "GROUPS"]
+
+GROUPS = (("pd", "sli", "spb"), ("sli", "c1", "c2", "c3", "c4"))
+"""Panels of the stiffness figures: the rigid-model designs, then the flexible-joint designs
+with SLI (the reference of the 2x rule) beside them."""
 
 
 def stiffness_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any],
@@ -44,15 +48,17 @@ def stiffness_figures(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, A
                   nominal=nominal_value(spec, stiffness.AXIS), secondary=secondary,
                   xlabel="joint stiffness k (N m/rad)",
                   guides=_stiffness_guides(select(rows, trajectory=traj, artefacts=art, gains=gains),
-                                           numbers["cases"][f"traj{traj}/{art}"].get(gains, {}), gains))
+                                           numbers["cases"][f"traj{traj}/{art}"].get(gains, {}), gains),
+                  groups=GROUPS)
         for traj, art in cases(rows)
     ]
 
 
-def _stiffness_guides(rows: Sequence[Row], case: dict[str, Any], gains: str) -> Callable[[Any], None]:
-    """The 2x band (below SLI's err2 / 2, where a design beats SLI by 2x) and, per design, the
-    largest k below which it does at every grid point (the crossover)."""
-    def draw(ax: Any) -> None:
+def _stiffness_guides(rows: Sequence[Row], case: dict[str, Any],
+                      gains: str) -> Callable[[Any, Sequence[str]], None]:
+    """The 2x band (below SLI's err2 / 2, where a design beats SLI by 2x) and, per design of the
+    panel, the largest k below which it does at every grid point (the crossover)."""
+    def draw(ax: Any, panel: Sequence[str]) -> None:
         sli = sorted((r for r in rows if r["controller"] == "sli" and ok(r)), key=lambda r: r[stiffness.AXIS])
         if sli:
             k = [r[stiffness.AXIS] for r in sli]
@@ -62,7 +68,7 @@ def _stiffness_guides(rows: Sequence[Row], case: dict[str, Any], gains: str) -> 
                             label=f"2x band: below SLI's err2 / 2 ({gains})")
             ax.set_ylim(y0, y1)
         for j, (d, v) in enumerate(case.get("beats_sli_2x", {}).items()):
-            if v.get("below_k") is not None:
+            if d in panel and v.get("below_k") is not None:
                 ax.axvline(v["below_k"], color="0.3", lw=0.9, ls=(0, (1, 2 + j)),
                            label=f"{d.upper()} beats SLI 2x up to k = {fmt(v['below_k'])}")
     return draw
@@ -250,12 +256,12 @@ def plot_metric(
     x_of: Callable | None = None,
     ticks: Sequence[tuple[float, str]] | None = None,
     xlabel: str | None = None,
-    guides: Callable[[Any], None] | None = None,
+    guides: Callable[[Any, Sequence[str]], None] | None = None,
+    groups: Sequence[Sequence[str]] | None = None,
 ) -> Path:
     """``metric`` (log) against ``axis``, one colour per controller, frozen gains solid and
     re-tuned dashed, failed points as x above the curves, unusable points (they ran, beyond
-    the usable-run rule) circled, the nominal value as a vertical line; ``guides(ax)`` draws
-    a study's own marks (the 2x band, crossovers).
+    the usable-run rule) circled, the nominal value as a vertical line.
 
     Parameters
     ----------
@@ -267,73 +273,75 @@ def plot_metric(
         (forward, inverse, label) of a second x axis on top (e.g. the flexible-mode frequency).
     ticks
         Optional (x, label) tick marks (categorical axes).
+    guides
+        ``guides(ax, controllers)`` draws a study's own marks on a panel (the 2x band, crossovers).
+    groups
+        Controllers per panel, side by side on one y scale (default: every controller on one).
     """
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(10.0, 4.8), constrained_layout=True)
     ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    panels = [[c for c in g if c in ctrls] for g in groups] if groups else [ctrls]
+    panels = [p for p in panels if p]
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.0 * len(panels) + 1.0, 4.8), squeeze=False,
+                             sharey=True, constrained_layout=True)
     ymax = max([r[metric] for r in rows if not r["failed"] and np.isfinite(r[metric])] or [1.0])
     x_of = x_of or (lambda r: r[axis])
-    for j, c in enumerate(ctrls):
+    for ax, panel in zip(axes[0], panels):
+        _panel(ax, rows, panel, ctrls, metric, ymax, x_of)
+        ax.set_yscale("log")
+        if log_x:
+            from matplotlib.ticker import FuncFormatter
+
+            ax.set_xscale("log")
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+        if nominal is not None:
+            ax.axvline(nominal, color="k", lw=0.8, ls=":", label="rig (nominal)")
+        if guides is not None:
+            guides(ax, panel)
+        if ticks:
+            ax.set_xticks([t for t, _ in ticks], [s for _, s in ticks], rotation=30, ha="right")
+        ax.set_xlabel(xlabel or axis)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+        if secondary is not None:
+            fwd, inv, lab = secondary
+            sec = ax.secondary_xaxis("top", functions=(fwd, inv))
+            sec.set_xlabel(lab)
+            if log_x:
+                from matplotlib.ticker import FuncFormatter
+
+                sec.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+                sec.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    axes[0][0].set_ylabel(f"{ylabel}\nx on top: failed (thick: paper gains); circled: unusable")
+    fig.suptitle(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _panel(ax: Any, rows: Sequence[Row], panel: Sequence[str], ctrls: Sequence[str], metric: str,
+           ymax: float, x_of: Callable) -> None:
+    """The curves of ``panel``'s controllers (colours by their place among every controller)."""
+    for c in panel:
+        j = ctrls.index(c)
         for label, ls in (("frozen", "-"), ("retuned", "--")):
             rs = sorted(select(rows, controller=c, gains=label), key=x_of)
             if not rs:
                 continue
             x = np.array([x_of(r) for r in rs], dtype=float)
             y = np.array([np.nan if r["failed"] else r[metric] for r in rs], dtype=float)
-            ax.plot(
-                x,
-                y,
-                ls,
-                color=f"C{j}",
-                marker="o" if label == "frozen" else None,
-                ms=3,
-                label=f"{c.upper()} {'paper gains' if label == 'frozen' else 're-tuned'}",
-            )
+            ax.plot(x, y, ls, color=f"C{j}", marker="o" if label == "frozen" else None, ms=3,
+                    label=f"{c.upper()} {'paper gains' if label == 'frozen' else 're-tuned'}")
             unusable = np.array([ok(r) and not usable(r) for r in rs])
             if unusable.any():
                 ax.plot(x[unusable], y[unusable], "o", mfc="none", color=f"C{j}", ms=8, mew=1.2)
             bad = np.array([r["failed"] for r in rs])
             if bad.any():
                 lift = ymax * 3.0 * 1.35 ** (2 * j + (label == "retuned"))  # one row per controller
-                ax.plot(
-                    x[bad],
-                    np.full(bad.sum(), lift),
-                    "x",
-                    color=f"C{j}",
-                    ms=7 if label == "frozen" else 5,
-                    mew=2 if label == "frozen" else 1,
-                )
-    ax.set_yscale("log")
-    if log_x:
-        from matplotlib.ticker import FuncFormatter
-
-        ax.set_xscale("log")
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
-    if nominal is not None:
-        ax.axvline(nominal, color="k", lw=0.8, ls=":", label="rig (nominal)")
-    if guides is not None:
-        guides(ax)
-    if ticks:
-        ax.set_xticks([t for t, _ in ticks], [s for _, s in ticks], rotation=30, ha="right")
-    ax.set_xlabel(xlabel or axis)
-    ax.set_ylabel(f"{ylabel}\nx on top: failed (thick: paper gains); circled: unusable")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    if secondary is not None:
-        fwd, inv, lab = secondary
-        sec = ax.secondary_xaxis("top", functions=(fwd, inv))
-        sec.set_xlabel(lab)
-        if log_x:
-            from matplotlib.ticker import FuncFormatter
-
-            sec.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
-            sec.xaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+                ax.plot(x[bad], np.full(bad.sum(), lift), "x", color=f"C{j}",
+                        ms=7 if label == "frozen" else 5, mew=2 if label == "frozen" else 1)
 
 
 def plot_err2(rows: Sequence[Row], axis: str, path: Path, title: str, **kw: Any) -> Path:
