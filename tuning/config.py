@@ -240,6 +240,8 @@ class TuneConfig:
             raise ValueError(f"scenario must be a mapping of dotted Scenario fields, got {self.scenario!r}")
         if "trajectory" in self.scenario:
             raise ValueError("scenario: trajectory is set by --traj/--train, not by --set")
+        if not self.scenario:
+            return
         from capri_gym.scenario import Scenario
 
         try:
