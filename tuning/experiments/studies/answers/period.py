@@ -62,7 +62,8 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                 ref = e.get(nominal)
                 largest = None
                 if usable(ref):
-                    for t in (t for t in Ts if t >= nominal):
+                    largest = nominal  # the rig's period is within 2x of itself
+                    for t in (t for t in Ts if t > nominal):
                         if not (usable(e[t]) and err2_hi(e[t]) <= 2.0 * max(err2_lo(ref), ERR2_FLOOR)):
                             break
                         largest = t
@@ -156,7 +157,8 @@ def _largest(ctrl: str, v: dict[str, Any], nominal: float) -> str:
     works = v["works_at_s"]
     runs = v.get("runs_at_s", works)
     if works:
-        return f"{ctrl.upper()} needs <= {fmt(max(works) * 1e3)} ms (not usable at {fmt(nominal * 1e3)} ms)"
+        return (f"{ctrl.upper()} usable at {', '.join(fmt(t * 1e3) for t in works)} ms but not at the rig's "
+                f"{fmt(nominal * 1e3)} ms")
     if runs:
         return f"{ctrl.upper()} runs at {', '.join(fmt(t * 1e3) for t in runs)} ms but is usable at no period"
     return f"{ctrl.upper()} fails at every period"
