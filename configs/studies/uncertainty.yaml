@@ -1,6 +1,8 @@
 # Study `uncertainty` (capri study uncertainty): the true plant's physical parameters perturbed
 # while the controller keeps its belief of the nominal plant (belief: chain25), one at a time
-# and jointly (a Morris design of SALib, 30 trajectories x 8 levels = 240 draws).
+# and jointly (a Sobol design of SALib: N = 32 base samples x (7 + 2) = 288 draws of the stated
+# uniform distribution, for first and total indices with their 95 % intervals and for the
+# quantiles; an earlier run used a Morris grid, whose quantiles were over grid points).
 title: Parameter uncertainty
 question: |
   "Compared to the SLI scheme, controllers 1, 3, and 4 also suffer from a much higher
@@ -25,8 +27,8 @@ sweeps:
       plant.J11: {values: [0.7, 0.8, 0.9, 0.95, 1.05, 1.1, 1.2, 1.3], relative: true}
       plant.J22: {values: [0.7, 0.8, 0.9, 0.95, 1.05, 1.1, 1.2, 1.3], relative: true}
   - name: joint
-    design: morris
-    draws: 30
+    design: sobol
+    draws: 32
     seed: 0
     axes:
       plant.m2: {range: [0.7, 1.3], relative: true}
