@@ -84,27 +84,32 @@ def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
     if mc.design in ("morris", "sobol") and len(draws):
         y = np.array([math.log10(min(err2(r), FAIL_ERR2)) if ok(r) else math.log10(FAIL_ERR2)
                       for r in draws])
-        v["sensitivity"], v["sensitivity_conf"] = _salib(mc, draws, y)
+        v["sensitivity"], v["sensitivity_conf"], first = _salib(mc, draws, y)
+        if first:
+            v["first_order"], v["first_order_conf"] = first
     return v
 
 
-def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float]]:
+def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float], Any]:
     """Each parameter's index and the half-width of its 95 % confidence interval (SALib's
-    bootstrap): Morris mu* and mu*_conf, or Sobol's total index S_T and S_T_conf."""
+    bootstrap): Morris mu* and mu*_conf, or Sobol's total index S_T and S_T_conf; the third
+    item is Sobol's first-order indices and their half-widths (``None`` for Morris)."""
     problem = salib_problem(sweep)
     X = np.array([[r[a.field] for a in sweep.axes] for r in draws], dtype=float)
     if sweep.design == "morris":
         from SALib.analyze import morris
 
         res = morris.analyze(problem, X, y, num_levels=4, print_to_console=False, seed=sweep.seed)
-        index, conf = res["mu_star"], res["mu_star_conf"]
+        index, conf, first = res["mu_star"], res["mu_star_conf"], None
     else:
         from SALib.analyze import sobol
 
         res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed)
         index, conf = res["ST"], res["ST_conf"]
+        first = ({n: float(v) for n, v in zip(problem["names"], res["S1"])},
+                 {n: float(c) for n, c in zip(problem["names"], res["S1_conf"])})
     names = problem["names"]
-    return ({n: float(v) for n, v in zip(names, index)}, {n: float(c) for n, c in zip(names, conf)})
+    return ({n: float(v) for n, v in zip(names, index)}, {n: float(c) for n, c in zip(names, conf)}, first)
 
 
 def _top(v: dict[str, Any]) -> str:
@@ -118,6 +123,9 @@ def _top(v: dict[str, Any]) -> str:
     if s[first] == 0.0:
         return "none (log10 err2 does not vary over the draws)"
     text = f"{first} {fmt(s[first], 2)} +- {fmt(c.get(first, math.nan), 2)}"
+    if "first_order" in v:
+        f1, f1c = v["first_order"], v.get("first_order_conf", {})
+        text += f" (first order {fmt(f1[first], 2)} +- {fmt(f1c.get(first, math.nan), 2)})"
     if len(ranked) > 1 and first in c:
         second = ranked[1]
         if s[first] - c[first] <= s[second] + c.get(second, 0.0):
@@ -155,6 +163,10 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
         "with the rig's sensors) or tracks below the floor there has no ratio.",
         "",
     ]
+    if mc is not None and mc.design == "sobol":
+        out[-2] += (" The joint draws are SALib's Saltelli sample of the stated uniform distribution "
+                    f"(N = {mc.draws} base samples); the quantiles are over these draws, and the index is "
+                    "Sobol's total S_T with its 95 % interval (first order beside it).")
     if mc is not None and mc.design == "morris":
         out[-2] += (" The quantiles are over the points of the Morris trajectories (a grid of levels), "
                     "not over draws of a distribution; the index is Morris' mu* (mean absolute "
