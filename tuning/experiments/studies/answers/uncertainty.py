@@ -95,6 +95,9 @@ def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, f
     bootstrap): Morris mu* and mu*_conf, or Sobol's total index S_T and S_T_conf; the third
     item is Sobol's first-order indices and their half-widths (``None`` for Morris)."""
     problem = salib_problem(sweep)
+    if np.ptp(y) == 0.0:  # every draw the same (a controller that always fails): no index to form
+        zeros = {n: 0.0 for n in problem["names"]}
+        return zeros, dict(zeros), ((dict(zeros), dict(zeros)) if sweep.design == "sobol" else None)
     X = np.array([[r[a.field] for a in sweep.axes] for r in draws], dtype=float)
     if sweep.design == "morris":
         from SALib.analyze import morris
@@ -104,7 +107,9 @@ def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, f
     else:
         from SALib.analyze import sobol
 
-        res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed)
+        # SALib's sobol.analyze resamples from the global RNG when seed is 0 (``if seed:``): a
+        # seed of sweep.seed + 1 keeps the intervals the same on every recomputation.
+        res = sobol.analyze(problem, y, calc_second_order=False, print_to_console=False, seed=sweep.seed + 1)
         index, conf = res["ST"], res["ST_conf"]
         first = ({n: float(v) for n, v in zip(problem["names"], res["S1"])},
                  {n: float(c) for n, c in zip(problem["names"], res["S1_conf"])})
