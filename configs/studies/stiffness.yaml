@@ -18,7 +18,7 @@ artefacts: [ideal, paper]
 seeds: 4
 gains:
   frozen: "paper:1"
-  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe}
+  retune: {trials: 16, batch_size: 8, seeds: 1, sampler: tpe, restarts: 2}   # restarts: the intervals
 quick:
   axes: {plant.k: [20.0, 50.0]}
   controllers: [sli, c4]
