@@ -30,7 +30,7 @@ import numpy as np
 
 from capri_gym.seed_stats import FAIL_FRACTION
 
-__all__ = ["selection_interval", "ratio_interval", "LEVEL", "N_BOOT"]
+__all__ = ["selection_interval", "ratio_interval", "seed_mean", "LEVEL", "N_BOOT"]
 
 LEVEL = 0.95
 """Coverage of every interval."""
@@ -101,16 +101,24 @@ def _replicates(values: np.ndarray, tuning: np.ndarray, reference: np.ndarray | 
     picks = rng.integers(R, size=(n_boot, R))
     chosen = picks[np.arange(n_boot), np.argmin(tuning[picks], axis=1)]
     idx = rng.integers(S, size=(n_boot, S))
-    stat = _seed_mean(values[chosen[:, None], idx])
-    return stat, None if reference is None else _seed_mean(reference[idx])
+    stat = seed_mean(values[chosen[:, None], idx])
+    return stat, None if reference is None else seed_mean(reference[idx])
 
 
-def _seed_mean(draws: np.ndarray) -> np.ndarray:
-    """Per replicate, the mean over the seeds that did not fail (+inf when half failed)."""
-    S = draws.shape[1]
+def seed_mean(draws: np.ndarray) -> np.ndarray:
+    """Per row, the mean over the seeds that did not fail (``nan`` entries), ``+inf`` when at
+    least :data:`capri_gym.seed_stats.FAIL_FRACTION` of them failed: a cell's statistic.
+
+    Parameters
+    ----------
+    draws
+        (..., S) a metric per seed (err2 in 1e-4 rad^2 s, or any per-seed value).
+    """
+    draws = np.asarray(draws, dtype=float)
+    S = draws.shape[-1]
     finite = np.isfinite(draws)
-    n_ok = finite.sum(axis=1)
-    sums = np.where(finite, draws, 0.0).sum(axis=1)
+    n_ok = finite.sum(axis=-1)
+    sums = np.where(finite, draws, 0.0).sum(axis=-1)
     return np.where(S - n_ok >= FAIL_FRACTION * S, math.inf, sums / np.maximum(n_ok, 1))
 
 

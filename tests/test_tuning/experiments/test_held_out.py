@@ -55,3 +55,22 @@ def test_a_tiny_run_end_to_end(tmp_path):
     assert one["restarts"] == len(one["gains"]) == len(one["search"]) == 4
     assert np.array(one["values"]["3"]["err2"]).shape == (5, 2)  # 4 restarts and the paper's gains
     assert (tmp_path / "held_out.png").is_file()
+
+
+def test_the_committed_verdicts_recompute_from_the_committed_values():
+    """Each set's verdicts come back from its stored per-restart, per-seed values (err2 with
+    JSON's null for a failed seed) and its search values."""
+    data = json.loads((ROOT / "results/tuning/transfer/held_out.json").read_text())
+    for sets in data["controllers"].values():
+        for s in sets.values():
+            values = {t: {k: np.array([[math.nan if v is None else v for v in row] for row in m], dtype=float)
+                          for k, m in d.items()} for t, d in s["values"].items()}
+            again = held_out._tagged(held_out.verdicts(values, s["search"]))
+            assert _untagged(again) == _untagged(s["verdicts"])
+
+
+def _untagged(x):
+    """The committed file predates the inf/nan tags: both forms as JSON's null."""
+    if isinstance(x, dict):
+        return {k: _untagged(v) for k, v in x.items()}
+    return None if x in ("inf", "nan") else x

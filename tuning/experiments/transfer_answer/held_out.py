@@ -32,7 +32,7 @@ import numpy as np
 
 from capri_gym.provenance import provenance, write_json
 from tuning.config import TuneConfig, load_tune_config
-from tuning.intervals import ratio_interval
+from tuning.intervals import ratio_interval, seed_mean
 from tuning.objective import lane_costs
 from tuning.report import markdown_table, pyplot
 from tuning.tune import make_setting
@@ -79,17 +79,11 @@ def verdicts(values: Mapping[str, Mapping[str, np.ndarray]], search: Sequence[fl
             x = v[metric]
             restarts, paper = x[:-1], x[-1]
             lo, hi = ratio_interval(restarts, tuning, paper)
-            point = _mean(restarts[winner]) / _mean(paper)
-            per[traj] = {"ratio": point, "low": lo, "high": hi,
-                         "tuned_mean": _mean(restarts[winner]), "paper_mean": _mean(paper)}
+            tuned, ref = float(seed_mean(restarts[winner])), float(seed_mean(paper))
+            per[traj] = {"ratio": tuned / ref, "low": lo, "high": hi, "tuned_mean": tuned, "paper_mean": ref}
         worst = max((p["high"] for p in per.values()), key=lambda h: -math.inf if math.isnan(h) else h)
         out[metric] = {"trajectories": per, "no_worse_on_all": bool(worst <= 1.0), "worst_high": worst}
     return out
-
-
-def _mean(x: np.ndarray) -> float:
-    f = x[np.isfinite(x)]
-    return float(f.mean()) if 2 * f.size > x.size else math.inf
 
 
 def run_controller(name: str, cfg: TuneConfig, work: Path, seeds: Sequence[int], command: Sequence[str],
