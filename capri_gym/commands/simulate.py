@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
 import sys
-from pathlib import Path
 from typing import Any
 
 import yaml
@@ -70,17 +68,6 @@ def parse_options(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def git_commit() -> str | None:
-    """The repository's HEAD commit, when the package runs from a git checkout."""
-    try:
-        done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                              capture_output=True, text=True, timeout=5, check=False)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    commit = done.stdout.strip()
-    return commit if done.returncode == 0 and commit else None
-
-
 def run(args: argparse.Namespace) -> int:
     """Run, then print a summary or JSON and optionally save the figure."""
     from capri_gym.controllers import get_controller
@@ -126,8 +113,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _stamp(sets: dict[str, Any]) -> dict[str, Any]:
     from capri_gym import __version__
+    from capri_gym.provenance import git_commit
 
-    return {"set": sets, "version": __version__, "git_commit": git_commit()}
+    return {"set": sets, "version": __version__, "git_commit": git_commit()["commit"]}
 
 
 def _field_error_as_usage(fn: Any, **kwargs: Any) -> Any:

@@ -19,10 +19,11 @@ The paper prints no number for the input, so the two input limits are **[CHOICE]
 the runs the paper accepted as this package reproduces them: the largest saturation share and
 chattering among the paper's accepted (controller, trajectory, gains) runs on the rig's default
 sensors (``results/paper/runs.csv``, case ``paper``, zero initial state) that the simulation
-does not fail, rounded up to two significant digits. C1 on trajectory 2 sets three of the four
+does not fail, rounded up to two significant digits. C1 on trajectory 2 sets joint 2's two
 (it saturates joint 2 for 21 % of the periods and chatters most; the paper accepted it and
 says it chatters much more than C3 and C4); SLI with trajectory-1 gains on trajectory 2 sets
-joint 1's saturation. ``tests/test_capri_gym/reproduce/test_usable.py`` checks the constants
+joint 1's saturation, C3 with trajectory-1 gains on trajectory 2 joint 1's chattering.
+``tests/test_capri_gym/reproduce/test_usable.py`` checks the constants
 against the committed reproduction. The rule is a setting (:class:`UsableRule`): a study may
 loosen it and says so.
 

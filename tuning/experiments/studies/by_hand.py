@@ -23,16 +23,17 @@ _OWN_FLAGS = {"sim.Ts": "--Ts", "sim.substeps": "--substeps", "sim.T": "--T"}
 """Scenario fields ``capri simulate`` sets with its own option rather than ``--set``."""
 
 
-def _cell(spec: StudySpec, row: Row) -> Cell:
+def _cell(spec: StudySpec, row: Row, cells: Sequence[Cell] | None = None) -> Cell:
     key = (row["point"], row["controller"], str(row["trajectory"]), row["artefacts"])
-    hit = next((c for c in plan_cells(spec) if c.key == key), None)
+    hit = next((c for c in (plan_cells(spec) if cells is None else cells) if c.key == key), None)
     if hit is None:
         raise ValueError(f"study {spec.name!r} has no cell {key}")
     return hit
 
 
-def cell_command(spec: StudySpec, row: Row) -> list[str]:
-    """The ``capri simulate`` argument list that reruns ``row``'s cell with the frozen gains.
+def cell_command(spec: StudySpec, row: Row, cells: Sequence[Cell] | None = None) -> list[str]:
+    """The ``capri simulate`` argument list that reruns ``row``'s cell with the frozen gains
+    (``cells``: the study's :func:`plan_cells`, when the caller has them).
 
     Raises
     ------
@@ -42,7 +43,7 @@ def cell_command(spec: StudySpec, row: Row) -> list[str]:
     """
     if row["gains"] != "frozen":
         raise ValueError("a re-tuned row's gains are in its gain_values; rerun it with --gains FILE")
-    cell = _cell(spec, row)
+    cell = _cell(spec, row, cells)
     over = {k: v for k, v in cell.overrides.items() if k not in ("artefacts", "trajectory")}
     own = [a for k, flag in _OWN_FLAGS.items() if k in over for a in (flag, repr(over.pop(k)))]
     argv = ["capri", "simulate", "--controller", row["controller"], "--traj", str(row["trajectory"]),
@@ -71,11 +72,12 @@ def by_hand_lines(spec: StudySpec, rows: Sequence[Row]) -> list[str]:
            "(the controller believing the plant as set) and prints the cell's seed statistics. These "
            "commands give the rows below of `results.json` (frozen gains; a re-tuned row's gains are in "
            "its `gain_values`, for `--gains FILE`):", ""]
+    cells = plan_cells(spec)  # once: planning validates every scenario (1 s for uncertainty)
     for r in example_rows(rows):
         numbers = ", ".join(f"{k} {fmt(r[k], 6)}" for k in ("err2_mean", "chattering2_mean", "sat_frac2_mean")
                             if isinstance(r.get(k), float) and math.isfinite(r[k]))
         failed = f"{r['n_failed']}/{r['seeds']} seeds failed"
         out += [f"- {r['controller'].upper()}, point {r['point']}, trajectory {r['trajectory']}, "
                 f"{r['artefacts']} sensors: {numbers or 'failed'} ({failed})",
-                "", "  ```bash", f"  {shlex.join(cell_command(spec, r))}", "  ```", ""]
+                "", "  ```bash", f"  {shlex.join(cell_command(spec, r, cells))}", "  ```", ""]
     return out

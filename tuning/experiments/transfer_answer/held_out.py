@@ -123,7 +123,7 @@ def report(data: Mapping[str, Any], out: Path) -> Path:
         f"Command: `{data['command']}`. Budget: {data['settings']['trials']} trials per restart, "
         f"{data['restarts_note']}; {data['settings']['seeds']} tuning seeds; evaluation seeds "
         f"{data['eval_seeds'][0]}-{data['eval_seeds'][-1]} (no run saw them). Wall time "
-        f"{data['wall_s'] / 60:.1f} min on this machine (2 cores, shared with other jobs).",
+        f"{data['wall_s'] / 60:.1f} min on this machine ({_threads_text(data)}, shared with other jobs).",
         "",
     ]
     for metric, what in (("err2", "err2 (the paper's tracking measure)"),
@@ -167,6 +167,17 @@ def _fmt(x: float | str | None) -> str:
     if x == "nan" or (isinstance(x, float) and math.isnan(x)):
         return "x"
     return f"{float(x):.3g}"
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+def _threads_text(data: Mapping[str, Any]) -> str:
+    n = data.get("numba_threads")
+    return "2 cores; threads not recorded by this run" if n is None else f"{n} numba thread(s)"
 
 
 def _number(x: Any) -> float:
@@ -241,6 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     data: dict[str, Any] = {"command": shlex.join(command), "settings": vars(args), "tune": cfg.to_dict(),
+                            "numba_threads": _threads(),
                             "eval_seeds": list(seeds), "controllers": {},
                             "restarts_note": f"{cfg.restarts} restarts"
                             + "".join(f", {c}: {r}" for c, r in cfg.restarts_for.items())}
