@@ -178,3 +178,17 @@ def test_the_committed_index_is_generated_from_the_committed_tables():
 
     root = ROOT / "results" / "studies"
     assert (root / "README.md").read_text() == "\n".join(index_lines(root))
+
+
+def test_the_sensitivity_claim_holds_only_beyond_both_rate_intervals():
+    from tuning.experiments.studies.answers.uncertainty import _verdict
+
+    def case(rate_c, rate_ref, n=288):
+        return {"c3": {"draws": n, "not_usable_rate": rate_c, "p90_ratio": 2.0},
+                "sli": {"draws": n, "not_usable_rate": rate_ref, "p90_ratio": 1.0}}
+
+    assert _verdict(case(0.95, 0.22), "c3", "sli") == "more"
+    assert _verdict(case(0.08, 0.22), "c3", "sli") == "not more"
+    assert _verdict(case(0.19, 0.23), "c3", "sli") == "too close to call"
+    assert _verdict(case(0.30, 0.22, n=20), "c3", "sli") == "too close to call"  # few draws: wide
+    assert _verdict(case(1.0, 1.0), "c3", "sli") == "more"  # both always fail: the ratio decides

@@ -203,12 +203,37 @@ def _u_mark(v: dict[str, Any]) -> str:
     return "" if v["nominal_usable"] or v["nominal_failed"] else " u"
 
 
-def _more(case: dict[str, Any], c: str, ref: str) -> bool:
-    """'Controllers 1, 3 and 4 suffer a much higher sensitivity than SLI' (and SPB): a
-    controller is more sensitive when more of its draws are not usable (failed or beyond the
-    usable-run rule), or, as many, when its 90th-percentile err2 ratio is higher."""
+def _rate_interval(v: dict[str, Any]) -> tuple[float, float]:
+    """The 95 % Wilson interval of a controller's not-usable rate over its draws (each draw one
+    Bernoulli trial; a Saltelli sample is quasi-random, so the interval is approximate)."""
+    from scipy.stats import binomtest
+
+    n, rate = v.get("draws", 0), v.get("not_usable_rate", math.nan)
+    if not n or not math.isfinite(rate):
+        return math.nan, math.nan
+    ci = binomtest(int(round(rate * n)), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _verdict(case: dict[str, Any], c: str, ref: str) -> str:
+    """'Controllers 1, 3 and 4 suffer a much higher sensitivity than SLI' (and SPB): ``more``
+    when the controller's not-usable rate (failed or beyond the usable-run rule) is above the
+    reference's at both 95 % intervals' unfavourable ends (its low end above the reference's
+    high end), ``not more`` when it is below them the other way round, else ``too close to
+    call``; with equal rates of 0 or 1 the 90th-percentile err2 ratio decides."""
+    (lo_c, hi_c), (lo_r, hi_r) = _rate_interval(case.get(c, {})), _rate_interval(case.get(ref, {}))
     (fa, ra), (fb, rb) = _score(case, c), _score(case, ref)
-    return fa > fb or (fa == fb and ra > rb)
+    if fa == fb and fa in (0.0, 1.0):
+        return "more" if ra > rb else "not more"
+    if lo_c > hi_r:
+        return "more"
+    if hi_c < lo_r:
+        return "not more"
+    return "too close to call"
+
+
+_PHRASE = {"more": "more sensitive", "not more": "not more sensitive",
+           "too close to call": "too close to call"}
 
 
 def _score(case: dict[str, Any], c: str) -> tuple[float, float]:
@@ -217,14 +242,18 @@ def _score(case: dict[str, Any], c: str) -> tuple[float, float]:
 
 
 def _paper_claim(case: dict[str, Any], key: str) -> list[str]:
-    """The claim of :func:`_more` for C1, C3, C4 against SLI and SPB, with the numbers."""
+    """The claim of :func:`_verdict` for C1, C3, C4 against SLI and SPB, with the numbers."""
     mine = [c for c in ("c1", "c3", "c4") if c in case]
     out = []
+
+    def rate(c: str) -> str:
+        lo, hi = _rate_interval(case.get(c, {}))
+        return f"{fmt(_score(case, c)[0], 2)} [{fmt(lo, 2)}, {fmt(hi, 2)}]"
+
     for ref in (c for c in ("sli", "spb") if c in case):
         parts = [
-            f"{c.upper()} {'more' if _more(case, c, ref) else 'not more'} sensitive (not-usable rate "
-            f"{fmt(_score(case, c)[0], 2)} vs {fmt(_score(case, ref)[0], 2)}, 90th pct ratio "
-            f"{fmt(_score(case, c)[1])} vs {fmt(_score(case, ref)[1])})"
+            f"{c.upper()} {_PHRASE[_verdict(case, c, ref)]} (not-usable rate {rate(c)} vs {rate(ref)}, "
+            f"90th pct ratio {fmt(_score(case, c)[1])} vs {fmt(_score(case, ref)[1])})"
             for c in mine
         ]
         out.append(f"- {key}, against {ref.upper()}: " + "; ".join(parts) + ".")
@@ -235,7 +264,7 @@ def _model_lines(rows: Sequence[Row], numbers: dict[str, Any]) -> list[str]:
     models = rig_models(rows)
 
     def read(case: dict[str, Any]) -> dict[str, str]:
-        return {f"{c.upper()} more sensitive than {ref.upper()}": "more" if _more(case, c, ref) else
-                "not more" for ref in ("sli", "spb") if ref in case for c in ("c1", "c3", "c4") if c in case}
+        return {f"{c.upper()} more sensitive than {ref.upper()}": _verdict(case, c, ref)
+                for ref in ("sli", "spb") if ref in case for c in ("c1", "c3", "c4") if c in case}
 
     return dependence_lines(per_model(numbers["cases"], models, read), models)
