@@ -51,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="correction = S x action, units of 2.4 A (default 0.1)")
     t.add_argument("--artefacts", default="paper", metavar="PROFILE", help="artefact profile (default paper)")
     t.add_argument("--seed", type=int, default=0, help="seed of torch, SB3 and the env (default 0)")
+    t.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="a seed set: one run per training seed, one after another, each in "
+                        "<out>/seed-<S> (<out> default results/rl/runs/<name without the seed>); "
+                        "score them with `capri rl score <out>`")
     t.add_argument("--episode-length", type=float, default=2.0, metavar="S",
                    help="training episode length (s, default 2); evaluations always last 20 s")
     t.add_argument("--n-envs", type=int, default=0, metavar="N", help="env lanes (default 1; PPO 8)")
@@ -143,8 +147,13 @@ def _check_args(args: argparse.Namespace) -> None:
 
     for flag in ("timesteps", "seeds"):
         value = getattr(args, flag, None)
-        if value is not None and value < 1:
+        if isinstance(value, int) and value < 1:
             raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 1")
+    seeds = getattr(args, "seeds", None) if args.rl_command == "train" else None
+    if seeds is not None:
+        bad = [s for s in seeds if s < 0]
+        if bad or len(set(seeds)) != len(seeds):
+            raise UsageError(f"--seeds {' '.join(map(str, seeds))}: expected distinct integers >= 0")
     for flag in ("n_envs", "eval_every", "eval_seeds"):  # eval_seeds 0: no periodic evaluation
         value = getattr(args, flag, None)
         if value is not None and value < 0:
@@ -197,11 +206,18 @@ def _zoo(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _train(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from capri_gym.rl import train
 
     config = train_config(args)
-    out = Path(args.out) if args.out else Path("results/rl/runs") / config.name
-    train(config, out)
+    if args.seeds is None:
+        train(config, Path(args.out) if args.out else Path("results/rl/runs") / config.name)
+        return 0
+    set_name = config.name.removesuffix(f"-s{config.seed}")
+    root = Path(args.out) if args.out else Path("results/rl/runs") / set_name
+    for seed in args.seeds:
+        train(dataclasses.replace(config, seed=seed), root / f"seed-{seed}")
     return 0
 
 

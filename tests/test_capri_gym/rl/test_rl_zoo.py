@@ -40,9 +40,9 @@ def test_the_command_line_wins_over_the_file():
 
 
 def test_an_env_without_an_entry_keeps_the_defaults():
-    config = rl.train_config(_args("--algo", "sac", "--variant", "CapriArm-Rig-v0"))
+    config = rl.train_config(_args("--algo", "td3", "--variant", "CapriArm-Rig-v0"))
     assert config.timesteps == 20_000 and config.hyperparams == {}
-    assert zoo_entry("sac", "CapriArm-Rig-v0") is None and zoo_entry("a2c", "CapriArm-v0") is None
+    assert zoo_entry("td3", "CapriArm-Rig-v0") is None and zoo_entry("a2c", "CapriArm-v0") is None
 
 
 def test_every_committed_entry_is_valid_zoo_and_readable():
@@ -52,6 +52,13 @@ def test_every_committed_entry_is_valid_zoo_and_readable():
             assert isinstance(entry["policy_kwargs"], str)  # the Zoo's own form: a python dict(...) string
             options = to_rl_options(entry, f"{path.name}: {env_id}")
             assert options["timesteps"] == int(float(entry["n_timesteps"]))
+
+
+def test_the_noisy_rungs_share_the_ideal_recipe_by_yaml_merge():
+    ideal, rig = zoo_entry("ppo", "CapriArm-Ideal-v0"), zoo_entry("ppo", "CapriArm-Rig-v0")
+    assert {k: v for k, v in rig.items() if k != "n_timesteps"} == {
+        k: v for k, v in ideal.items() if k != "n_timesteps"}
+    assert int(float(rig["n_timesteps"])) == 1_000_000
 
 
 def test_bad_entries_are_named(tmp_path):
