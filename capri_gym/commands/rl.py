@@ -6,6 +6,8 @@
 * ``capri rl eval MODEL [--traj 1 2 3] [--seeds K] [--out DIR]``: the agent's transfer matrix.
 * ``capri rl score MODEL|CONTROLLER [--gains paper|tuned|FILE] [--out FILE]``: the benchmark
   score (trajectories x seeds x perturbations, :mod:`capri_gym.rl.score`), one leaderboard row.
+* ``capri rl baselines RUNS [--out DIR]``: seed sets scored on their rungs beside the
+  controllers, with IQM and intervals (:mod:`capri_gym.rl.baselines`).
 * ``capri rl compare RUN ... [--controllers ...] [--out DIR]``: paper gains, tuned gains and
   agents, one row each, on every trajectory (``results/rl/README.md``).
 
@@ -18,6 +20,8 @@ import argparse
 import json
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from capri_gym.cli import UsageError
 from capri_gym.commands.checks import GAINS_FILE_HELP, SET_HELP, episode_length, scenario_sets, writable_dir
@@ -102,7 +106,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     s = sub.add_parser("score", help="the benchmark score of an agent or a controller (one leaderboard row)")
     s.add_argument("policy", metavar="MODEL|CONTROLLER",
-                   help="a run directory of `capri rl train` (or its model.zip), or a controller name")
+                   help="a run directory of `capri rl train` (or its model.zip), a seed set of "
+                        "`capri rl train --seeds` (one row, its seeds pooled), or a controller name")
     s.add_argument("--gains", default="paper", metavar="paper|tuned|FILE",
                    help="a controller's gains: the paper's (each trajectory's column), the tuned "
                         "trajectory-1 gains of results/tuning, or a gains file (default paper)")
@@ -113,6 +118,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="leaderboard JSON to add the row to; the .md beside it is rewritten "
                         "(default results/rl/leaderboard.json)")
     s.set_defaults(_rl=_score)
+
+    b = sub.add_parser("baselines", help="score seed sets on their rungs beside the controllers: IQM, "
+                                         "intervals, performance profiles, learning curves")
+    b.add_argument("runs", metavar="RUNS", help="a seed set (folder of seed-<S>/ run directories) or a "
+                                                "folder of seed sets")
+    b.add_argument("--out", default="results/rl/baselines", metavar="DIR",
+                   help="report folder (default results/rl/baselines)")
+    b.set_defaults(_rl=_baselines)
 
     c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
     c.add_argument("runs", nargs="*", metavar="RUN", help="run directories of trained agents")
@@ -160,7 +173,8 @@ def _check_args(args: argparse.Namespace) -> None:
             raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 0 (0: default)")
     if getattr(args, "episode_length", None) is not None:
         episode_length(args.episode_length, "--episode-length")
-    trajs = args.traj if isinstance(args.traj, list) else [args.traj]
+    traj = getattr(args, "traj", [])
+    trajs = traj if isinstance(traj, list) else [traj]
     for t in trajs:
         make_reference(_traj(t))
     if getattr(args, "notes", None) and not Path(args.notes).is_file():
@@ -286,6 +300,18 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _baselines(args: argparse.Namespace) -> int:
+    from capri_gym.rl.baselines import build
+
+    if not Path(args.runs).is_dir():
+        raise UsageError(f"RUNS {args.runs!r}: not a folder (expected seed sets of `capri rl train --seeds`)")
+    try:
+        build(Path(args.runs), Path(args.out))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return 0
+
+
 def _compare(args: argparse.Namespace) -> int:
     from capri_gym.rl.compare import compare
 
@@ -299,9 +325,19 @@ def _compare(args: argparse.Namespace) -> int:
 def _score(args: argparse.Namespace) -> int:
     from capri_gym.provenance import provenance, write_json
     from capri_gym.rl import agent_act, load_agent
-    from capri_gym.rl.score import score_controller, score_policy, tuned_gains, write_leaderboard, write_row
+    from capri_gym.rl.baselines import seed_dirs
+    from capri_gym.rl.score import (
+        iqm_columns,
+        row_slug,
+        score_controller,
+        score_policy,
+        score_runs,
+        tuned_gains,
+        write_leaderboard,
+        write_row,
+    )
 
-    trajs = [_traj(t) for t in args.traj]
+    trajs, seeds = [_traj(t) for t in args.traj], range(args.seeds)
     if args.policy in controller_names():
         gains: Any = args.gains
         source = gains
@@ -313,31 +349,39 @@ def _score(args: argparse.Namespace) -> int:
         label = args.name or f"{args.policy.upper()} {'paper' if args.gains == 'paper' else args.gains} gains"
         row = {"policy": label, "kind": "controller", "controller": args.policy, "gains": gains,
                "gains_source": source, "budget": "-"}
-        result = score_controller(args.policy, gains, trajs, range(args.seeds))
+        results = [score_controller(args.policy, gains, trajs, seeds)]
     else:
-        model, config, run_dir = load_agent(args.policy)
-        make_act = agent_act(model, config.residual, config.raw_observation)
-        env_kwargs = config.env_kwargs()
-        del env_kwargs["trajectory"], env_kwargs["episode_length"]
-        summary_file = run_dir / "summary.json"
-        summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
-        label = args.name or f"{config.algo.upper()} on {config.variant or 'CapriArm (unregistered)'}"
-        row = {"policy": label, "kind": "agent", "run": str(run_dir), "config": config.to_dict(),
-               "budget": f"{summary.get('timesteps', '?')} steps, "
-                         f"{summary.get('wall_s', float('nan')):.0f} s"}
-        result = score_policy(make_act, env_kwargs, trajs, range(args.seeds))
-    runs = result.pop("runs")
-    row = {**row, **result, "provenance": provenance(seeds=list(range(args.seeds)))}
+        run_dirs = seed_dirs(Path(args.policy)) or [Path(args.policy)]
+        results, summaries = [], []
+        for run_dir in run_dirs:
+            model, config, run_dir = load_agent(run_dir)
+            env_kwargs = config.env_kwargs()
+            del env_kwargs["trajectory"], env_kwargs["episode_length"]
+            summary_file = run_dir / "summary.json"
+            summaries.append(json.loads(summary_file.read_text()) if summary_file.is_file() else {})
+            results.append(score_policy(agent_act(model, config.residual, config.raw_observation), env_kwargs,
+                                        trajs, seeds))
+        steps = "/".join(sorted({str(s.get("timesteps", "?")) for s in summaries}))
+        walls = [s.get("wall_s", float("nan")) for s in summaries]
+        label = args.name or (f"{config.algo.upper()} on {config.variant or 'CapriArm (unregistered)'}"
+                              + (f" ({len(run_dirs)} seeds)" if len(run_dirs) > 1 else ""))
+        row = {"policy": label, "kind": "agent", "run": str(Path(args.policy)), "config": config.to_dict(),
+               "budget": f"{steps} steps, " + (f"{walls[0]:.0f} s" if len(walls) == 1 else
+                                              f"median {float(np.median(walls)):.0f} s per seed")}
+    per_seed = [res.pop("runs") for res in results]
+    result = {**score_runs([r for runs in per_seed for r in runs]), **iqm_columns(per_seed),
+              "eval_wall_s": sum(res["eval_wall_s"] for res in results), "protocol": results[0]["protocol"]}
+    row = {**row, **result, "provenance": provenance(seeds=list(seeds))}
     out = Path(args.out)
     write_row(out, row)
-    runs_path = out.parent / "scores" / (_slug(row["policy"]) + ".json")
-    write_json(runs_path, {"policy": row["policy"], "runs": runs})
+    runs_path = out.parent / "scores" / (row_slug(row["policy"]) + ".json")
+    write_json(runs_path, {"policy": row["policy"], "runs": [r for runs in per_seed for r in runs],
+                           "seeds": row["seeds"]})
     md = write_leaderboard(out)
-    print(f"{row['policy']}: score {row['score']:.4g} (failed {row['failed']}/{row['n']}, "
+    print(f"{row['policy']}: score {row['score']:.4g}, IQM {row['iqm']:.4g} [{row['iqm_lo']:.4g}, "
+          f"{row['iqm_hi']:.4g}] over {row['seeds']} seed(s) (failed {row['failed']}/{row['n']}, "
           f"err2 t1 exact {row['err2_t1_exact']}), {result['eval_wall_s']:.0f} s; "
           f"wrote {out}, {md}, {runs_path}")
     return 0
 
 
-def _slug(label: str) -> str:
-    return "".join(c if c.isalnum() else "-" for c in label.lower()).strip("-")

@@ -1,0 +1,59 @@
+"""Statistics of seed sets, by rliable: interquartile means, stratified-bootstrap intervals,
+performance profiles (Agarwal et al. 2021, the field's convention for few training seeds).
+
+Inputs are (runs, episodes) matrices: one row per training seed, one column per episode (the
+strata of the bootstrap); a deterministic policy is one row. rliable and its arch dependency
+load on first use (the ``rl`` extra).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+__all__ = ["N_BOOT", "TAUS", "iqm_interval", "profile"]
+
+N_BOOT = 10_000
+"""Bootstrap replicates of every interval (rliable's stratified bootstrap)."""
+TAUS = np.logspace(-3, np.log10(2e4), 61)
+"""Thresholds of the performance profiles (1e-4 rad^2 s)."""
+
+
+def iqm_interval(matrix: np.ndarray, reps: int = N_BOOT, seed: int = 0) -> tuple[float, float, float]:
+    """rliable's IQM of a (runs, episodes) matrix and its 95 % stratified-bootstrap interval.
+
+    With one run (a deterministic controller) the interval is the point: the bootstrap
+    resamples runs within each episode, and there is nothing to resample.
+
+    Returns
+    -------
+    (iqm, lo, hi)
+        In the matrix's units (log10 scores: back-transform with ``10 **``).
+    """
+    from rliable import library as rly
+    from rliable import metrics
+
+    def aggregate(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x)])
+
+    with warnings.catch_warnings():  # arch deprecates random_state; rliable 1.2 still passes it
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates({"x": np.asarray(matrix, dtype=float)}, aggregate, reps=reps,
+                                               random_state=np.random.RandomState(seed))
+    return float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
+
+
+def profile(matrix: np.ndarray, taus: np.ndarray = TAUS, reps: int = 2000,
+            seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Performance profile of a (runs, episodes) matrix of log10 scores: the fraction of
+    (run, episode) pairs with score <= tau for each ``tau``, and its (2, len(taus)) 95 % band
+    (rliable's stratified bootstrap; a single run's band is its curve)."""
+    from rliable import library as rly
+
+    np.random.seed(seed)  # noqa: NPY002 (rliable's profile bootstrap draws from the global generator)
+    neg = {"x": -np.asarray(matrix, dtype=float)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        curves, bands = rly.create_performance_profile(neg, -np.log10(taus) - 1e-12, reps=reps)
+    return np.asarray(curves["x"]), np.asarray(bands["x"])

@@ -1,0 +1,123 @@
+"""Seed sets and the rungs: protocols, rliable's IQM and profiles, the baselines report, the
+seed-set leaderboard row (issue 26)."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from capri_gym.rl.rungs import RungProtocol, log_scores, rung_protocol
+from capri_gym.rl.stats import iqm_interval, profile
+
+_MISSING = "the rl extra (stable-baselines3, torch, rliable) is not installed: pip install -e '.[rl]'"
+pytest.importorskip("stable_baselines3", reason=_MISSING)
+pytest.importorskip("rliable", reason=_MISSING)
+
+from capri_gym.cli import main  # noqa: E402
+from capri_gym.rl import baselines  # noqa: E402
+
+
+def test_rung_protocols_follow_the_variants_and_name_bad_rungs():
+    assert rung_protocol("CapriArm-Transfer-v0").trajs == (2, 3)
+    assert rung_protocol("capri_gym/CapriArm-Rig-v0").trajs == (1, 2, 3)
+    random = rung_protocol("CapriArm-Random-v0")
+    assert random.env_kwargs()["x0_spread"] == (0.05, 0.0) and "trajectory" not in random.env_kwargs()
+    assert random.env_kwargs(controller=True)["action_repeat"] == 1
+    assert random.env_kwargs()["action_repeat"] == 5
+    with pytest.raises(ValueError, match="allowed: CapriArm-Ideal-v0"):
+        rung_protocol("CapriArm-v0")
+
+
+def test_iqm_is_the_quartile_trimmed_mean_with_an_interval_around_it():
+    rng = np.random.default_rng(3)
+    matrix = rng.normal(size=(5, 12))
+    iqm, lo, hi = iqm_interval(matrix, reps=2000)
+    assert iqm == pytest.approx(stats.trim_mean(matrix.ravel(), 0.25))
+    assert lo < iqm < hi
+    one = matrix[:1]  # one deterministic run: nothing to resample within an episode
+    point, lo1, hi1 = iqm_interval(one, reps=500)
+    assert lo1 == pytest.approx(point) and hi1 == pytest.approx(point)
+
+
+def test_profile_counts_the_episodes_at_or_below_tau():
+    scores = np.array([[0.01, 1.0, 100.0, 1e4], [0.1, 1.0, 10.0, 2e4]])
+    taus = np.array([0.01, 1.0, 50.0, 1e4, 3e4])
+    curve, band = profile(np.log10(scores), taus, reps=200)
+    expected = [np.mean(scores <= t) for t in taus]
+    assert curve == pytest.approx(expected)
+    assert band.shape == (2, len(taus)) and np.all(band[0] <= curve + 1e-12)
+
+
+def test_seeds_of_a_set_must_share_their_episodes():
+    a = [{"traj": 1, "seed": 1000, "score": 1.0}, {"traj": 2, "seed": 1000, "score": 2.0}]
+    assert log_scores([a, a]).shape == (2, 2)
+    with pytest.raises(ValueError, match="same episodes"):
+        log_scores([a, a[::-1]])
+
+
+@pytest.fixture(scope="module")
+def seed_set(tmp_path_factory):
+    """Two tiny PPO seeds on the Ideal rung (`capri rl train --seeds`)."""
+    root = tmp_path_factory.mktemp("sets") / "ppo-ideal"
+    assert main(["rl", "train", "--algo", "ppo", "--variant", "CapriArm-Ideal-v0", "--timesteps", "256",
+                 "--n-envs", "4", "--hyper", "n_steps=64", "--hyper", "batch_size=64", "--eval-every", "128",
+                 "--seeds", "0", "1", "--out", str(root)]) == 0
+    return root
+
+
+def test_train_seeds_writes_one_run_per_seed(seed_set):
+    dirs = baselines.seed_dirs(seed_set)
+    assert [d.name for d in dirs] == ["seed-0", "seed-1"]
+    assert [json.loads((d / "config.json").read_text())["seed"] for d in dirs] == [0, 1]
+    assert baselines.find_sets(seed_set.parent) == [seed_set]
+    assert baselines.set_rungs(seed_set) == ["CapriArm-Ideal-v0"]
+
+
+def test_baselines_report_scores_every_seed_once_and_rescores_a_new_model(seed_set, tmp_path, monkeypatch):
+    protocol = RungProtocol("CapriArm-Ideal-v0", (1,), (1000,), episode_length=1.0)
+    monkeypatch.setattr(baselines, "rung_protocol", lambda rung: protocol)
+    out = tmp_path / "report"
+    result = baselines.build(seed_set.parent, out, controllers=(("c4", "paper"),), log=lambda s: None)
+    rows = {r["policy"]: r for r in result["rungs"]["CapriArm-Ideal-v0"]["rows"]}
+    agent, c4 = rows["PPO"], rows["C4 paper gains"]
+    assert agent["seeds"] == 2 and agent["episodes"] == 2 and len(agent["seed_scores"]) == 2
+    assert agent["iqm_lo"] <= agent["iqm"] <= agent["iqm_hi"]
+    assert c4["failed"] == 0 and c4["iqm"] < 1.0  # C4 tracks trajectory 1 on exact sensors
+    readme = (out / "README.md").read_text()
+    assert "| PPO | 2 |" in readme and "    capri " in readme  # seed 0's command, as typed
+    for name in ("baselines.json", "profile-CapriArm-Ideal-v0.png", "curves-CapriArm-Ideal-v0.png"):
+        assert (out / name).is_file(), name
+    cache = seed_set / "seed-0" / "rung-CapriArm-Ideal-v0.json"
+    assert cache.is_file()
+
+    def fail(*args, **kwargs):
+        raise AssertionError("a cached seed was scored again")
+    monkeypatch.setattr(baselines, "score_on_rung", fail)
+    assert baselines.score_seed(seed_set / "seed-0", protocol) == agent["runs"][0]
+    stored = json.loads(cache.read_text())
+    cache.write_text(json.dumps({**stored, "key": "another model"}))
+    with pytest.raises(AssertionError, match="scored again"):
+        baselines.score_seed(seed_set / "seed-0", protocol)
+
+
+def test_score_of_a_seed_set_is_one_row_with_its_seeds_pooled(seed_set, tmp_path, capsys):
+    board = tmp_path / "board" / "leaderboard.json"
+    assert main(["rl", "score", str(seed_set), "--traj", "1", "--seeds", "1", "--out", str(board)]) == 0
+    assert "over 2 seed(s)" in capsys.readouterr().out
+    (row,) = json.loads(board.read_text())["rows"]
+    assert row["seeds"] == 2 and row["n"] == 8 and len(row["seed_scores"]) == 2  # 2 seeds x 4 perturbations
+    assert row["policy"] == "PPO on capri_gym/CapriArm-Ideal-v0 (2 seeds)"
+    assert "| 2 |" in board.with_suffix(".md").read_text()
+    scores = board.parent / "scores" / "ppo-on-capri-gym-capriarm-ideal-v0--2-seeds.json"
+    episodes = json.loads(scores.read_text())
+    assert len(episodes["runs"]) == 8
+
+
+def test_bad_seed_sets_are_named(tmp_path, capsys):
+    assert main(["rl", "train", "--algo", "ppo", "--seeds", "1", "1"]) == 2
+    assert "distinct integers" in capsys.readouterr().err
+    assert main(["rl", "baselines", str(tmp_path / "missing")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert main(["rl", "baselines", str(tmp_path)]) == 2
+    assert "no seed sets" in capsys.readouterr().err
