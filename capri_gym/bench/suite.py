@@ -44,6 +44,8 @@ TARGETS = {
     "lane_fast_episodes_per_s": {"sli": 1000.0, "c4": 500.0},
     "lane_exact_vs_scalar": 2.0,
     "env_step_vs_cartpole": 1.0,
+    "env_reset_us": 10.0,
+    "env_step_with_resets_vs_cartpole": 1.0,
     "cold_compile_s": 15.0,
     "cached_start_s": 2.0,
     "tune_gain_vectors_per_s": 500.0,
@@ -416,6 +418,9 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = print) -> dict[s
                                          for name in VARIANT_NAMES}
                                      for c in ctrls if "cores" in ctrls[c]},
         "env_step_vs_cartpole": res["env_step"]["capri_make_us"] / res["env_step"]["cartpole_make_us"],
+        "env_reset_us": {i: v for i, v in res["env_step"]["resets"]["reset_us"].items()
+                         if i != "CartPole-v1"},
+        "env_step_with_resets_vs_cartpole": res["env_step"]["resets"]["step_with_resets_vs_cartpole"],
         "metrics_only_peak_mb": {core: r["peak_mb"] for core, r in res["metrics_only"].items()},
         "tune_gain_vectors_per_s": {key: r["vectors_per_s"] for key, r in res["tune"].items()},
         "cold_compile_s": res["compile"]["cold_compile_s"] if res["compile"] else None,
@@ -486,6 +491,17 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
               f"| CartPole-v1 | {e['cartpole_make_us']:.2f} us | {e['cartpole_unwrapped_us']:.2f} us |",
               f"| CapriArm vector env, {e['lanes']} lanes | {e['capri_vector_us']:.1f} us per step | "
               f"{e['capri_vector_per_lane_us']:.2f} us per lane |"]
+    r = e["resets"]
+    lines += ["", "env.reset (median, seedless) and env.step in a loop that resets after every episode "
+              f"end, resets included (mean over {r['steps']} random actions), through gymnasium.make, "
+              "side by side:", "",
+              "| env | reset | vs CartPole | step with resets | vs CartPole | resets |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for i in r["reset_us"]:
+        ratios = (("1", "1") if i == "CartPole-v1" else
+                  (f"{r['reset_vs_cartpole'][i]:.2f}", f"{r['step_with_resets_vs_cartpole'][i]:.2f}"))
+        lines.append(f"| {i} | {r['reset_us'][i]:.2f} us | {ratios[0]} | "
+                     f"{r['step_with_resets_us'][i]:.2f} us | {ratios[1]} | {r['resets'][i]} |")
     cp = res["compile"]
     startup = ["- start-up: not measured in --quick"] if cp is None else [
         f"- cold (empty numba cache): first batched run {cp['cold_core_s']:.1f} s + first env step "
@@ -534,6 +550,11 @@ def format_markdown(res: dict[str, Any], provenance: dict[str, Any]) -> str:
     rows = [*[(f"{mem_name}, {core}", v, "< 100 MB at 4096 x 20 s", 100.0, False, "{:.0f} MB")
               for core, v in res["metrics_only_peak_mb"].items()],
             ("env.step / CartPole step", res["env_step_vs_cartpole"], "<= 1", 1.0, False, "{:.2f}"),
+            *[(f"env.reset, {i.removeprefix('capri_gym/')}", v, "<= 10 us", TARGETS["env_reset_us"], False,
+               "{:.1f} us") for i, v in res["env_reset_us"].items()],
+            *[(f"env.step with resets / CartPole's, {i.removeprefix('capri_gym/')}", v, "<= 1",
+               TARGETS["env_step_with_resets_vs_cartpole"], False, "{:.2f}")
+              for i, v in res["env_step_with_resets_vs_cartpole"].items()],
             ("cold compile", res["cold_compile_s"], "< 15 s", 15.0, False, "{:.1f} s"),
             ("cold compile, one lane-vector kernel (c4 fast)", res["cold_tile_s"], "< 15 s", 15.0, False,
              "{:.1f} s"),

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from capri_gym.config import check_keys
-from capri_gym.env.lanes import OUT_NAMES, LaneBatch
+from capri_gym.env.lanes import ACC_COST, ACC_RAN, ACC_REW, ACC_TERMS, OUT_NAMES, LaneBatch
 from capri_gym.env.layout import REF_BOUNDS, observation_bounds
 from capri_gym.env.render import ArmRenderer, HumanViewer
 from capri_gym.env.setup import EnvSetup, env_signature
@@ -346,27 +346,19 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         """Run the step's control periods under the action in ``U``; reward and info.
 
         One period (no cap): the lanes' reward and terms as they are. Otherwise the capped
-        rewards (:class:`TaskOptions`) and the terms summed over the periods run.
+        rewards (:class:`TaskOptions`) and the terms summed over the periods run, by the
+        compiled step (``LaneBatch.step(action_repeat)``, its sums ``ACC``).
         """
         lanes, task = self.lanes, self.task
-        lanes.step()
+        lanes.step(1 if self._plain else task.action_repeat)
         out = lanes.OUT[0].tolist()
-        costs = lanes.COST[0].tolist()
         if self._plain:
+            costs = lanes.COST[0].tolist()
             info: dict[str, Any] = dict(zip(_STEP_KEYS, out[1:] + costs))
             info["cost"] = costs[0] + costs[1] + costs[2]
             return out[0], info
-        reward = float(lanes.REW[0])
-        terms = out[_TERMS]
-        for _ in range(task.action_repeat - 1):
-            if lanes.IDX[0, 3] == 0:
-                break
-            lanes.step()
-            reward += float(lanes.REW[0])
-            more = lanes.OUT[0].tolist()
-            terms = [a + b for a, b in zip(terms, more[_TERMS])]
-            costs = [a + b for a, b in zip(costs, lanes.COST[0].tolist())]
-            out = more
+        acc = lanes.ACC[0].tolist()
+        reward, terms, costs = acc[ACC_REW], acc[ACC_TERMS:ACC_COST], acc[ACC_COST:ACC_RAN]
         info = dict(zip(_STEP_KEYS, [*terms, *out[_TERMS.stop:], *costs]))
         info["cost"] = costs[0] + costs[1] + costs[2]
         return reward, info

@@ -1,10 +1,14 @@
 """N closed-loop lanes stepped by one compiled call: the engine of the single and vector env.
 
-An env step is the simulation core's own control period, :func:`capri_gym.sim.kernels.period`,
-with the action in place of the controller (``CID_EXTERNAL``): actuate (limit, DAC, delay),
-integrate [t_k, t_k + Ts), check divergence, measure at t_(k+1). Its noise blocks come from
-the same section-4 streams and the same routine as the core's
-(:func:`capri_gym.sim.kernels.draw_noise`), drawn in chunks of periods.
+An env step is up to ``action_repeat`` of the simulation core's own control periods,
+:func:`capri_gym.sim.kernels.period`, with the action in place of the controller
+(``CID_EXTERNAL``): actuate (limit, DAC, delay), integrate [t_k, t_k + Ts), check divergence,
+measure at t_(k+1); the step's rewards, terms and violations are summed in the same call
+(``ACC``). A reset seeds the lane's section-4 streams from its run seed and draws its noise in
+compiled code too (:mod:`capri_gym.artefacts.pcg64`: NumPy's PCG64 streams and normals, bit
+for bit), as the episode needs the rows: 16 at the reset, then refills that double up to the
+chunk. The numbers are those of the core's routine (:func:`capri_gym.sim.kernels.draw_noise`)
+on the same streams.
 
 Array layouts (lane i = row i): ``IDX[i]`` = [k, noise row, status, active]; ``OUT[i]`` =
 [reward, tracking e11 term, tracking e12 term, input term, termination term, e11, e12, e12m];
@@ -23,7 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
-from capri_gym.artefacts.config import streams
+from capri_gym.artefacts.pcg64 import draw_noise_native, seed_stream
 from capri_gym.env.layout import NOBS, OBS_PREV, OBS_REF, OBS_Y, observation_bounds
 from capri_gym.env.setup import EnvSetup
 from capri_gym.env.task import SCALED_BOUND
@@ -39,7 +43,6 @@ from capri_gym.sim.kernels import (
     NS,
     NXI,
     OK,
-    draw_noise,
     measure_once,
     period,
     reset_state,
@@ -69,6 +72,11 @@ K_CAP = K_LIMITS + 3  # cap of each tracking term per period (inf: uncapped, the
 K_PENALTY = K_CAP + 1  # reward of a diverging period under a cap (minus this)
 NK = K_PENALTY + 1
 NCOST = 3
+FIRST_ROWS = 16  # noise rows drawn at a reset; later refills double up to the chunk
+# Columns of a step's sums ACC: task reward, reward terms (e11, e12, input, termination),
+# violations (current, speed, deflection), periods run.
+ACC_REW, ACC_TERMS, ACC_COST, ACC_RAN = 0, 1, 5, 8
+NACC = ACC_RAN + 1
 # Trace columns (row k): e11, e12, e12m at t_k; Ic1, Ic2 of period k (A, before saturation).
 NTR = 5
 BAD_ACTION = -1
@@ -111,12 +119,23 @@ def _state(L, i, c):
 
 
 @njit(cache=True, nogil=True)
-def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
-    """Start the lanes of ``mask`` at their state columns (set by the caller); observe t_0."""
+def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask, seeds, ST, FILL):
+    """Start the lanes of ``mask`` at their state columns (set by the caller): seed their pot
+    and tach streams from their run seeds (``ST[i]``, NumPy's streams 0 and 1 of the seed,
+    :mod:`capri_gym.artefacts.pcg64`), draw their first :data:`FIRST_ROWS` noise rows, reset
+    the stage memory, the outputs and the trace rows the last episode wrote, measure and
+    observe t_0."""
     record = K[K_RECORD] != 0.0
     for i in range(L.shape[0]):
         if not mask[i]:
             continue
+        if record:  # rows beyond the last episode's are still NaN
+            TR[i, :IDX[i, I_K] + 1, :] = math.nan
+        seed_stream(seeds[i], 0, ST[i, 0])
+        seed_stream(seeds[i], 1, ST[i, 1])
+        FILL[i] = min(FIRST_ROWS, XI.shape[1])
+        draw_noise_native(L[i, L_A + A_POT_ON] != 0.0, L[i, L_A + A_TACH_ON] != 0.0, ST[i, 0], ST[i, 1],
+                          XI[i], 0, FILL[i])
         reset_state(L[i, L_S:L_X])
         L[i, L_U], L[i, L_U + 1] = 0.0, 0.0
         L[i, L_OUT:L_OUT + NOUT] = 0.0
@@ -126,8 +145,26 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask):
         _observe(L, i, ref[0], K, OBS[i])
         IDX[i, I_K], IDX[i, I_POS], IDX[i, I_STATUS], IDX[i, I_ACTIVE] = 0, 1, OK, 1
         if record:
-            TR[i, :, :] = math.nan
             _record_errors(L, i, TR, 0)
+
+
+@njit(cache=True, nogil=True)
+def _refill_lane(L, IDX, XI, ST, FILL, i):
+    """Lane i has used its noise rows: move the unused ones (none, unless a caller stepped
+    past them) to the front and draw the next ones, twice as many as last time up to the
+    chunk. Each stream is read in sequence, so the numbers are those of one long draw
+    whatever the refill sizes: noise is drawn as the episode needs it, not at the reset."""
+    chunk = XI.shape[1]
+    pos, fill = IDX[i, I_POS], FILL[i]
+    left = max(fill - pos, 0)
+    for k in range(left):
+        for j in range(XI.shape[2]):
+            XI[i, k, j] = XI[i, pos + k, j]
+    new_fill = min(chunk, max(2 * fill, left + 1))
+    draw_noise_native(L[i, L_A + A_POT_ON] != 0.0, L[i, L_A + A_TACH_ON] != 0.0, ST[i, 0], ST[i, 1],
+                      XI[i], left, new_fill)
+    IDX[i, I_POS] = 0
+    FILL[i] = new_fill
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -141,10 +178,71 @@ def _finite_cost(c):
     return c if math.isfinite(c) else SCALED_BOUND  # a diverged lane's violation, as the numpy form
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _lane_cost(L, i, K, COST):
+    """The constraint violations of lane i's action and state columns into ``COST[i]``."""
+    cur, spd, defl = K[K_LIMITS], K[K_LIMITS + 1], K[K_LIMITS + 2]
+    COST[i, 0] = _finite_cost(_excess(L[i, L_U], cur) + _excess(L[i, L_U + 1], cur))
+    COST[i, 1] = _finite_cost(_excess(L[i, L_X + 3], spd) + _excess(L[i, L_X + 5], spd))
+    COST[i, 2] = _finite_cost(_excess(L[i, L_X + 2] - L[i, L_X + 1], defl))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _lane_period(L, IDX, XI, ref, K, OBS, TR, REW, i, substeps, Ts, record, escale):
+    """One control period of active lane i under its action columns: state, measurement,
+    observation, outputs and the task's reward ``REW[i]``; the lane ends on divergence or at
+    the last sample."""
+    k = IDX[i, I_K]
+    P, A, S = L[i, L_P:L_A], L[i, L_A:L_S], L[i, L_S:L_X]
+    u1, u2 = L[i, L_U], L[i, L_U + 1]
+    if record:
+        TR[i, k, 3] = u1 * A[A_IUNIT]
+        TR[i, k, 4] = u2 * A[A_IUNIT]
+    pos = IDX[i, I_POS]
+    code, x, y, _, _, _, _, _, _, _ = period(
+        CID_EXTERNAL, P, P, P, P, A, S, _state(L, i, L_X), _state(L, i, L_Y), ref[k], u1, u2,
+        XI[i], pos, substeps, Ts, K[K_MAXANG], K[K_MAXSPD])
+    k += 1
+    IDX[i, I_K], IDX[i, I_STATUS] = k, code
+    if code == NONFINITE_STATE:  # the period kept the last finite state: keep its observation
+        OBS[i, OBS_PREV] = _clip(u1, -1.0, 1.0)
+        OBS[i, OBS_PREV + 1] = _clip(u2, -1.0, 1.0)
+    else:
+        for j in range(6):
+            L[i, L_X + j] = x[j]
+            L[i, L_Y + j] = y[j]
+        IDX[i, I_POS] = pos + 1
+        _observe(L, i, ref[k], K, OBS[i])
+        if record and code == OK:
+            _record_errors(L, i, TR, k)
+    o = L_OUT
+    emax = K[K_HIGH + OBS_Y]  # errors clipped (a diverging step only): finite rewards
+    e11, e12 = _clip(L[i, o + O_E11], -emax, emax), _clip(L[i, o + O_E12], -emax, emax)
+    c1, c2 = _clip(u1, -1.0, 1.0), _clip(u2, -1.0, 1.0)
+    r11 = -K[K_W11] * e11 * e11 * escale
+    r12 = -K[K_W12] * e12 * e12 * escale
+    ru = -K[K_WU] * (c1 * c1 + c2 * c2)
+    rt = -K[K_WTERM] if code != OK else 0.0
+    L[i, o + O_R11], L[i, o + O_R12], L[i, o + O_RU], L[i, o + O_RT] = r11, r12, ru, rt
+    L[i, o + O_REW] = r11 + r12 + ru + rt
+    if K[K_CAP] == math.inf:
+        REW[i] = L[i, o + O_REW]
+    else:
+        cap = K[K_CAP]
+        REW[i] = max(r11, -cap) + max(r12, -cap) + ru - (K[K_PENALTY] if code != OK else 0.0)
+    if code != OK or k == ref.shape[0] - 1:
+        IDX[i, I_ACTIVE] = 0
+
+
 @njit(cache=True, nogil=True)
-def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST):
-    """One control period of every active lane under its action columns (units of A_IUNIT),
-    then the constraint violations of every lane (its action and state columns) into COST.
+def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST, ACC, repeat, ST, FILL):
+    """One env step of every active lane: up to ``repeat`` control periods under its action
+    columns (units of A_IUNIT), stopping when the lane ends; then the constraint violations of
+    every lane (its action and state columns) into COST.
+
+    ``ACC[i]`` sums lane i's periods of this step, in period order: [task reward, the four
+    reward terms, the three violations, periods run] (``ACC_*``; zero for a lane that did not
+    run). A lane that has used its noise rows draws the next ones first (:func:`_refill_lane`).
 
     Returns BAD_ACTION (and changes nothing) if an active lane's action is not finite.
     """
@@ -156,53 +254,22 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST):
     record = K[K_RECORD] != 0.0
     escale = Ts / PAPER_ERR_UNIT
     for i in range(n):
-        if IDX[i, I_ACTIVE] == 0:
-            continue
-        k = IDX[i, I_K]
-        P, A, S = L[i, L_P:L_A], L[i, L_A:L_S], L[i, L_S:L_X]
-        u1, u2 = L[i, L_U], L[i, L_U + 1]
-        if record:
-            TR[i, k, 3] = u1 * A[A_IUNIT]
-            TR[i, k, 4] = u2 * A[A_IUNIT]
-        pos = IDX[i, I_POS]
-        code, x, y, _, _, _, _, _, _, _ = period(
-            CID_EXTERNAL, P, P, P, P, A, S, _state(L, i, L_X), _state(L, i, L_Y), ref[k], u1, u2,
-            XI[i], pos, substeps, Ts, K[K_MAXANG], K[K_MAXSPD])
-        k += 1
-        IDX[i, I_K], IDX[i, I_STATUS] = k, code
-        if code == NONFINITE_STATE:  # the period kept the last finite state: keep its observation
-            OBS[i, OBS_PREV] = _clip(u1, -1.0, 1.0)
-            OBS[i, OBS_PREV + 1] = _clip(u2, -1.0, 1.0)
-        else:
-            for j in range(6):
-                L[i, L_X + j] = x[j]
-                L[i, L_Y + j] = y[j]
-            IDX[i, I_POS] = pos + 1
-            _observe(L, i, ref[k], K, OBS[i])
-            if record and code == OK:
-                _record_errors(L, i, TR, k)
-        o = L_OUT
-        emax = K[K_HIGH + OBS_Y]  # errors clipped (a diverging step only): finite rewards
-        e11, e12 = _clip(L[i, o + O_E11], -emax, emax), _clip(L[i, o + O_E12], -emax, emax)
-        c1, c2 = _clip(u1, -1.0, 1.0), _clip(u2, -1.0, 1.0)
-        r11 = -K[K_W11] * e11 * e11 * escale
-        r12 = -K[K_W12] * e12 * e12 * escale
-        ru = -K[K_WU] * (c1 * c1 + c2 * c2)
-        rt = -K[K_WTERM] if code != OK else 0.0
-        L[i, o + O_R11], L[i, o + O_R12], L[i, o + O_RU], L[i, o + O_RT] = r11, r12, ru, rt
-        L[i, o + O_REW] = r11 + r12 + ru + rt
-        if K[K_CAP] == math.inf:
-            REW[i] = L[i, o + O_REW]
-        else:
-            cap = K[K_CAP]
-            REW[i] = max(r11, -cap) + max(r12, -cap) + ru - (K[K_PENALTY] if code != OK else 0.0)
-        if code != OK or k == ref.shape[0] - 1:
-            IDX[i, I_ACTIVE] = 0
-    cur, spd, defl = K[K_LIMITS], K[K_LIMITS + 1], K[K_LIMITS + 2]
+        ACC[i, :] = 0.0
+        for _ in range(repeat):
+            if IDX[i, I_ACTIVE] == 0:
+                break
+            if IDX[i, I_POS] >= FILL[i]:
+                _refill_lane(L, IDX, XI, ST, FILL, i)
+            _lane_period(L, IDX, XI, ref, K, OBS, TR, REW, i, substeps, Ts, record, escale)
+            _lane_cost(L, i, K, COST)
+            ACC[i, ACC_REW] += REW[i]
+            for j in range(4):
+                ACC[i, ACC_TERMS + j] += L[i, L_OUT + O_R11 + j]
+            for j in range(NCOST):
+                ACC[i, ACC_COST + j] += COST[i, j]
+            ACC[i, ACC_RAN] += 1.0
     for i in range(n):
-        COST[i, 0] = _finite_cost(_excess(L[i, L_U], cur) + _excess(L[i, L_U + 1], cur))
-        COST[i, 1] = _finite_cost(_excess(L[i, L_X + 3], spd) + _excess(L[i, L_X + 5], spd))
-        COST[i, 2] = _finite_cost(_excess(L[i, L_X + 2] - L[i, L_X + 1], defl))
+        _lane_cost(L, i, K, COST)
     return OK
 
 
@@ -246,6 +313,7 @@ class LaneBatch:
         self.OBS = np.zeros((n_lanes, NOBS), dtype=np.float32)
         self.REW = np.zeros(n_lanes)
         self.COST = np.zeros((n_lanes, NCOST))
+        self.ACC = np.zeros((n_lanes, NACC))
         self.record_traces = record_traces
         self.TR = np.full((n_lanes, n + 1, NTR) if record_traces else (1, 1, NTR), np.nan)
         w, task = setup.weights, setup.task
@@ -258,9 +326,11 @@ class LaneBatch:
              task.termination_penalty(w, sim.n_steps)],
         ])
         self.ref = np.require(setup.samples, requirements=["C", "W"])
-        self.run_seeds = np.zeros(n_lanes, dtype=np.int64)
-        self._gens: list[list[np.random.Generator]] = [[] for _ in range(n_lanes)]
-        self._max_pos = chunk  # an upper bound of the noise rows used by any lane
+        self.run_seeds = np.zeros(n_lanes, dtype=np.uint64)
+        self.ST = np.zeros((n_lanes, 2, 4), dtype=np.uint64)  # pot and tach PCG64 states
+        self.FILL = np.zeros(n_lanes, dtype=np.int64)  # noise rows drawn ahead (XI[i, :FILL[i]])
+        self._mask = np.zeros(n_lanes, dtype=np.bool_)
+        self._plant = None if setup.artefacts.mismatch is not None else setup.plant_arrays([0])[0]
         assert self.K.shape[0] == NK
 
     # ---- episode control --------------------------------------------------------------
@@ -271,45 +341,39 @@ class LaneBatch:
         self.ref = np.require(ref, dtype=float, requirements=["C", "W"])
 
     def reset(self, lanes: np.ndarray, run_seeds: np.ndarray, x0: np.ndarray) -> None:
-        """Start new episodes on ``lanes`` with their run seeds and initial states (N_l, 6)."""
-        mask = np.zeros(self.n_lanes, dtype=np.bool_)
-        mask[lanes] = True
-        for i, seed in zip(lanes, run_seeds):
-            seed = int(seed)
-            gp, gt, _ = streams(seed)
-            self._gens[i] = [gp, gt]
-            self.run_seeds[i] = seed
-            self.P[i] = self.setup.plant_arrays([seed])[0]
-            self._draw(i)
-        self.X[lanes] = x0
-        _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask)
-        self._max_pos = int(self.IDX[:, I_POS].max())
+        """Start new episodes on ``lanes`` with their run seeds and initial states (N_l, 6).
 
-    def step(self) -> None:
-        """Advance every active lane one period under the actions in ``U`` (N, 2).
+        Seeds, first noise chunk, stage memory and first observation are set by one compiled
+        call (:func:`_reset_lanes`); a plant mismatch is drawn here, from the seed's third
+        stream (:meth:`capri_gym.Scenario.plant_arrays`).
+        """
+        mask = self._mask
+        mask[:] = False
+        mask[lanes] = True
+        self.run_seeds[lanes] = run_seeds
+        if self._plant is None:
+            for i, seed in zip(lanes, run_seeds):
+                self.P[i] = self.setup.plant_arrays([int(seed)])[0]
+        else:
+            self.P[lanes] = self._plant
+        self.X[lanes] = x0
+        _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask, self.run_seeds,
+                     self.ST, self.FILL)
+
+    def step(self, repeat: int = 1) -> None:
+        """Advance every active lane by up to ``repeat`` periods under the actions in ``U`` (N, 2);
+        ``ACC`` holds the step's sums (``ACC_*``), ``OUT`` and ``REW`` the last period's.
 
         Raises
         ------
         ValueError
             If an active lane's action is not finite (nothing is changed).
         """
-        if self._max_pos >= self.chunk:
-            for i in np.flatnonzero(self.IDX[:, I_POS] >= self.chunk):
-                self._draw(i)
-                self.IDX[i, I_POS] = 0
-            self._max_pos = int(self.IDX[:, I_POS].max())
         if _step_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, self.REW,
-                       self.COST) == BAD_ACTION:
+                       self.COST, self.ACC, repeat, self.ST, self.FILL) == BAD_ACTION:
             bad = self.U[~np.isfinite(self.U).all(axis=1)]
             raise ValueError(f"actions must be finite (current commands in units of 2.4 A), "
                              f"got {bad.tolist()}")
-        self._max_pos += 1
-
-    def _draw(self, i: int) -> None:
-        """The next ``chunk`` periods' noise blocks of lane i (the core's own routine)."""
-        gp, gt = self._gens[i]
-        draw_noise(self.A[i, A_POT_ON] != 0.0, self.A[i, A_TACH_ON] != 0.0, gp, gt, self.XI[i], 0,
-                   self.chunk)
 
     # ---- views ------------------------------------------------------------------------
     @property

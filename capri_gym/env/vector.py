@@ -25,7 +25,7 @@ from capri_gym.env.capri_env import (
     draw_x0,
     run_seed_from,
 )
-from capri_gym.env.lanes import OUT_NAMES, LaneBatch
+from capri_gym.env.lanes import ACC_COST, ACC_RAN, ACC_REW, ACC_TERMS, OUT_NAMES, LaneBatch
 from capri_gym.env.layout import observation_bounds
 from capri_gym.env.render import ArmRenderer
 from capri_gym.env.setup import env_signature
@@ -150,24 +150,17 @@ class CapriArmVectorEnv(VectorEnv):
     def _periods(self, stepped: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Run the step's periods: rewards (N,), outputs (N, 8) (terms summed), costs (N, 4)."""
         lanes, task = self.lanes, self.task
-        lanes.step()
+        lanes.step(1 if task.plain else task.action_repeat)  # the repeat runs in the compiled step
         if task.plain:
             rewards, out = np.where(stepped, lanes.OUT[:, 0], 0.0), lanes.OUT
             costs = lanes.COST
         else:
-            rewards = np.zeros(self.num_envs)
-            out, costs = np.zeros_like(lanes.OUT), np.zeros((self.num_envs, 3))
-            ran = stepped.copy()
-            for rep in range(task.action_repeat):
-                if rep:
-                    ran = lanes.active.copy()
-                    if not ran.any():
-                        break
-                    lanes.step()
-                rewards += np.where(ran, lanes.REW, 0.0)
-                out[ran, 1:5] += lanes.OUT[ran, 1:5]
-                out[ran, 5:] = lanes.OUT[ran, 5:]
-                costs += np.where(ran[:, None], lanes.COST, 0.0)
+            acc = lanes.ACC
+            ran = acc[:, ACC_RAN] > 0.0
+            rewards, costs = acc[:, ACC_REW].copy(), acc[:, ACC_COST:ACC_RAN].copy()
+            out = np.zeros_like(lanes.OUT)
+            out[:, 1:5] = acc[:, ACC_TERMS:ACC_COST]
+            out[ran, 5:] = lanes.OUT[ran, 5:]
         return rewards, out, np.concatenate([costs, costs.sum(axis=1, keepdims=True)], axis=1)
 
     def _mask(self, mask: Any) -> np.ndarray:
