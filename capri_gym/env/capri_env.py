@@ -236,6 +236,7 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = gym.spaces.Box(-high, high, (self.task.n_obs,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.lanes = LaneBatch(1, self.setup, self.setup.record_traces)
+        self._lane, self._seed = np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.uint64)
         self.trajectory, self._x0 = self.setup.trajectory, np.array(self.setup.x0)
         _warn_if_clipped(self.lanes.ref)
         self._Ts = self.setup.sim.Ts
@@ -253,7 +254,8 @@ class CapriArmEnv(gym.Env[np.ndarray, np.ndarray]):
             self.lanes.set_reference(self.trajectory.sample(self.setup.sim.T, self.setup.sim.Ts))
         run_seed = int(seed) if seed is not None else run_seed_from(self.np_random)
         x0 = draw_x0(self._x0, self.x0_spread, self.np_random)
-        self.lanes.reset(np.array([0]), np.array([run_seed]), x0[None])
+        self._seed[0] = run_seed
+        self.lanes.reset(self._lane, self._seed, x0[None])
         self._done = False
         if self.render_mode == "human":
             self.render()

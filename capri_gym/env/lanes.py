@@ -119,20 +119,22 @@ def _state(L, i, c):
 
 
 @njit(cache=True, nogil=True)
-def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, mask, seeds, ST, FILL):
-    """Start the lanes of ``mask`` at their state columns (set by the caller): seed their pot
-    and tach streams from their run seeds (``ST[i]``, NumPy's streams 0 and 1 of the seed,
-    :mod:`capri_gym.artefacts.pcg64`), draw their first :data:`FIRST_ROWS` noise rows, reset
-    the stage memory, the outputs and the trace rows the last episode wrote, measure and
-    observe t_0."""
+def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, lanes, seeds, x0, plants, ST, FILL, run_seeds):
+    """Start lanes ``lanes[m]`` at run seed ``seeds[m]``, state ``x0[m]`` and plant
+    ``plants[m]`` (or ``plants[0]`` for every lane, if it has one row): seed their pot and tach
+    streams (``ST[i]``, NumPy's streams 0 and 1 of the seed, :mod:`capri_gym.artefacts.pcg64`),
+    draw their first :data:`FIRST_ROWS` noise rows, reset the stage memory, the outputs and the
+    trace rows the last episode wrote, measure and observe t_0."""
     record = K[K_RECORD] != 0.0
-    for i in range(L.shape[0]):
-        if not mask[i]:
-            continue
+    for m in range(lanes.shape[0]):
+        i = lanes[m]
+        run_seeds[i] = seeds[m]
+        L[i, L_P:L_A] = plants[m if plants.shape[0] > 1 else 0]
+        L[i, L_X:L_Y] = x0[m]
         if record:  # rows beyond the last episode's are still NaN
             TR[i, :IDX[i, I_K] + 1, :] = math.nan
-        seed_stream(seeds[i], 0, ST[i, 0])
-        seed_stream(seeds[i], 1, ST[i, 1])
+        seed_stream(run_seeds[i], 0, ST[i, 0])
+        seed_stream(run_seeds[i], 1, ST[i, 1])
         FILL[i] = min(FIRST_ROWS, XI.shape[1])
         draw_noise_native(L[i, L_A + A_POT_ON] != 0.0, L[i, L_A + A_TACH_ON] != 0.0, ST[i, 0], ST[i, 1],
                           XI[i], 0, FILL[i])
@@ -329,8 +331,7 @@ class LaneBatch:
         self.run_seeds = np.zeros(n_lanes, dtype=np.uint64)
         self.ST = np.zeros((n_lanes, 2, 4), dtype=np.uint64)  # pot and tach PCG64 states
         self.FILL = np.zeros(n_lanes, dtype=np.int64)  # noise rows drawn ahead (XI[i, :FILL[i]])
-        self._mask = np.zeros(n_lanes, dtype=np.bool_)
-        self._plant = None if setup.artefacts.mismatch is not None else setup.plant_arrays([0])[0]
+        self._plant = None if setup.artefacts.mismatch is not None else setup.plant_arrays([0])
         assert self.K.shape[0] == NK
 
     # ---- episode control --------------------------------------------------------------
@@ -347,18 +348,11 @@ class LaneBatch:
         call (:func:`_reset_lanes`); a plant mismatch is drawn here, from the seed's third
         stream (:meth:`capri_gym.Scenario.plant_arrays`).
         """
-        mask = self._mask
-        mask[:] = False
-        mask[lanes] = True
-        self.run_seeds[lanes] = run_seeds
-        if self._plant is None:
-            for i, seed in zip(lanes, run_seeds):
-                self.P[i] = self.setup.plant_arrays([int(seed)])[0]
-        else:
-            self.P[lanes] = self._plant
-        self.X[lanes] = x0
-        _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, mask, self.run_seeds,
-                     self.ST, self.FILL)
+        lanes = np.asarray(lanes, dtype=np.int64)
+        seeds = np.asarray(run_seeds, dtype=np.uint64)
+        plants = self._plant if self._plant is not None else self.setup.plant_arrays([int(s) for s in seeds])
+        _reset_lanes(self.L, self.IDX, self.XI, self.ref, self.K, self.OBS, self.TR, lanes, seeds,
+                     np.asarray(x0, dtype=np.float64), plants, self.ST, self.FILL, self.run_seeds)
 
     def step(self, repeat: int = 1) -> None:
         """Advance every active lane by up to ``repeat`` periods under the actions in ``U`` (N, 2);
