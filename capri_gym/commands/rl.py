@@ -59,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="a seed set: one run per training seed, one after another, each in "
                         "<out>/seed-<S> (<out> default results/rl/runs/<name without the seed>); "
                         "score them with `capri rl score <out>`")
+    t.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="train a seed set's runs in N processes at once (default 1; one torch thread each, "
+                        "so up to the cores)")
     t.add_argument("--episode-length", type=float, default=2.0, metavar="S",
                    help="training episode length (s, default 2); evaluations always last 20 s")
     t.add_argument("--n-envs", type=int, default=0, metavar="N", help="env lanes (default 1; PPO 8)")
@@ -163,6 +166,9 @@ def _check_args(args: argparse.Namespace) -> None:
         if isinstance(value, int) and value < 1:
             raise UsageError(f"--{flag.replace('_', '-')} {value}: expected an integer >= 1")
     seeds = getattr(args, "seeds", None) if args.rl_command == "train" else None
+    workers = getattr(args, "workers", 1) if args.rl_command == "train" else 1
+    if workers < 1 or (workers > 1 and seeds is None):
+        raise UsageError(f"--workers {workers}: expected an integer >= 1, above 1 only with --seeds")
     if seeds is not None:
         bad = [s for s in seeds if s < 0]
         if bad or len(set(seeds)) != len(seeds):
@@ -230,9 +236,26 @@ def _train(args: argparse.Namespace) -> int:
         return 0
     set_name = config.name.removesuffix(f"-s{config.seed}")
     root = Path(args.out) if args.out else Path("results/rl/runs") / set_name
-    for seed in args.seeds:
-        train(dataclasses.replace(config, seed=seed), root / f"seed-{seed}")
+    jobs = [(dataclasses.replace(config, seed=seed), root / f"seed-{seed}") for seed in args.seeds]
+    if args.workers == 1:
+        for job in jobs:
+            train(*job)
+        return 0
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=spawn) as pool:
+        for future in [pool.submit(_train_seed, *job) for job in jobs]:
+            future.result()
     return 0
+
+
+def _train_seed(config: Any, out: Path) -> None:
+    """One run of a seed set in a worker process (its log lines prefixed by its seed)."""
+    from capri_gym.rl import train
+
+    train(config, out, log=lambda line: print(f"[seed {config.seed}] {line}", flush=True))
 
 
 def train_config(args: argparse.Namespace) -> Any:

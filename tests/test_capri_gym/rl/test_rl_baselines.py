@@ -56,14 +56,25 @@ def test_seeds_of_a_set_must_share_their_episodes():
         log_scores([a, a[::-1]])
 
 
+TINY = ["rl", "train", "--algo", "ppo", "--variant", "CapriArm-Ideal-v0", "--timesteps", "256",
+        "--n-envs", "4", "--hyper", "n_steps=64", "--hyper", "batch_size=64", "--eval-every", "128",
+        "--seeds", "0", "1"]
+
+
 @pytest.fixture(scope="module")
 def seed_set(tmp_path_factory):
     """Two tiny PPO seeds on the Ideal rung (`capri rl train --seeds`)."""
     root = tmp_path_factory.mktemp("sets") / "ppo-ideal"
-    assert main(["rl", "train", "--algo", "ppo", "--variant", "CapriArm-Ideal-v0", "--timesteps", "256",
-                 "--n-envs", "4", "--hyper", "n_steps=64", "--hyper", "batch_size=64", "--eval-every", "128",
-                 "--seeds", "0", "1", "--out", str(root)]) == 0
+    assert main([*TINY, "--out", str(root)]) == 0
     return root
+
+
+def test_seeds_trained_in_parallel_processes_equal_the_sequential_ones(seed_set, tmp_path):
+    parallel = tmp_path / "parallel"
+    assert main([*TINY, "--workers", "2", "--out", str(parallel)]) == 0
+    for seed in ("seed-0", "seed-1"):
+        for name in ("episodes.csv", "evals.csv"):
+            assert (parallel / seed / name).read_text() == (seed_set / seed / name).read_text(), (seed, name)
 
 
 def test_train_seeds_writes_one_run_per_seed(seed_set):
@@ -117,6 +128,8 @@ def test_score_of_a_seed_set_is_one_row_with_its_seeds_pooled(seed_set, tmp_path
 def test_bad_seed_sets_are_named(tmp_path, capsys):
     assert main(["rl", "train", "--algo", "ppo", "--seeds", "1", "1"]) == 2
     assert "distinct integers" in capsys.readouterr().err
+    assert main(["rl", "train", "--algo", "ppo", "--workers", "2"]) == 2
+    assert "only with --seeds" in capsys.readouterr().err
     assert main(["rl", "baselines", str(tmp_path / "missing")]) == 2
     assert "not a folder" in capsys.readouterr().err
     assert main(["rl", "baselines", str(tmp_path)]) == 2
