@@ -386,7 +386,8 @@ def _score(args: argparse.Namespace) -> int:
                                         trajs, seeds))
         steps = "/".join(sorted({str(s.get("timesteps", "?")) for s in summaries}))
         walls = [s.get("wall_s", float("nan")) for s in summaries]
-        label = args.name or (f"{config.algo.upper()} on {config.variant or 'CapriArm (unregistered)'}"
+        res = f" residual on {config.residual.controller.upper()}" if config.residual is not None else ""
+        label = args.name or (f"{config.algo.upper()}{res} on {config.variant or 'CapriArm (unregistered)'}"
                               + (f" ({len(run_dirs)} seeds)" if len(run_dirs) > 1 else ""))
         row = {"policy": label, "kind": "agent", "run": str(Path(args.policy)), "config": config.to_dict(),
                "budget": f"{steps} steps, " + (f"{walls[0]:.0f} s" if len(walls) == 1 else

@@ -11,6 +11,7 @@ it is), scores the controllers on the same episodes, and writes into ``DIR``:
 ``baselines.json``    every episode of every row, the protocol, provenance
 ``profile-<rung>.png``  performance profiles (fraction of episodes scoring <= tau), bands
 ``curves-<rung>.png``   learning curves: IQM over seeds of the periodic evaluations, bands
+``controllers/``      the controllers' episodes, cached like the seeds'
 ====================  ====================================================================
 
 A seed's scores are cached in its run directory (``rung-<rung>.json``), keyed by the model
@@ -38,8 +39,10 @@ __all__ = ["find_sets", "seed_dirs", "score_seed", "score_controller_rung", "set
 
 CONTROLLER_ROWS = (("c4", "paper"), ("c3", "paper"), ("c1", "paper"), ("sli", "paper"), ("pd", "paper"))
 """Controllers scored on every rung beside the agents (paper gains: each trajectory's column)."""
-SCORE_MODULES = ("capri_gym.rl.rungs", "capri_gym.rl.training")
-"""Modules whose code keys the cached seed scores."""
+SCORE_MODULES = ("capri_gym.rl.evaluate", "capri_gym.rl.training", "capri_gym.metrics")
+"""Modules whose code keys the cached episodes: the episode loop, the agents, the metrics (and
+everything they import: the env, the core). The episode scores and statistics are computed from
+the cached metrics on every build, so a change to them does not rescore."""
 
 
 def seed_dirs(set_dir: Path) -> list[Path]:
@@ -66,14 +69,23 @@ def set_rungs(set_dir: Path) -> list[str]:
     return [r for r in RUNGS if r == trained or TRAINED_ON.get(r) == trained]
 
 
-def _cache_key(model: Path, protocol: RungProtocol) -> str:
+def _cache_key(model: Path | str, protocol: RungProtocol) -> str:
+    """SHA-256 of the policy (a model file's bytes, or a controller's name and gains), the
+    protocol and the scoring code."""
     from capri_gym.sources import code_digest
 
-    h = hashlib.sha256(model.read_bytes())
+    h = hashlib.sha256(model.read_bytes() if isinstance(model, Path) else model.encode())
     h.update(json.dumps([protocol.rung, [str(t) for t in protocol.trajs], list(protocol.seeds),
                          protocol.episode_length]).encode())
     h.update(code_digest(SCORE_MODULES).encode())
     return h.hexdigest()
+
+
+def _scored(episodes: list[dict[str, Any]], protocol: RungProtocol) -> list[dict[str, Any]]:
+    """Cached episodes with their score recomputed by today's rule."""
+    from capri_gym.rl.score import episode_score
+
+    return [{**e, "score": episode_score(e, protocol.episode_length)} for e in episodes]
 
 
 def score_seed(run_dir: Path, protocol: RungProtocol) -> list[dict[str, Any]]:
@@ -85,7 +97,7 @@ def score_seed(run_dir: Path, protocol: RungProtocol) -> list[dict[str, Any]]:
     if cache.is_file():
         stored = json.loads(cache.read_text())
         if stored.get("key") == key:
-            return stored["episodes"]
+            return _scored(stored["episodes"], protocol)
     model, config, _ = load_agent(run_dir)
     kw = {k: v for k, v in config.env_kwargs().items() if k not in ("trajectory", "episode_length")}
     episodes = score_on_rung(agent_act(model, config.residual, config.raw_observation), protocol, kw)
@@ -93,11 +105,24 @@ def score_seed(run_dir: Path, protocol: RungProtocol) -> list[dict[str, Any]]:
     return episodes
 
 
-def score_controller_rung(controller: str, gains: Any, protocol: RungProtocol) -> list[dict[str, Any]]:
-    """The rung's episodes of a controller (1 ms actions, the rung's env otherwise)."""
+def score_controller_rung(controller: str, gains: Any, protocol: RungProtocol,
+                          cache_dir: Path | None = None) -> list[dict[str, Any]]:
+    """The rung's episodes of a controller (1 ms actions, the rung's env otherwise), cached in
+    ``cache_dir/<rung>-<controller>-<gains>.json`` when given."""
     from capri_gym.rl import controller_act
 
-    return score_on_rung(controller_act(controller, gains), protocol, protocol.env_kwargs(controller=True))
+    cache = key = None
+    if cache_dir is not None:
+        cache = cache_dir / f"{protocol.rung}-{controller}-{gains}.json"
+        key = _cache_key(json.dumps([controller, gains]), protocol)
+        if cache.is_file() and json.loads(cache.read_text()).get("key") == key:
+            return _scored(json.loads(cache.read_text())["episodes"], protocol)
+    env = protocol.env_kwargs(controller=True)
+    episodes = score_on_rung(controller_act(controller, gains), protocol, env)
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps({"key": key, "episodes": episodes}, indent=1) + "\n")
+    return episodes
 
 
 def set_row(label: str, kind: str, per_seed: Sequence[Sequence[Mapping[str, Any]]],
@@ -160,7 +185,7 @@ def build(root: Path, out: Path, controllers: Sequence[tuple[str, Any]] = CONTRO
         for name, gains in controllers:
             log(f"[{rung}] {name} {gains} gains")
             rows.append(set_row(f"{name.upper()} {gains} gains", "controller",
-                                [score_controller_rung(name, gains, protocol)]))
+                                [score_controller_rung(name, gains, protocol, out / "controllers")]))
         rows.sort(key=lambda r: r["iqm"])
         rungs[rung] = {"protocol": {"trajs": [str(t) for t in protocol.trajs], "seeds": list(protocol.seeds),
                                     "episode_length": protocol.episode_length,

@@ -116,7 +116,8 @@ def score_on_rung(make_act: ActFactory, protocol: RungProtocol,
         ``err1``, ``err2``, ``sat_frac2``, ``chattering2``, ``violation_frac``, ``reason``.
     """
     kw = dict(protocol.env_kwargs() if env_kwargs is None else env_kwargs)
-    keep = ("seed", "failed", "t_end", "err1", "err2", "sat_frac2", "chattering2", "violation_frac", "reason")
+    keep = ("seed", "failed", "diverged", "t_end", "err1", "err2", "sat_frac2", "chattering2",
+            "violation_frac", "reason")
     out = []
     for traj in protocol.trajs:
         for run in episode_metrics(make_act, traj, list(protocol.seeds), kw, protocol.episode_length):

@@ -270,8 +270,11 @@ def write_leaderboard(json_path: Path, md_path: Path | None = None) -> Path:
     rows = json.loads(json_path.read_text())["rows"]
     for row in rows:
         episodes = json_path.parent / "scores" / f"{row_slug(row['policy'])}.json"
-        if row.get("iqm") is None and episodes.is_file():
-            row.update(iqm_columns([json.loads(episodes.read_text())["runs"]]))
+        if row.get("iqm") is None and episodes.is_file():  # its seeds' episodes, in seed order
+            stored = json.loads(episodes.read_text())
+            runs, k = stored["runs"], int(stored.get("seeds", 1))
+            n = len(runs) // k
+            row.update(iqm_columns([runs[s * n:(s + 1) * n] for s in range(k)]))
     perts = ", ".join(f"{k} (`{v}`)" for k, v in PERTURBATIONS.items())
     md_path.write_text(LEADERBOARD_HEAD.format(perts=perts) + leaderboard_markdown(rows) + "\n")
     return md_path

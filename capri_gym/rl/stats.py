@@ -9,6 +9,8 @@ load on first use (the ``rl`` extra).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -18,6 +20,19 @@ N_BOOT = 10_000
 """Bootstrap replicates of every interval (rliable's stratified bootstrap)."""
 TAUS = np.logspace(-3, np.log10(2e4), 61)
 """Thresholds of the performance profiles (1e-4 rad^2 s)."""
+
+
+@contextmanager
+def _global_seed(seed: int) -> Iterator[None]:
+    """Seed NumPy's global generator for rliable's bootstrap (arch draws from it and ignores
+    the random_state rliable passes), and restore its state after: the same matrix always gets
+    the same interval."""
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
 
 
 def iqm_interval(matrix: np.ndarray, reps: int = N_BOOT, seed: int = 0) -> tuple[float, float, float]:
@@ -37,10 +52,9 @@ def iqm_interval(matrix: np.ndarray, reps: int = N_BOOT, seed: int = 0) -> tuple
     def aggregate(x: np.ndarray) -> np.ndarray:
         return np.array([metrics.aggregate_iqm(x)])
 
-    with warnings.catch_warnings():  # arch deprecates random_state; rliable 1.2 still passes it
+    with warnings.catch_warnings(), _global_seed(seed):  # arch 7 ignores rliable's random_state
         warnings.simplefilter("ignore", FutureWarning)
-        point, ci = rly.get_interval_estimates({"x": np.asarray(matrix, dtype=float)}, aggregate, reps=reps,
-                                               random_state=np.random.RandomState(seed))
+        point, ci = rly.get_interval_estimates({"x": np.asarray(matrix, dtype=float)}, aggregate, reps=reps)
     return float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
 
 
@@ -51,9 +65,8 @@ def profile(matrix: np.ndarray, taus: np.ndarray = TAUS, reps: int = 2000,
     (rliable's stratified bootstrap; a single run's band is its curve)."""
     from rliable import library as rly
 
-    np.random.seed(seed)  # noqa: NPY002 (rliable's profile bootstrap draws from the global generator)
     neg = {"x": -np.asarray(matrix, dtype=float)}
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _global_seed(seed):
         warnings.simplefilter("ignore", FutureWarning)
         curves, bands = rly.create_performance_profile(neg, -np.log10(taus) - 1e-12, reps=reps)
     return np.asarray(curves["x"]), np.asarray(bands["x"])

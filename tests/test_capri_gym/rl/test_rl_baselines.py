@@ -35,6 +35,11 @@ def test_iqm_is_the_quartile_trimmed_mean_with_an_interval_around_it():
     iqm, lo, hi = iqm_interval(matrix, reps=2000)
     assert iqm == pytest.approx(stats.trim_mean(matrix.ravel(), 0.25))
     assert lo < iqm < hi
+    assert iqm_interval(matrix, reps=2000) == (iqm, lo, hi)  # seeded: a report reruns to the digit
+    np.random.seed(5)  # noqa: NPY002 (the global generator is left as it was)
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    iqm_interval(matrix, reps=200)
+    assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002
     one = matrix[:1]  # one deterministic run: nothing to resample within an episode
     point, lo1, hi1 = iqm_interval(one, reps=500)
     assert lo1 == pytest.approx(point) and hi1 == pytest.approx(point)
