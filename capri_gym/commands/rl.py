@@ -252,9 +252,13 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _train_seed(config: Any, out: Path) -> None:
-    """One run of a seed set in a worker process (its log lines prefixed by its seed)."""
+    """One run of a seed set in a worker process (its log lines prefixed by its seed), on one
+    numba thread as on one torch thread: N workers use N cores."""
+    import numba
+
     from capri_gym.rl import train
 
+    numba.set_num_threads(1)
     train(config, out, log=lambda line: print(f"[seed {config.seed}] {line}", flush=True))
 
 

@@ -265,9 +265,11 @@ def row_slug(label: str) -> str:
 
 def write_leaderboard(json_path: Path, md_path: Path | None = None) -> Path:
     """Render ``leaderboard.md`` beside the leaderboard's JSON file (a row written before the
-    IQM columns gets them from its episodes in ``scores/``, as one run)."""
+    IQM columns gets them from its episodes in ``scores/``, split into its seeds, and keeps
+    them in the JSON)."""
     md_path = md_path or json_path.with_suffix(".md")
     rows = json.loads(json_path.read_text())["rows"]
+    added = False
     for row in rows:
         episodes = json_path.parent / "scores" / f"{row_slug(row['policy'])}.json"
         if row.get("iqm") is None and episodes.is_file():  # its seeds' episodes, in seed order
@@ -275,6 +277,9 @@ def write_leaderboard(json_path: Path, md_path: Path | None = None) -> Path:
             runs, k = stored["runs"], int(stored.get("seeds", 1))
             n = len(runs) // k
             row.update(iqm_columns([runs[s * n:(s + 1) * n] for s in range(k)]))
+            added = True
+    if added:  # keep the computed columns in the JSON too
+        json_path.write_text(json.dumps({"rows": rows}, indent=1, default=_json_default) + "\n")
     perts = ", ".join(f"{k} (`{v}`)" for k, v in PERTURBATIONS.items())
     md_path.write_text(LEADERBOARD_HEAD.format(perts=perts) + leaderboard_markdown(rows) + "\n")
     return md_path
