@@ -30,7 +30,8 @@ def _module(path: Path) -> str:
 def test_a_cells_closure_holds_every_compiled_kernel_source():
     closure = set(import_closure(CELL_CODE))
     missing = [str(p.relative_to(ROOT)) for p in kernel_sources() if _module(p) not in closure]
-    assert missing == ["capri_gym/env/lanes.py"]  # the env's lane step: a cell never runs the env
+    # the env's lane step and its compiled noise streams: a cell never runs the env
+    assert missing == ["capri_gym/artefacts/pcg64.py", "capri_gym/env/lanes.py"]
     assert {"tuning.engine", "tuning.objective", "capri_gym.metrics", "capri_gym.scenario"} <= closure
     # Reports and plots do not compute a cell: editing them keeps the cache.
     assert not {m for m in closure if m.startswith(("tuning.experiments.studies.answers",
