@@ -152,21 +152,14 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, lanes, seeds, x0, plants, ST, FILL
 
 @njit(cache=True, nogil=True)
 def _refill_lane(L, IDX, XI, ST, FILL, i):
-    """Lane i has used its noise rows: move the unused ones (none, unless a caller stepped
-    past them) to the front and draw the next ones, twice as many as last time up to the
-    chunk. Each stream is read in sequence, so the numbers are those of one long draw
-    whatever the refill sizes: noise is drawn as the episode needs it, not at the reset."""
-    chunk = XI.shape[1]
-    pos, fill = IDX[i, I_POS], FILL[i]
-    left = max(fill - pos, 0)
-    for k in range(left):
-        for j in range(XI.shape[2]):
-            XI[i, k, j] = XI[i, pos + k, j]
-    new_fill = min(chunk, max(2 * fill, left + 1))
+    """Lane i has used its ``FILL[i]`` noise rows (a period reads one): draw the next ones
+    into the front of ``XI[i]``, twice as many as last time up to the chunk. Each stream is
+    read in sequence, so the numbers are those of one long draw whatever the refill sizes:
+    noise is drawn as the episode needs it, not at the reset."""
+    FILL[i] = min(XI.shape[1], 2 * FILL[i])
     draw_noise_native(L[i, L_A + A_POT_ON] != 0.0, L[i, L_A + A_TACH_ON] != 0.0, ST[i, 0], ST[i, 1],
-                      XI[i], left, new_fill)
+                      XI[i], 0, FILL[i])
     IDX[i, I_POS] = 0
-    FILL[i] = new_fill
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -270,8 +263,8 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST, ACC, repeat, ST, FILL):
             for j in range(NCOST):
                 ACC[i, ACC_COST + j] += COST[i, j]
             ACC[i, ACC_RAN] += 1.0
-    for i in range(n):
-        _lane_cost(L, i, K, COST)
+        if ACC[i, ACC_RAN] == 0.0:  # a lane that did not run: its current violations
+            _lane_cost(L, i, K, COST)
     return OK
 
 
