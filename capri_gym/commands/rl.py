@@ -7,7 +7,8 @@
 * ``capri rl score MODEL|CONTROLLER [--gains paper|tuned|FILE] [--out FILE]``: the benchmark
   score (trajectories x seeds x perturbations, :mod:`capri_gym.rl.score`), one leaderboard row.
 * ``capri rl baselines RUNS [--out DIR]``: seed sets scored on their rungs beside the
-  controllers, with IQM and intervals (:mod:`capri_gym.rl.baselines`).
+  controllers, with IQM and intervals (:mod:`capri_gym.rl.baselines`); ``--report-only``
+  rewrites the report from its ``baselines.json``.
 * ``capri rl compare RUN ... [--controllers ...] [--out DIR]``: paper gains, tuned gains and
   agents, one row each, on every trajectory (``results/rl/README.md``).
 
@@ -124,10 +125,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     b = sub.add_parser("baselines", help="score seed sets on their rungs beside the controllers: IQM, "
                                          "intervals, performance profiles, learning curves")
-    b.add_argument("runs", metavar="RUNS", help="a seed set (folder of seed-<S>/ run directories) or a "
-                                                "folder of seed sets")
+    b.add_argument("runs", metavar="RUNS", nargs="?", default=None,
+                   help="a seed set (folder of seed-<S>/ run directories) or a folder of seed sets")
     b.add_argument("--out", default="results/rl/baselines", metavar="DIR",
                    help="report folder (default results/rl/baselines)")
+    b.add_argument("--report-only", action="store_true",
+                   help="rewrite the report in --out from its baselines.json (statistics recomputed from "
+                        "the stored episodes, no policy run; RUNS not needed)")
     b.set_defaults(_rl=_baselines)
 
     c = sub.add_parser("compare", help="table: paper gains, tuned gains, agents, per trajectory")
@@ -328,12 +332,17 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _baselines(args: argparse.Namespace) -> int:
-    from capri_gym.rl.baselines import build
+    from capri_gym.rl.baselines import build, report_only
 
-    if not Path(args.runs).is_dir():
-        raise UsageError(f"RUNS {args.runs!r}: not a folder (expected seed sets of `capri rl train --seeds`)")
+    if args.report_only:
+        if args.runs is not None:
+            raise UsageError(f"RUNS {args.runs!r} with --report-only: the report is rewritten from "
+                             f"{args.out}/baselines.json, give no RUNS")
+    elif args.runs is None or not Path(args.runs).is_dir():
+        raise UsageError(f"RUNS {args.runs!r}: not a folder (expected seed sets of `capri rl train --seeds`, "
+                         "or --report-only)")
     try:
-        build(Path(args.runs), Path(args.out))
+        report_only(Path(args.out)) if args.report_only else build(Path(args.runs), Path(args.out))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     return 0

@@ -31,11 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from capri_gym.rl.rungs import RUNGS, TRAINED_ON, RungProtocol, log_scores, rung_protocol, score_on_rung
-from capri_gym.rl.stats import TAUS, iqm_interval, profile
+from capri_gym.rl.plots import curves_figure, profile_figure
+from capri_gym.rl.rungs import RUNGS, TRAINED_ON, RungProtocol, rung_protocol, score_on_rung
+from capri_gym.rl.stats import iqm_summary, log_scores
 
 __all__ = ["find_sets", "seed_dirs", "score_seed", "score_controller_rung", "set_row", "build",
-           "CONTROLLER_ROWS"]
+           "report_only", "recompute", "markdown", "CONTROLLER_ROWS"]
 
 CONTROLLER_ROWS = (("c4", "paper"), ("c3", "paper"), ("c1", "paper"), ("sli", "paper"), ("pd", "paper"))
 """Controllers scored on every rung beside the agents (paper gains: each trajectory's column)."""
@@ -88,21 +89,32 @@ def _scored(episodes: list[dict[str, Any]], protocol: RungProtocol) -> list[dict
     return [{**e, "score": episode_score(e, protocol.episode_length)} for e in episodes]
 
 
+def _cached(cache: Path | None, key: str, protocol: RungProtocol,
+            compute: Callable[[], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The episodes stored in ``cache`` under ``key`` (rescored by today's rule), or
+    ``compute()``'s, stored there (no cache: computed)."""
+    if cache is not None and cache.is_file():
+        stored = json.loads(cache.read_text())
+        if stored.get("key") == key:
+            return _scored(stored["episodes"], protocol)
+    episodes = compute()
+    if cache is not None:
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        cache.write_text(json.dumps({"key": key, "episodes": episodes}, indent=1) + "\n")
+    return episodes
+
+
 def score_seed(run_dir: Path, protocol: RungProtocol) -> list[dict[str, Any]]:
     """The rung's episodes of one trained seed (cached in ``run_dir/rung-<rung>.json``)."""
     from capri_gym.rl import agent_act, load_agent
 
-    cache = run_dir / f"rung-{protocol.rung}.json"
-    key = _cache_key(run_dir / "model.zip", protocol)
-    if cache.is_file():
-        stored = json.loads(cache.read_text())
-        if stored.get("key") == key:
-            return _scored(stored["episodes"], protocol)
-    model, config, _ = load_agent(run_dir)
-    kw = {k: v for k, v in config.env_kwargs().items() if k not in ("trajectory", "episode_length")}
-    episodes = score_on_rung(agent_act(model, config.residual, config.raw_observation), protocol, kw)
-    cache.write_text(json.dumps({"key": key, "episodes": episodes}, indent=1) + "\n")
-    return episodes
+    def compute() -> list[dict[str, Any]]:
+        model, config, _ = load_agent(run_dir)
+        kw = {k: v for k, v in config.env_kwargs().items() if k not in ("trajectory", "episode_length")}
+        return score_on_rung(agent_act(model, config.residual, config.raw_observation), protocol, kw)
+
+    return _cached(run_dir / f"rung-{protocol.rung}.json", _cache_key(run_dir / "model.zip", protocol),
+                   protocol, compute)
 
 
 def score_controller_rung(controller: str, gains: Any, protocol: RungProtocol,
@@ -111,30 +123,19 @@ def score_controller_rung(controller: str, gains: Any, protocol: RungProtocol,
     ``cache_dir/<rung>-<controller>-<gains>.json`` when given."""
     from capri_gym.rl import controller_act
 
-    cache = key = None
-    if cache_dir is not None:
-        cache = cache_dir / f"{protocol.rung}-{controller}-{gains}.json"
-        key = _cache_key(json.dumps([controller, gains]), protocol)
-        if cache.is_file() and json.loads(cache.read_text()).get("key") == key:
-            return _scored(json.loads(cache.read_text())["episodes"], protocol)
-    env = protocol.env_kwargs(controller=True)
-    episodes = score_on_rung(controller_act(controller, gains), protocol, env)
-    if cache is not None:
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        cache.write_text(json.dumps({"key": key, "episodes": episodes}, indent=1) + "\n")
-    return episodes
+    cache = None if cache_dir is None else cache_dir / f"{protocol.rung}-{controller}-{gains}.json"
+    return _cached(cache, _cache_key(json.dumps([controller, gains]), protocol), protocol,
+                   lambda: score_on_rung(controller_act(controller, gains), protocol,
+                                         protocol.env_kwargs(controller=True)))
 
 
 def set_row(label: str, kind: str, per_seed: Sequence[Sequence[Mapping[str, Any]]],
             extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """One table row: IQM of log10 scores with its interval, per-seed geometric means, failures."""
     matrix = log_scores(per_seed)
-    iqm, lo, hi = iqm_interval(matrix)
     failed = sum(int(e["failed"]) for seed in per_seed for e in seed)
     completed = [e["err2"] for seed in per_seed for e in seed if not e["failed"]]
-    return {"policy": label, "kind": kind, "seeds": len(per_seed), "episodes": int(matrix.size),
-            "iqm": 10 ** iqm, "iqm_lo": 10 ** lo, "iqm_hi": 10 ** hi,
-            "seed_scores": [float(10 ** m) for m in matrix.mean(axis=1)],
+    return {"policy": label, "kind": kind, "episodes": int(matrix.size), **iqm_summary(matrix),
             "failed": failed, "failed_frac": failed / matrix.size,
             "median_err2_completed": float(np.median(completed)) if completed else None,
             **dict(extra or {}), "runs": [list(s) for s in per_seed]}
@@ -159,9 +160,8 @@ def _label(set_dir: Path) -> str:
 def build(root: Path, out: Path, controllers: Sequence[tuple[str, Any]] = CONTROLLER_ROWS,
           log: Callable[[str], None] = print) -> dict[str, Any]:
     """Score every set under ``root`` and the controllers; write the report into ``out``."""
-    from capri_gym.provenance import provenance, write_json
+    from capri_gym.provenance import provenance
 
-    out.mkdir(parents=True, exist_ok=True)
     sets = find_sets(root)
     if not sets:
         raise ValueError(f"no seed sets under {root} (folders of seed-<S>/ run directories with model.zip)")
@@ -191,13 +191,64 @@ def build(root: Path, out: Path, controllers: Sequence[tuple[str, Any]] = CONTRO
                                     "episode_length": protocol.episode_length,
                                     "env": protocol.env_kwargs(), "trained_in": TRAINED_ON.get(rung, rung)},
                        "rows": rows}
-        profile_figure(rung, rows, out / f"profile-{rung}.png")
-        curves_figure(rung, rows, out / f"curves-{rung}.png")
     result = {"rungs": rungs, "provenance": provenance(sets=[s.name for s in sets])}
-    write_json(out / "baselines.json", result)
-    (out / "README.md").write_text(markdown(rungs))
+    _write_report(result, out)
     log(f"wrote {out}")
     return result
+
+
+ROW_INPUTS = ("set", "train_seeds", "budget", "evals", "command")
+"""Stored fields of an agent row that are inputs, not statistics (kept by :func:`report_only`)."""
+
+
+def recompute(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored report (``baselines.json``'s content) with every row's statistics (IQM,
+    interval, seed scores, failures) recomputed from its stored episodes, their scores by
+    today's rule; no policy is run. The runs' provenance is kept."""
+    rungs: dict[str, dict[str, Any]] = {}
+    for rung, block in stored["rungs"].items():
+        p = block["protocol"]
+        protocol = RungProtocol(rung, tuple(p["trajs"]), tuple(p["seeds"]), float(p["episode_length"]))
+        rows = [set_row(r["policy"], r["kind"], [_scored(runs, protocol) for runs in r["runs"]],
+                        {k: r[k] for k in ROW_INPUTS if k in r}) for r in block["rows"]]
+        rows.sort(key=lambda r: r["iqm"])
+        rungs[rung] = {**block, "rows": rows}
+    return {"rungs": rungs, "provenance": stored["provenance"]}
+
+
+def report_only(out: Path, log: Callable[[str], None] = print) -> dict[str, Any]:
+    """Rewrite the report in ``out`` from its ``baselines.json`` (:func:`recompute`) and redraw
+    the figures; this rendering's provenance is added as ``report_provenance``. Trained models
+    live in run directories, which are not committed: rescoring them needs the training
+    commands the report lists.
+
+    Raises
+    ------
+    ValueError
+        ``out`` has no ``baselines.json``.
+    """
+    from capri_gym.provenance import provenance
+
+    path = Path(out) / "baselines.json"
+    if not path.is_file():
+        raise ValueError(f"{path}: no baselines.json to rewrite the report from "
+                         "(run `capri rl baselines RUNS`)")
+    result = {**recompute(json.loads(path.read_text())), "report_provenance": provenance()}
+    _write_report(result, Path(out))
+    log(f"rewrote {out} from {path}")
+    return result
+
+
+def _write_report(result: Mapping[str, Any], out: Path) -> None:
+    """baselines.json, README.md and each rung's profile and curves figures."""
+    from capri_gym.provenance import write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    for rung, block in result["rungs"].items():
+        profile_figure(rung, block["rows"], out / f"profile-{rung}.png")
+        curves_figure(rung, block["rows"], out / f"curves-{rung}.png")
+    write_json(out / "baselines.json", dict(result))
+    (out / "README.md").write_text(markdown(result["rungs"]))
 
 
 def _command(run_dir: Path, set_dir: Path) -> str:
@@ -269,77 +320,3 @@ def markdown(rungs: Mapping[str, Any]) -> str:
             lines += ["Seed 0's training command of each set (the other seeds differ in `--seed`):", ""]
             lines += [f"    {c}" for c in commands] + [""]
     return "\n".join(lines)
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def profile_figure(rung: str, rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """Performance profiles of a rung's rows: fraction of episodes with score <= tau."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for r in rows:
-        matrix = log_scores(r["runs"])
-        curve, band = profile(matrix)
-        style = "-" if r["kind"] == "agent" else "--"
-        label = f"{r['policy']} ({r['seeds']} seeds)" if r["kind"] == "agent" else r["policy"]
-        (line,) = ax.plot(TAUS, curve, style, lw=1.5 if r["kind"] == "agent" else 1.0, label=label)
-        if r["kind"] == "agent":
-            ax.fill_between(TAUS, band[0], band[1], color=line.get_color(), alpha=0.2)
-    ax.axvline(1e4, color="gray", lw=0.8, ls=":")
-    ax.annotate("failure floor", (1e4, 0.02), fontsize=7, color="gray", rotation=90, ha="right")
-    ax.set_xscale("log")
-    ax.set_xlabel("tau: episode score (1e-4 rad^2 s)")
-    ax.set_ylabel("fraction of episodes with score <= tau")
-    ax.set_title(f"{rung}: performance profiles (95 % bands over training seeds)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def curves_figure(rung: str, rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
-    """Learning curves of a rung's agent sets: IQM over seeds of the periodic evaluations'
-    log10 scores (trajectory 1, the training env), with 95 % bootstrap bands; the controllers'
-    trajectory-1 episodes of the rung (geometric mean) as dashed levels."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for r in rows:
-        if r["kind"] == "controller":  # its trajectory-1 episodes of the rung, as a level
-            t1 = [e["score"] for e in r["runs"][0] if str(e["traj"]) == "1"]
-            if t1:
-                level = float(np.exp(np.mean(np.log(t1))))
-                ax.axhline(level, color="gray", lw=0.7, ls="--")
-                ax.annotate(r["policy"], (0, level), fontsize=6, color="gray", va="bottom")
-            continue
-        by_step: dict[int, list[float]] = {}
-        for seed_evals in r["evals"]:
-            for e in seed_evals:
-                by_step.setdefault(e["timesteps"], []).append(math.log10(max(e["score"], 1e-12)))
-        steps = [s for s, v in sorted(by_step.items()) if len(v) == r["seeds"]]  # every seed evaluated
-        if not steps:
-            continue
-        stats = [iqm_interval(np.array(by_step[s])[:, None], reps=2000) for s in steps]
-        (line,) = ax.plot(steps, [10 ** m for m, _, _ in stats], "o-", ms=3,
-                          label=f"{r['policy']} ({r['seeds']} seeds)")
-        ax.fill_between(steps, [10 ** lo for _, lo, _ in stats], [10 ** hi for _, _, hi in stats],
-                        color=line.get_color(), alpha=0.2)
-    ax.axhline(1e4, color="gray", lw=0.8, ls=":")
-    ax.set_yscale("log")
-    ax.set_xlabel("agent steps (5 ms each)")
-    ax.set_ylabel("evaluation score, trajectory 1 (1e-4 rad^2 s)")
-    ax.set_title(f"{rung}: learning curves (IQM over seeds, 95 % bands)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -26,7 +26,7 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,8 +36,7 @@ from capri_gym.env.variants import variant
 from capri_gym.rl.evaluate import ActFactory, episode_metrics
 from capri_gym.rl.score import episode_score
 
-__all__ = ["RUNGS", "RUNG_SEEDS", "TRAINED_ON", "RungProtocol", "rung_protocol", "score_on_rung",
-           "log_scores"]
+__all__ = ["RUNGS", "RUNG_SEEDS", "TRAINED_ON", "RungProtocol", "rung_protocol", "score_on_rung"]
 
 RUNGS = ("CapriArm-Ideal-v0", "CapriArm-Rig-v0", "CapriArm-Random-v0", "CapriArm-Transfer-v0")
 """The ladder's rungs, easiest first."""
@@ -130,17 +129,3 @@ def _plain(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return value
-
-
-def log_scores(runs: Sequence[Sequence[Mapping[str, Any]]]) -> np.ndarray:
-    """(training seeds, episodes) matrix of log10 episode scores (the episodes in one order).
-
-    Raises
-    ------
-    ValueError
-        The seeds' episode lists differ in length or order (different protocols).
-    """
-    keys = [[(str(e["traj"]), e["seed"]) for e in seed_runs] for seed_runs in runs]
-    if any(k != keys[0] for k in keys):
-        raise ValueError("every seed must have the same episodes (trajectory, seed) in the same order")
-    return np.log10(np.maximum(np.array([[e["score"] for e in seed_runs] for seed_runs in runs]), 1e-12))

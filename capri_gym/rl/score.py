@@ -38,7 +38,7 @@ from capri_gym.artefacts import get_profile
 from capri_gym.env.task import ConstraintLimits
 from capri_gym.metrics import FAIL_ERR2
 from capri_gym.rl.evaluate import ActFactory, controller_act, episode_metrics
-from capri_gym.rl.stats import iqm_interval
+from capri_gym.rl.stats import SCORE_FLOOR, iqm_summary, log_matrix
 from capri_gym.rollout import rollout_batch
 
 __all__ = ["PERTURBATIONS", "episode_score", "score_runs", "score_policy", "controller_entry", "iqm_columns",
@@ -60,7 +60,7 @@ def episode_score(run: Mapping[str, Any], T: float) -> float:
 
 
 def _gmean(values: Sequence[float]) -> float:
-    return float(math.exp(np.mean(np.log(np.maximum(values, 1e-12))))) if values else math.nan
+    return float(math.exp(np.mean(np.log(np.maximum(values, SCORE_FLOOR))))) if values else math.nan
 
 
 def score_runs(runs: Sequence[Mapping[str, Any]], T: float = 20.0) -> dict[str, Any]:
@@ -160,10 +160,7 @@ def iqm_columns(per_seed: Sequence[Sequence[Mapping[str, Any]]], T: float = 20.0
     interval (rliable, :func:`capri_gym.rl.stats.iqm_interval`), back-transformed, and each
     seed's geometric mean. ``per_seed``: the episodes of each training seed (one list for a
     controller: its interval is the point)."""
-    matrix = np.log10(np.maximum([[episode_score(r, T) for r in runs] for runs in per_seed], 1e-12))
-    iqm, lo, hi = iqm_interval(matrix)
-    return {"seeds": len(per_seed), "iqm": 10 ** iqm, "iqm_lo": 10 ** lo, "iqm_hi": 10 ** hi,
-            "seed_scores": [float(10 ** m) for m in matrix.mean(axis=1)]}
+    return iqm_summary(log_matrix([[episode_score(r, T) for r in runs] for runs in per_seed]))
 
 
 def write_row(path: Path, row: Mapping[str, Any]) -> Path:

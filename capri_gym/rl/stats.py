@@ -9,17 +9,40 @@ load on first use (the ``rl`` extra).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 
-__all__ = ["N_BOOT", "TAUS", "iqm_interval", "profile"]
+__all__ = ["N_BOOT", "TAUS", "SCORE_FLOOR", "log_matrix", "log_scores", "iqm_interval", "iqm_summary",
+           "profile"]
 
 N_BOOT = 10_000
 """Bootstrap replicates of every interval (rliable's stratified bootstrap)."""
 TAUS = np.logspace(-3, np.log10(2e4), 61)
 """Thresholds of the performance profiles (1e-4 rad^2 s)."""
+SCORE_FLOOR = 1e-12
+"""Scores are floored here before their log10 (1e-4 rad^2 s; no episode scores below it)."""
+
+
+def log_matrix(scores: Any) -> np.ndarray:
+    """log10 of episode scores (any nesting of numbers), floored at :data:`SCORE_FLOOR`."""
+    return np.log10(np.maximum(np.asarray(scores, dtype=float), SCORE_FLOOR))
+
+
+def log_scores(runs: Sequence[Sequence[Mapping[str, Any]]]) -> np.ndarray:
+    """(training seeds, episodes) matrix of log10 episode ``score``s (the episodes in one order).
+
+    Raises
+    ------
+    ValueError
+        The seeds' episode lists differ in length or order (different protocols).
+    """
+    keys = [[(str(e["traj"]), e["seed"]) for e in seed_runs] for seed_runs in runs]
+    if any(k != keys[0] for k in keys):
+        raise ValueError("every seed must have the same episodes (trajectory, seed) in the same order")
+    return log_matrix([[e["score"] for e in seed_runs] for seed_runs in runs])
 
 
 @contextmanager
@@ -56,6 +79,15 @@ def iqm_interval(matrix: np.ndarray, reps: int = N_BOOT, seed: int = 0) -> tuple
         warnings.simplefilter("ignore", FutureWarning)
         point, ci = rly.get_interval_estimates({"x": np.asarray(matrix, dtype=float)}, aggregate, reps=reps)
     return float(point["x"][0]), float(ci["x"][0, 0]), float(ci["x"][1, 0])
+
+
+def iqm_summary(matrix: np.ndarray) -> dict[str, Any]:
+    """A seed set's columns from its (seeds, episodes) matrix of log10 scores, back-transformed:
+    ``seeds``, ``iqm`` with its 95 % interval ``iqm_lo``, ``iqm_hi`` (:func:`iqm_interval`),
+    and ``seed_scores``, each seed's geometric mean (1e-4 rad^2 s)."""
+    iqm, lo, hi = iqm_interval(matrix)
+    return {"seeds": int(matrix.shape[0]), "iqm": 10 ** iqm, "iqm_lo": 10 ** lo, "iqm_hi": 10 ** hi,
+            "seed_scores": [float(10 ** m) for m in matrix.mean(axis=1)]}
 
 
 def profile(matrix: np.ndarray, taus: np.ndarray = TAUS, reps: int = 2000,

@@ -2,13 +2,14 @@
 seed-set leaderboard row (issue 26)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from capri_gym.rl.rungs import RungProtocol, log_scores, rung_protocol
-from capri_gym.rl.stats import iqm_interval, profile
+from capri_gym.rl.rungs import RungProtocol, rung_protocol
+from capri_gym.rl.stats import iqm_interval, log_scores, profile
 
 _MISSING = "the rl extra (stable-baselines3, torch, rliable) is not installed: pip install -e '.[rl]'"
 pytest.importorskip("stable_baselines3", reason=_MISSING)
@@ -106,6 +107,12 @@ def test_baselines_report_scores_every_seed_once_and_rescores_a_new_model(seed_s
         assert (out / name).is_file(), name
     cache = seed_set / "seed-0" / "rung-CapriArm-Ideal-v0.json"
     assert cache.is_file()
+    rewritten = baselines.report_only(out, log=lambda s: None)  # from baselines.json, no policy run
+    assert (out / "README.md").read_text() == readme
+    rung = "CapriArm-Ideal-v0"
+    iqms = [[r["iqm"] for r in res["rungs"][rung]["rows"]] for res in (rewritten, result)]
+    assert iqms[0] == iqms[1]
+    assert "report_provenance" in json.loads((out / "baselines.json").read_text())
 
     def fail(*args, **kwargs):
         raise AssertionError("a cached seed was scored again")
@@ -130,6 +137,14 @@ def test_score_of_a_seed_set_is_one_row_with_its_seeds_pooled(seed_set, tmp_path
     assert len(episodes["runs"]) == 8
 
 
+def test_committed_baselines_report_recomputes_from_its_stored_episodes():
+    """results/rl/baselines/README.md: every IQM, interval and failure count from the episodes in
+    baselines.json (the trained models are run directories, not committed)."""
+    root = Path(__file__).resolve().parents[3] / "results" / "rl" / "baselines"
+    stored = json.loads((root / "baselines.json").read_text())
+    assert baselines.markdown(baselines.recompute(stored)["rungs"]) == (root / "README.md").read_text()
+
+
 def test_bad_seed_sets_are_named(tmp_path, capsys):
     assert main(["rl", "train", "--algo", "ppo", "--seeds", "1", "1"]) == 2
     assert "distinct integers" in capsys.readouterr().err
@@ -139,3 +154,7 @@ def test_bad_seed_sets_are_named(tmp_path, capsys):
     assert "not a folder" in capsys.readouterr().err
     assert main(["rl", "baselines", str(tmp_path)]) == 2
     assert "no seed sets" in capsys.readouterr().err
+    assert main(["rl", "baselines", "--report-only", "--out", str(tmp_path)]) == 2
+    assert "no baselines.json" in capsys.readouterr().err
+    assert main(["rl", "baselines", str(tmp_path), "--report-only"]) == 2
+    assert "give no RUNS" in capsys.readouterr().err
