@@ -145,6 +145,23 @@ def test_committed_baselines_report_recomputes_from_its_stored_episodes():
     assert baselines.markdown(baselines.recompute(stored)["rungs"]) == (root / "README.md").read_text()
 
 
+def test_committed_leaderboard_rows_recompute_from_their_stored_episodes():
+    """results/rl/leaderboard.json: each row's score, failures and IQM with its interval from its
+    episodes in scores/ (a seed set's split into its seeds, in seed order)."""
+    from capri_gym.rl.score import iqm_columns, row_slug, score_runs
+
+    root = Path(__file__).resolve().parents[3] / "results" / "rl"
+    rows = json.loads((root / "leaderboard.json").read_text())["rows"]
+    assert any(r.get("seeds", 1) >= 5 for r in rows)
+    for row in rows:
+        stored = json.loads((root / "scores" / f"{row_slug(row['policy'])}.json").read_text())
+        runs, k = stored["runs"], int(stored.get("seeds", 1))
+        n = len(runs) // k
+        again = {**score_runs(runs), **iqm_columns([runs[s * n:(s + 1) * n] for s in range(k)])}
+        for key in ("score", "failed", "n", "seeds", "iqm", "iqm_lo", "iqm_hi"):
+            assert again[key] == row[key], (row["policy"], key)
+
+
 def test_bad_seed_sets_are_named(tmp_path, capsys):
     assert main(["rl", "train", "--algo", "ppo", "--seeds", "1", "1"]) == 2
     assert "distinct integers" in capsys.readouterr().err
