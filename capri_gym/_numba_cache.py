@@ -29,11 +29,12 @@ dispatch), relative to the package."""
 
 def kernel_sources() -> list[Path]:
     """Every source file of the package that compiled code is made from: a cached numba kernel
-    (``cache=True``), a numba overload (``numba.extending``: its code is generated when a
-    kernel is compiled) or one of :data:`GENERATOR_INPUTS`."""
+    (``cache=True``, or the options of :mod:`capri_gym._jit`), a numba overload
+    (``numba.extending``: its code is generated when a kernel is compiled) or one of
+    :data:`GENERATOR_INPUTS`."""
     def made_from(p: Path) -> bool:
         text = p.read_text(encoding="utf-8")
-        return "cache=True" in text or "numba.extending" in text or \
+        return "cache=True" in text or "capri_gym._jit" in text or "numba.extending" in text or \
             p.relative_to(_ROOT).as_posix() in GENERATOR_INPUTS
 
     return sorted(p for p in _ROOT.rglob("*.py") if made_from(p))
@@ -84,10 +85,16 @@ def configure() -> Path:
     return path
 
 
-def is_cold(pattern: str = "*run_lanes*.nbi") -> bool:
-    """Whether the cache folder holds no compiled kernel named like ``pattern`` yet (the
-    first run of this version of the kernels compiles them, ~15-40 s on 2 cores)."""
+KERNEL_FILES = {"scalar": "*run_lanes*.nbi", "exact": "*run_tiles*.nbi", "fast": "*run_tiles*.nbi"}
+"""The cache index files of each core's episode kernels (the lane-vector core's two trig modes
+share theirs)."""
+
+
+def is_cold(core: str = "scalar") -> bool:
+    """Whether the cache folder holds no compiled episode kernel of ``core`` yet (a key of
+    :data:`KERNEL_FILES`): the first run of this version of the kernels compiles them (10-20 s
+    per kernel on 2 cores)."""
     import numba
 
     folder = Path(numba.config.CACHE_DIR or cache_dir())
-    return not any(folder.rglob(pattern))
+    return not any(folder.rglob(KERNEL_FILES[core]))

@@ -8,7 +8,8 @@ each length is generated once. A layout's size is then a number declared in one 
 (:mod:`capri_gym.artefacts.stages`), not a count of terms typed out in every kernel.
 
 Each helper is a plain Python function (the reference semantics, usable outside numba) with a
-numba overload that is inlined into its caller.
+numba overload, compiled once per length and position and inlined into its caller by LLVM
+(:mod:`capri_gym._jit`).
 
 Example
 -------
@@ -28,6 +29,8 @@ from typing import Any
 from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
+
+from capri_gym._jit import INLINE_GENERATED
 
 __all__ = ["col_tuple", "put_col", "vector_tuple", "put_vector", "row_tuple", "plane_tuple", "put_plane",
            "picker", "with_item", "with_items", "named_from"]
@@ -67,7 +70,7 @@ def col_tuple(arr: Any, r0: int, j: int, n: int) -> tuple:
     return tuple(arr[r0 + c, j] for c in range(n))
 
 
-@overload(col_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(col_tuple, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _col_tuple(arr, r0, j, n):
     width = _literal(n, "col_tuple")
     return _generated(("col", width), "arr, r0, j, n",
@@ -80,7 +83,7 @@ def put_col(arr: Any, r0: int, j: int, t: tuple) -> None:
         arr[r0 + c, j] = v
 
 
-@overload(put_col, inline="always", jit_options={"nogil": True})
+@overload(put_col, jit_options=INLINE_GENERATED)
 def _put_col(arr, r0, j, t):
     width = _length(t, "put_col")
     targets = ", ".join(f"arr[r0 + {c}, j]" for c in range(width))
@@ -93,7 +96,7 @@ def vector_tuple(arr: Any, r0: int, n: int) -> tuple:
     return tuple(arr[r0 + c] for c in range(n))
 
 
-@overload(vector_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(vector_tuple, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _vector_tuple(arr, r0, n):
     width = _literal(n, "vector_tuple")
     return _generated(("vector", width), "arr, r0, n",
@@ -105,7 +108,7 @@ def row_tuple(arr: Any, i: int, n: int) -> tuple:
     return tuple(arr[i, c] for c in range(n))
 
 
-@overload(row_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(row_tuple, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _row_tuple(arr, i, n):
     width = _literal(n, "row_tuple")
     return _generated(("row", width), "arr, i, n",
@@ -118,7 +121,7 @@ def put_vector(arr: Any, r0: int, t: tuple) -> None:
         arr[r0 + c] = v
 
 
-@overload(put_vector, inline="always", jit_options={"nogil": True})
+@overload(put_vector, jit_options=INLINE_GENERATED)
 def _put_vector(arr, r0, t):
     width = _length(t, "put_vector")
     targets = ", ".join(f"arr[r0 + {c}]" for c in range(width))
@@ -131,7 +134,7 @@ def plane_tuple(arr: Any, k: int, j: int, n: int) -> tuple:
     return tuple(arr[k, c, j] for c in range(n))
 
 
-@overload(plane_tuple, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(plane_tuple, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _plane_tuple(arr, k, j, n):
     width = _literal(n, "plane_tuple")
     return _generated(("plane", width), "arr, k, j, n",
@@ -144,7 +147,7 @@ def put_plane(arr: Any, k: int, j: int, t: tuple) -> None:
         arr[k, c, j] = v
 
 
-@overload(put_plane, inline="always", jit_options={"nogil": True})
+@overload(put_plane, jit_options=INLINE_GENERATED)
 def _put_plane(arr, k, j, t):
     width = _length(t, "put_plane")
     targets = ", ".join(f"arr[k, {c}, j]" for c in range(width))
@@ -155,9 +158,8 @@ def _put_plane(arr, k, j, t):
 def picker(n: int) -> Callable[[bool, tuple, tuple], tuple]:
     """``pick(c, a, b)``: a if c else b, field by field for n-tuples (selects, no branch).
 
-    A compiled function per length (``inline="always"``, made once per n), not an overload:
-    numba inlines a plain function before typing, and an overload with a conditional in it
-    after, where its SSA check warns about the inlined phi nodes.
+    A compiled function per length (made once per n, inlined by LLVM: :mod:`capri_gym._jit`),
+    not an overload.
 
     Example
     -------
@@ -167,7 +169,7 @@ def picker(n: int) -> Callable[[bool, tuple, tuple], tuple]:
     key = ("picker", int(n))
     if key not in _IMPLS:
         body = "return " + _tuple_text([f"a[{i}] if c else b[{i}]" for i in range(int(n))])
-        _IMPLS[key] = njit(inline="always", nogil=True)(_generated(("pick", int(n)), "c, a, b", body))
+        _IMPLS[key] = njit(**INLINE_GENERATED)(_generated(("pick", int(n)), "c, a, b", body))
     return _IMPLS[key]
 
 
@@ -176,7 +178,7 @@ def with_item(t: tuple, i: int, v: Any) -> tuple:
     return tuple(v if c == i else x for c, x in enumerate(t))
 
 
-@overload(with_item, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(with_item, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _with_item(t, i, v):
     width = _length(t, "with_item")
     at = _literal(i, "with_item")
@@ -204,7 +206,7 @@ def _positions(at: Any, values: Any, what: str) -> list[int]:
     return positions
 
 
-@overload(with_items, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(with_items, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _with_items(t, at, values):
     width = _length(t, "with_items")
     positions = _positions(at, values, "with_items")
@@ -225,7 +227,7 @@ def named_from(cls: Any, arr: Any, n: int, at: tuple[int, ...], values: tuple) -
     return cls(*fields)
 
 
-@overload(named_from, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(named_from, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _named_from(cls, arr, n, at, values):
     width = _literal(n, "named_from")
     positions = _positions(at, values, "named_from")

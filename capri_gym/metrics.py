@@ -8,7 +8,7 @@ The rollout, the env's ``info`` at episode end, the reproduction and the tuner a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 __all__ = ["compute_metrics", "PAPER_ERR_UNIT", "FAIL_ERR2", "METRIC_NAMES"]
 
@@ -113,22 +113,24 @@ def compute_metrics(
     return out
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _peaks_and_counts(cmd: np.ndarray, i_max: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per lane of (N, n, 2) current commands (A): the peak |Ic| per joint (0 before the
     first sample; the nan of the periods after a stop are skipped), the number of periods
     with |Ic| over ``i_max`` (2,) per joint (a nan is never over) and the number of periods
     that ran (finite Ic1).
 
-    One pass over the commands in place of five numpy passes over (N, n, 2) temporaries; a
-    maximum and a count do not depend on the order, so the result is numpy's bit for bit
-    (``np.fmax.reduce`` with ``initial=0``, ``np.sum(|Ic| > i_max)``; tests/test_capri_gym/test_metrics.py).
+    One pass over the commands in place of five numpy passes over (N, n, 2) temporaries, on one
+    thread (a ``parallel=True`` loop cost 2-3 s of first compile to save about a millisecond
+    per batch); a maximum and a count do not depend on the order, so the result is numpy's bit
+    for bit (``np.fmax.reduce`` with ``initial=0``, ``np.sum(|Ic| > i_max)``;
+    tests/test_capri_gym/test_metrics.py).
     """
     n_lanes, n, n_joints = cmd.shape
     peak = np.zeros((n_lanes, n_joints))
     over = np.zeros((n_lanes, n_joints), dtype=np.int64)
     ran = np.zeros(n_lanes, dtype=np.int64)
-    for i in prange(n_lanes):
+    for i in range(n_lanes):
         for k in range(n):
             if np.isfinite(cmd[i, k, 0]):
                 ran[i] += 1

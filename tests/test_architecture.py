@@ -114,7 +114,7 @@ def test_env_is_registered_after_import_in_either_order(order):
 # The floors inside capri_gym, lowest first: a module imports its own floor or lower ones only.
 # ``capri_gym`` itself (the package face: version, lazy names, env registration) is above all.
 CAPRI_GYM_FLOORS = (
-    ("config", "_numba_cache", "_tuples", "provenance", "sources", "metrics", "seed_stats"),
+    ("config", "_jit", "_numba_cache", "_tuples", "provenance", "sources", "metrics", "seed_stats"),
     ("model",),
     ("trajectories", "feasibility"),
     ("artefacts", "controllers"),

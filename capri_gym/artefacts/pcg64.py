@@ -34,6 +34,8 @@ import numpy as np
 from numba import njit
 from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
+from capri_gym._jit import INLINE
+
 __all__ = ["seed_stream", "next_uint64", "next_double", "standard_normal", "draw_noise_native"]
 
 _U = np.uint64
@@ -46,7 +48,7 @@ _MUL_HI, _MUL_LO = _U(2549297995355413924), _U(4865540595714422341)  # PCG_DEFAU
 _KI, _WI, _FI = ki_double.astype(np.uint64), wi_double.astype(np.float64), fi_double.astype(np.float64)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _hashmix(value, hash_const):
     """(mixed value, next hash constant): SeedSequence's hashmix, uint32 in uint64 words."""
     value = (value ^ hash_const) & _M32
@@ -55,13 +57,13 @@ def _hashmix(value, hash_const):
     return value ^ (value >> _SHIFT16), hash_const
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _mix(x, y):
     r = (_MIX_L * x - _MIX_R * y) & _M32
     return r ^ (r >> _SHIFT16)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _mulhi(a, b):
     """The high 64 bits of the 128-bit product a b."""
     a_lo, a_hi, b_lo, b_hi = a & _M32, a >> _U(32), b & _M32, b >> _U(32)
@@ -70,7 +72,7 @@ def _mulhi(a, b):
     return p3 + (p1 >> _U(32)) + (p2 >> _U(32)) + carry
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _step(st):
     """state = state x multiplier + increment (mod 2^128)."""
     hi, lo = st[0], st[1]
@@ -131,7 +133,7 @@ def seed_stream(seed, spawn, st):
     _step(st)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def next_uint64(st):
     """PCG64's next output: step, then XSL-RR of the new state."""
     _step(st)
@@ -140,7 +142,7 @@ def next_uint64(st):
     return (v >> rot) | (v << ((_U(64) - rot) & _U(63)))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def next_double(st):
     """Uniform [0, 1) double from the top 53 bits of the next output."""
     return float(next_uint64(st) >> _U(11)) * (1.0 / 9007199254740992.0)

@@ -39,6 +39,7 @@ import math
 import numpy as np
 from numba import njit
 
+from capri_gym._jit import INLINE
 from capri_gym.artefacts.stages import NXI
 from capri_gym.model.trig import cos_sin_poly, log_poly
 
@@ -60,7 +61,7 @@ _TWO_M53 = 2.0 ** -53
 _TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _round(c0, c1, c2, c3, k0, k1):
     """One Philox4x32 round (words and key as uint64 values below 2**32)."""
     p0 = _M0 * c0
@@ -68,7 +69,7 @@ def _round(c0, c1, c2, c3, k0, k1):
     return ((p1 >> _S32) ^ c1 ^ k0, p1 & _MASK, (p0 >> _S32) ^ c3 ^ k1, p0 & _MASK)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def philox4x32(c0, c1, c2, c3, k0, k1):
     """Philox4x32-10 of counter (c0, c1, c2, c3) and key (k0, k1): four 32-bit words.
 
@@ -88,7 +89,7 @@ def philox4x32(c0, c1, c2, c3, k0, k1):
     return _round(c[0], c[1], c[2], c[3], (k0 + _W0 * 9) & _MASK, (k1 + _W1 * 9) & _MASK)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _pair(k0, k1, r0, r1, pair, stream):
     """The two standard normals of one block (Box-Muller; see the module docstring)."""
     a, b, c, d = philox4x32(r0, r1, pair, stream, k0, k1)
@@ -99,7 +100,7 @@ def _pair(k0, k1, r0, r1, pair, stream):
     return rho * cs, rho * sn
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def philox_noise(seed, row, pot_on, tach_on):
     """One row of a run's noise block, [xi_pot, tach x 6]: a pure function of its arguments.
 

@@ -19,6 +19,7 @@ from collections import namedtuple
 from numba import njit, types
 from numba.extending import overload
 
+from capri_gym._jit import INLINE
 from capri_gym._tuples import put_vector, vector_tuple, with_items
 from capri_gym.model.trig import exp_poly
 
@@ -122,7 +123,7 @@ def exp_of(A, x: float) -> float:
     return math.exp(x)
 
 
-@overload(exp_of, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(exp_of, jit_options=INLINE)
 def _exp_of_overload(A, x):
     if isinstance(A, types.NamedUniTuple) and A.instance_class is FastLaneArtefacts:
         return lambda A, x: exp_poly(x)
@@ -153,7 +154,7 @@ NXI = 7
 """Width of one period's noise block: [xi_pot, tach (2 channels x [ripple, additive, burst])]."""
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def draw_noise(pot_on, tach_on, gp, gt, XI, lo, hi):
     """Draw rows lo .. hi-1 of ``XI``: the next periods' noise blocks of a run (section 4).
 
@@ -177,7 +178,7 @@ def _reset_state(S):
     put_vector(S, 0, S_START)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _quantise(u, step, levels, bounded):
     """Mid-tread signed quantiser Q(u; L, b) with L = step, 2^(b-1) = levels."""
     q = math.floor(u / step + 0.5)
@@ -189,7 +190,7 @@ def _quantise(u, step, levels, bounded):
     return step * q
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def tach_channel(A, sat, run, since, v, xi0, xi1, xi2, Ts):
     """One tachometer channel, pure: link-side speed v (rad/s) -> (reading, sat, run, since).
 
@@ -215,7 +216,7 @@ def tach_channel(A, sat, run, since, v, xi0, xi1, xi2, Ts):
     return _quantise(u, A[A_TACH_STEP], A[A_TACH_LEVELS], True) / G, sat, run, since
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def measure_stage(A, s, x, xi, Ts):
     """Measured vector y of the true state x, pure: (y, s') from the stage memory s.
 
@@ -276,19 +277,19 @@ def measure_stage(A, s, x, xi, Ts):
     return (p11m, p12m, p22m, v11m, v12_out, v22m), s_new
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def load_state(S):
     """The stage memory array S as an ``NS``-tuple (for the pure stages)."""
     return vector_tuple(S, 0, NS)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def store_state(S, s):
     """Write the ``NS``-tuple s into the stage memory array S."""
     put_vector(S, 0, s)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _measure(A, S, x, xi_pot, t0, t1, t2, t3, t4, t5, Ts):
     """:func:`measure_stage` on the stage memory array S (updated in place); returns y."""
     y, s = measure_stage(A, load_state(S), x, (xi_pot, t0, t1, t2, t3, t4, t5), Ts)
@@ -296,14 +297,14 @@ def _measure(A, S, x, xi_pot, t0, t1, t2, t3, t4, t5, Ts):
     return y
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _command_from_torque(A, tau1, tau2):
     """Controller torque (N m, link side) -> actuator command u (units of A[A_IUNIT])."""
     scale = A[A_NKT] * A[A_IUNIT]
     return tau1 / scale, tau2 / scale
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _actuate(A, u1, u2):
     """Software current limit and DAC (2.1, 2.6): command u -> applied torques (N m)."""
     i1 = min(max(u1 * A[A_IUNIT], -A[A_IMAX1]), A[A_IMAX1])

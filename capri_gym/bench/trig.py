@@ -32,7 +32,7 @@ from capri_gym.model.trig import cos_sin_poly
 _OPTS = {"error_model": "numpy", "boundscheck": False, "nogil": True}
 
 
-@njit(**_OPTS, inline="always")
+@njit(**_OPTS, forceinline=True)
 def _libm_cos_sin(x: float) -> tuple[float, float]:
     return math.cos(x), math.sin(x)
 

@@ -23,7 +23,7 @@ from capri_gym.commands.checks import (
 from capri_gym.commands.info import parse_saturation
 from capri_gym.controllers import controller_names
 
-COMPILE_NOTICE = "compiling the simulation kernels (first run only, ~15-40 s)"
+COMPILE_NOTICE = "compiling the simulation kernels (first run only, ~10-20 s)"
 
 HELP = "simulate a paper controller on a trajectory: err1/err2, torques, --json, --plot"
 

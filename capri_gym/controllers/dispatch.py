@@ -21,6 +21,7 @@ from numba import njit, types
 from numba.core.errors import TypingError
 from numba.extending import overload
 
+from capri_gym._jit import INLINE
 from capri_gym.controllers.laws import NSIG
 from capri_gym.controllers.registry import entry_of_id
 
@@ -57,16 +58,13 @@ def _constant_law(cid) -> Callable:
     return entry_of_id(cid.literal_value).law
 
 
-_JIT = {"cache": True, "nogil": True}
-
-
-@overload(signals_of, prefer_literal=True, inline="always", jit_options=_JIT)
+@overload(signals_of, prefer_literal=True, jit_options=INLINE)
 def _signals_of_overload(cid, g, o, Pb, y, r):
     law = _constant_law(cid)
     return lambda cid, g, o, Pb, y, r: law(g, o, Pb, y, r)
 
 
-@overload(law_of, prefer_literal=True, inline="always", jit_options=_JIT)
+@overload(law_of, prefer_literal=True, jit_options=INLINE)
 def _law_of_overload(cid, g, o, Pb, y, r):
     law = _constant_law(cid)
     return lambda cid, g, o, Pb, y, r: law(g, o, Pb, y, r)[:3]

@@ -25,6 +25,7 @@ from typing import TypeVar
 
 from numba import njit
 
+from capri_gym._jit import INLINE
 from capri_gym.model.dynamics import P_D11, P_D22, P_H, P_J22, P_K, cos_sin_of, link_accel
 
 # Option array layout.
@@ -76,13 +77,13 @@ def law(*gain_names: str) -> Callable[[_F], _F]:
 
 
 # ---- shared building blocks ---------------------------------------------------------------
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _sl_signals(lam, e, de, rd1, rd2):
     """Slotine-Li signals of one joint: (qr', qr'', s) from error e, e' and desired v, a."""
     return rd1 - lam * e, rd2 - lam * de, de + lam * e
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _rigid_sl(d11, d22, hc, hs, v1, v2, qr1a, qr2a, qr1b, qr2b, s1, s2, kd1, kd2):
     """Rigid two-link Slotine-Li torques D qr'' + C qr' - diag(kd1, kd2) s.
 
@@ -94,20 +95,20 @@ def _rigid_sl(d11, d22, hc, hs, v1, v2, qr1a, qr2a, qr1b, qr2b, s1, s2, kd1, kd2
     return tau1, tau2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _solve_D(d11, d22, hc, b1, b2):
     """x = D^-1 b for D = [[d11, hc], [hc, d22]] (same arithmetic as ``link_accel``)."""
     inv_det = 1.0 / (d11 * d22 - hc * hc)
     return (d22 * b1 - hc * b2) * inv_det, (d11 * b2 - hc * b1) * inv_det
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _link_energy(d11, d22, hc, s1, s2):
     """1/2 s^T D s (J for s in rad/s)."""
     return 0.5 * (d11 * s1 * s1 + 2.0 * hc * s1 * s2 + d22 * s2 * s2)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
     """Section 8.4, shared by controllers 1-4.
 
@@ -158,7 +159,7 @@ def _flex_common(lam1, lam2, kd11, kd22, base_p12, Pb, y, r):
 
 # ---- the seven laws: each returns the NSIG signals -------------------------------------------
 @law("kp1", "kp2", "kd1", "kd2")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def pd_law(g, o, Pb, y, r):
     """PD on the motor variables (8.1): g = [kp1, kp2, kd1, kd2]."""
     tau1 = -g[0] * (y[0] - r[0, 0]) - g[2] * (y[3] - r[0, 1])
@@ -166,14 +167,14 @@ def pd_law(g, o, Pb, y, r):
     return tau1, tau2, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN, _NAN
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _rigid_joint2(o, Pb):
     """Joint-2 inertia of the rigid model of SLI/SPB (section 8.2 [CHOICE])."""
     return Pb[P_D22] + Pb[P_J22] if o[O_RIGID_J22] != 0.0 else Pb[P_D22]
 
 
 @law("lam1", "lam2", "kd11", "kd22")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def sli_law(g, o, Pb, y, r):
     """Slotine-Li on the motor variables q = (p11, p22) (8.2): g = [lam1, lam2, kd11, kd22]."""
     e1, de1 = y[0] - r[0, 0], y[3] - r[0, 1]
@@ -189,7 +190,7 @@ def sli_law(g, o, Pb, y, r):
 
 
 @law("lam1", "lam2", "kp", "kd11", "kd22")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def spb_law(g, o, Pb, y, r):
     """Singular-perturbation based (8.3): g = [lam1, lam2, kp, kd11, kd22]."""
     e1, de1 = y[0] - r[0, 0], y[3] - r[0, 1]
@@ -209,7 +210,7 @@ def spb_law(g, o, Pb, y, r):
 
 
 @law("lam1", "lam2", "k1", "k2", "kd11", "kd22")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def c1_law(g, o, Pb, y, r):
     """Cascade, Seibert-Suarez (8.5): g = [lam1, lam2, k1, k2, kd11, kd22].
 
@@ -225,7 +226,7 @@ def c1_law(g, o, Pb, y, r):
     return tau1, tau2, V, p22d, dp22d, ddp22d, s11, s12, _NAN
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _backstepping(g, kc, Pb, y, r):
     """Controllers 2 and 3 (8.6, 8.7): g = [lam1, lam2, lb2, lb3, kd11, kd22].
 
@@ -244,7 +245,7 @@ def _backstepping(g, kc, Pb, y, r):
 
 
 @law("lam1", "lam2", "lb2", "lb3", "kd11", "kd22")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def c2_law(g, o, Pb, y, r):
     """Backstepping (8.6), kc = o[O_KC].
 
@@ -258,7 +259,7 @@ def c2_law(g, o, Pb, y, r):
 
 
 @law("lam1", "lam2", "lb2", "lb3", "kd11", "kd22")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def c3_law(g, o, Pb, y, r):
     """Modified backstepping (8.7): C2's law with kc = 1.
 
@@ -271,7 +272,7 @@ def c3_law(g, o, Pb, y, r):
 
 
 @law("lam1", "lam2", "kd11", "kd22", "kd33")
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def c4_law(g, o, Pb, y, r):
     """Passivity / energy shaping (8.8): g = [lam1, lam2, kd11, kd22, kd33].
 

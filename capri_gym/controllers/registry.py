@@ -18,7 +18,7 @@ call, nothing else::
     from capri_gym.controllers.laws import law
 
     @law("kp1", "kp2", "kd1", "kd2")
-    @njit(cache=True, nogil=True, inline="always")
+    @njit(nogil=True, forceinline=True, error_model="numpy")  # as the paper's laws (capri_gym._jit)
     def my_law(g, o, Pb, y, r):
         ...  # return the NSIG signals (laws.SIG_* layout), nan where undefined
 
@@ -127,7 +127,8 @@ def register_controller(
         Registry name: a lower-case identifier not yet registered and not ``all``.
     law
         The compiled law, ``@law(...)``-decorated (:func:`capri_gym.controllers.laws.law`),
-        ``@njit(inline="always")``, returning the ``NSIG`` signals. Kernels inlining a law
+        ``@njit(forceinline=True, error_model="numpy")`` (:mod:`capri_gym._jit`; ``inline="always"``
+        works too, and compiles slower), returning the ``NSIG`` signals. Kernels inlining a law
         defined outside the package compile without the disk cache.
     gains
         Its gain specification: a :class:`GainSpec`, or a mapping in the form of one

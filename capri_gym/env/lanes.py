@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from capri_gym._jit import INLINE
 from capri_gym.artefacts.pcg64 import draw_noise_native, seed_stream
 from capri_gym.env.layout import NOBS, OBS_PREV, OBS_REF, OBS_Y, observation_bounds
 from capri_gym.env.setup import EnvSetup
@@ -82,7 +83,7 @@ NTR = 5
 BAD_ACTION = -1
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _clip(v, lo, hi):
     return min(max(v, lo), hi)
 
@@ -106,14 +107,14 @@ def _observe(L, i, r, K, obs):
     L[i, L_OUT + O_E12M] = L[i, L_Y + 1] - r[1, 0]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _record_errors(L, i, TR, k):
     TR[i, k, 0] = L[i, L_OUT + O_E11]
     TR[i, k, 1] = L[i, L_OUT + O_E12]
     TR[i, k, 2] = L[i, L_OUT + O_E12M]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _state(L, i, c):
     return (L[i, c], L[i, c + 1], L[i, c + 2], L[i, c + 3], L[i, c + 4], L[i, c + 5])
 
@@ -129,10 +130,15 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, lanes, seeds, x0, plants, ST, FILL
     for m in range(lanes.shape[0]):
         i = lanes[m]
         run_seeds[i] = seeds[m]
-        L[i, L_P:L_A] = plants[m if plants.shape[0] > 1 else 0]
-        L[i, L_X:L_Y] = x0[m]
+        p = m if plants.shape[0] > 1 else 0
+        for c in range(L_A - L_P):  # loops, not slice assignments: those compile numpy's
+            L[i, L_P + c] = plants[p, c]  # broadcasting machinery, seconds of first compile
+        for c in range(L_Y - L_X):
+            L[i, L_X + c] = x0[m, c]
         if record:  # rows beyond the last episode's are still NaN
-            TR[i, :IDX[i, I_K] + 1, :] = math.nan
+            for k in range(IDX[i, I_K] + 1):
+                for c in range(TR.shape[2]):
+                    TR[i, k, c] = math.nan
         seed_stream(run_seeds[i], 0, ST[i, 0])
         seed_stream(run_seeds[i], 1, ST[i, 1])
         FILL[i] = min(FIRST_ROWS, XI.shape[1])
@@ -140,7 +146,8 @@ def _reset_lanes(L, IDX, XI, ref, K, OBS, TR, lanes, seeds, x0, plants, ST, FILL
                           XI[i], 0, FILL[i])
         reset_state(L[i, L_S:L_X])
         L[i, L_U], L[i, L_U + 1] = 0.0, 0.0
-        L[i, L_OUT:L_OUT + NOUT] = 0.0
+        for c in range(NOUT):
+            L[i, L_OUT + c] = 0.0
         y = measure_once(L[i, L_A:L_S], L[i, L_S:L_X], _state(L, i, L_X), XI[i], 0, K[K_TS])
         for j in range(6):
             L[i, L_Y + j] = y[j]
@@ -162,18 +169,18 @@ def _refill_lane(L, IDX, XI, ST, FILL, i):
     IDX[i, I_POS] = 0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _excess(v, limit):
     """max(|v| / limit - 1, 0): the violation of ``limit``, relative to it."""
     return max(abs(v) / limit - 1.0, 0.0)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _finite_cost(c):
     return c if math.isfinite(c) else SCALED_BOUND  # a diverged lane's violation, as the numpy form
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _lane_cost(L, i, K, COST):
     """The constraint violations of lane i's action and state columns into ``COST[i]``."""
     cur, spd, defl = K[K_LIMITS], K[K_LIMITS + 1], K[K_LIMITS + 2]
@@ -182,7 +189,7 @@ def _lane_cost(L, i, K, COST):
     COST[i, 2] = _finite_cost(_excess(L[i, L_X + 2] - L[i, L_X + 1], defl))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _lane_period(L, IDX, XI, ref, K, OBS, TR, REW, i, substeps, Ts, record, escale):
     """One control period of active lane i under its action columns: state, measurement,
     observation, outputs and the task's reward ``REW[i]``; the lane ends on divergence or at
@@ -249,7 +256,8 @@ def _step_lanes(L, IDX, XI, ref, K, OBS, TR, REW, COST, ACC, repeat, ST, FILL):
     record = K[K_RECORD] != 0.0
     escale = Ts / PAPER_ERR_UNIT
     for i in range(n):
-        ACC[i, :] = 0.0
+        for c in range(ACC.shape[1]):
+            ACC[i, c] = 0.0
         for _ in range(repeat):
             if IDX[i, I_ACTIVE] == 0:
                 break

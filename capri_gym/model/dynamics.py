@@ -22,6 +22,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
+from capri_gym._jit import INLINE, INLINE_GENERATED
 from capri_gym.model.params import PlantParams
 from capri_gym.model.trig import cos_sin_poly
 
@@ -127,7 +128,7 @@ def _sincos(typingctx, x):
     return sig, codegen
 
 
-@overload(cos_sin, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(cos_sin, jit_options=INLINE)
 def _cos_sin_overload(x):
     if HAS_SINCOS:
         return lambda x: _sincos(x)
@@ -194,7 +195,7 @@ def cos_sin_of(P, x: float) -> tuple[float, float]:
     return math.cos(x), math.sin(x)
 
 
-@overload(cos_sin_of, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(cos_sin_of, jit_options=INLINE)
 def _cos_sin_of_overload(P, x):
     if isinstance(P, types.NamedUniTuple) and P.instance_class is FastLanePlant:
         return lambda P, x: cos_sin_poly(x)
@@ -204,7 +205,7 @@ def _cos_sin_of_overload(P, x):
 
 
 # ---- compiled kernels ---------------------------------------------------------------------
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def link_accel(P, p11, p12, p22, v11, v12, tau1):
     """Link accelerations (p11'', p12'') from D a = w (section 2), rad/s^2.
 
@@ -221,7 +222,7 @@ def link_accel(P, p11, p12, p22, v11, v12, tau1):
     return a11, a12
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _accel(P, p11, p12, p22, v11, v12, v22, tau1, tau2):
     """Accelerations (p11'', p12'', p22'') for link-side torques, without friction."""
     a11, a12 = link_accel(P, p11, p12, p22, v11, v12, tau1)
@@ -229,7 +230,7 @@ def _accel(P, p11, p12, p22, v11, v12, v22, tau1, tau2):
     return a11, a12, a22
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _rhs(P, x0, x1, x2, x3, x4, x5, tau1, tau2):
     """State derivative, with the motor friction of P when it is switched on."""
     if P[P_FRIC] != 0.0:
@@ -239,13 +240,14 @@ def _rhs(P, x0, x1, x2, x3, x4, x5, tau1, tau2):
     return x3, x4, x5, a11, a12, a22
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _rk4(P, x, tau1, tau2, dt):
     """One classical RK4 step of length dt (s) with torques held; x is a 6-tuple.
 
-    The four stages are one loop with one call site of the right-hand side: numba inlines
-    every call site, and one site instead of four cuts the compile time of a kernel by about
-    a quarter. The arithmetic is that of the four written-out stages, bit for bit.
+    The four stages are one loop with one call site of the right-hand side (when numba
+    copied every call site's IR, one site instead of four cut a kernel's compile time by a
+    quarter; the right-hand side is now typed once, :mod:`capri_gym._jit`). The arithmetic is
+    that of the four written-out stages, bit for bit.
     """
     x0, x1, x2, x3, x4, x5 = x
     k0 = k1 = k2 = k3 = k4 = k5 = 0.0  # slope of the previous stage
@@ -311,14 +313,14 @@ def _written_out(substeps: int, n_delay: int):
     return _WRITTEN_OUT[key]
 
 
-@overload(_integrate_period, prefer_literal=True, inline="always", jit_options={"nogil": True})
+@overload(_integrate_period, prefer_literal=True, jit_options=INLINE_GENERATED)
 def _integrate_period_overload(P, x, tau_prev1, tau_prev2, tau1, tau2, n_delay, substeps, Ts):
     if isinstance(substeps, types.IntegerLiteral) and isinstance(n_delay, types.IntegerLiteral):
         return _written_out(substeps.literal_value, n_delay.literal_value)
     return _integrate_period  # runtime substeps: the loop above, compiled as it is
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _energy(P, x0, x1, x2, x3, x4, x5):
     """Total energy E = 1/2 p1'^T D p1' + 1/2 J22 p22'^2 + 1/2 k (p12 - p22)^2 (J)."""
     hc = P[P_H] * math.cos(x1 - x0)

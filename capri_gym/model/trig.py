@@ -69,6 +69,8 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic, overload
 
+from capri_gym._jit import INLINE
+
 __all__ = ["cos_sin_poly", "exp_poly", "log_poly", "select", "XMAX", "EXP_MIN"]
 
 def select(c: bool, a: float, b: float) -> float:
@@ -86,7 +88,7 @@ def _select(typingctx, c, a, b):
     return sig, codegen
 
 
-@overload(select, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(select, jit_options=INLINE)
 def _select_overload(c, a, b):
     return lambda c, a, b: _select(c, a, b)
 
@@ -120,7 +122,7 @@ _C5 = 2.08757232129817482790e-09  # 0x3E21EE9EBDB4B1C4
 _C6 = -1.13596475577881948265e-11  # 0xBDA8FAE9BE8838D4
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def cos_sin_poly(x: float) -> tuple[float, float]:
     """(cos x, sin x) by Cody-Waite reduction and minimax polynomials, branch-free.
 
@@ -158,8 +160,9 @@ def cos_sin_poly(x: float) -> tuple[float, float]:
     # beyond XMAX the products fn*Pk are rounded and lo (or hi, past 2**50) loses its
     # meaning: keep hi, clamped to [-1, 1], drop lo (the comparisons are false for nan,
     # which stays nan: inf - inf in `a` gives nan for x = +-inf)
-    # (selects, not conditional expressions: inlined into the lane kernels, numba's SSA pass
-    # mis-scopes the phis of conditional expressions and the lane loop is not vectorised)
+    # (selects, not conditional expressions: branch-free in the lane loop; when numba still
+    # copied this function's IR into the kernels, its SSA pass mis-scoped the phis of
+    # conditional expressions and the lane loop was not vectorised)
     big = ax > XMAX
     h1 = select(hi > 1.0, 1.0, hi)
     h2 = select(h1 < -1.0, -1.0, h1)
@@ -210,7 +213,7 @@ def _pow2(typingctx, k):
     return sig, codegen
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def exp_poly(x: float) -> float:
     """exp(x) without a libm call, branch-free, for the fast mode's lane loops.
 
@@ -284,7 +287,7 @@ def _log_split(typingctx, x):
     return sig, codegen
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def log_poly(x: float) -> float:
     """Natural logarithm without a libm call, branch-free, for the fast mode's lane loops.
 

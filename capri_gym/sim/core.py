@@ -15,6 +15,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from capri_gym._jit import INLINE
 from capri_gym.artefacts.philox import philox_noise
 from capri_gym.controllers.dispatch import cacheable
 from capri_gym.sim.kernels import (
@@ -48,7 +49,7 @@ FULL_COLS = STATE_COLS + MEAS_COLS + ("tau1_cmd", "tau2_cmd", "tau1", "tau2", "V
 NFULL = len(FULL_COLS)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _record(err, full, record_full, k, x, y, r):
     """The errors (and the full trace's x, y) of sample k."""
     err[k, 0] = x[0] - r[0, 0]
@@ -60,7 +61,7 @@ def _record(err, full, record_full, k, x, y, r):
             full[k, 6 + i] = y[i]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _noise_row(philox, seed, row, pot_on, tach_on, gp, gt, XI):
     """Row 0 of ``XI``: the noise block of the run's row ``row`` (0 at reset, k + 1 in period
     k), drawn from the PCG64 streams in sequence or computed by Philox from (seed, row)."""
@@ -71,7 +72,7 @@ def _noise_row(philox, seed, row, pot_on, tach_on, gp, gt, XI):
         draw_noise(pot_on, tach_on, gp, gt, XI, 0, 1)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _run_lane(P, Pb, cid, g, o, A, ref, x0, gp, gt, philox, seed, n_steps, substeps, Ts,
               max_angle, max_speed, err, cmd, full, record_full):
     """One closed-loop episode of one lane; fills the traces, returns (status, t_end).

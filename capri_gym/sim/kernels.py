@@ -39,6 +39,7 @@ import math
 from numba import njit, types
 from numba.extending import overload
 
+from capri_gym._jit import INLINE
 from capri_gym._tuples import row_tuple, with_items
 from capri_gym.artefacts.stages import (
     A_DELAY,
@@ -88,7 +89,7 @@ MEAS_COLS = tuple(f"{c}m" for c in STATE_COLS)
 """The measured vector y, same order."""
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def check(x, max_angle, max_speed):
     """Divergence status of a state 6-tuple (``OK`` = fine), branch-free (selects only)."""
     finite = (math.isfinite(x[0]) & math.isfinite(x[1]) & math.isfinite(x[2])
@@ -98,7 +99,7 @@ def check(x, max_angle, max_speed):
     return NONFINITE_STATE if not finite else (ANGLE_BOUND if angle else (SPEED_BOUND if speed else OK))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def advance(P, A, S, x, u1, u2, substeps, Ts):
     """Actuate the command u (current-limit units) and integrate one period (steps 3-4)."""
     ta1, ta2 = actuate(A, u1, u2)
@@ -108,7 +109,7 @@ def advance(P, A, S, x, u1, u2, substeps, Ts):
     return x, ta1, ta2
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def measure(A, S, x, XI, row, Ts):
     """Measure the state 6-tuple x with the noise block ``XI[row]`` (step 6)."""
     return _measure(A, S, x, XI[row, 0], XI[row, 1], XI[row, 2], XI[row, 3], XI[row, 4],
@@ -130,7 +131,7 @@ def _command(cid, g, o, Pb, A, y, r, u1, u2):
     return c1, c2, tau1, tau2, V, math.isfinite(tau1) and math.isfinite(tau2)
 
 
-@overload(_command, prefer_literal=True, inline="always", jit_options={"cache": True, "nogil": True})
+@overload(_command, prefer_literal=True, jit_options=INLINE)
 def _command_overload(cid, g, o, Pb, A, y, r, u1, u2):
     """The external action compiles no law; a controller id only its own (``law_of``)."""
     if isinstance(cid, types.IntegerLiteral) and cid.literal_value == CID_EXTERNAL:
@@ -144,7 +145,7 @@ def _command_overload(cid, g, o, Pb, A, y, r, u1, u2):
     return impl
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def period_pure(cid, g, o, Pb, P, A, s, x, y, r, u1, u2, xi, substeps, n_delay, Ts, max_angle,
                 max_speed):
     """One control period from t_k to t_(k+1), pure and straight-line: the one period.
@@ -201,7 +202,7 @@ def period_pure(cid, g, o, Pb, P, A, s, x, y, r, u1, u2, xi, substeps, n_delay, 
     return code, xn, yn, moved, c1, c2, tau1, tau2, ta1, ta2, V
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def period(cid, g, o, Pb, P, A, S, x, y, r, u1, u2, XI, row, substeps, Ts, max_angle, max_speed):
     """:func:`period_pure` on the stage-memory array S (updated in place), noise ``XI[row]``.
 

@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from capri_gym._jit import INLINE
 from capri_gym._tuples import col_tuple, named_from, picker, plane_tuple, put_col, put_plane
 from capri_gym.artefacts.philox import check_noise, philox_noise
 from capri_gym.artefacts.stages import (
@@ -185,7 +186,7 @@ def _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, cnt):
                     XT[r, c, j] = XT[r, c, sj]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(**INLINE)
 def _philox_tile(seeds, base, row0, cnt, pot_on, tach_on, XT):
     """Rows row0 .. row0+cnt-1 of every tile lane's Philox noise into ``XT[:cnt, :, j]``: one
     vector loop over the lanes per row (each number computed from (seed, row), no draws)."""
@@ -257,10 +258,11 @@ def _make_tile_kernel(spec: TileSpec) -> Callable[..., None]:
         XD = np.zeros((CHUNK, NXI))
         for t0 in range(lo, hi, TILE):
             base = np.uint64(t0)
+            one = np.int64(1)  # the reset row: a runtime count, or the helper compiles twice
             if PHILOX:
-                _philox_tile(seeds, base, 0, 1, POT, TACH, XT)
+                _philox_tile(seeds, base, np.int64(0), one, POT, TACH, XT)
             elif DRAWS:
-                _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, 1)
+                _draw_tile(gens_pot, gens_tach, src, t0, pot_on, tach_on, XD, XT, one)
             for j in range(TILE):
                 i = t0 + j
                 x = (X0[0, i], X0[1, i], X0[2, i], X0[3, i], X0[4, i], X0[5, i])

@@ -51,12 +51,15 @@ def test_a_cold_cache_is_told_apart_from_a_warm_one(tmp_path, monkeypatch):
     sub.mkdir()
     (sub / "core._make_lanes_kernel.locals.run_lanes-153.py311.nbi").write_bytes(b"")
     assert not _numba_cache.is_cold()
+    assert _numba_cache.is_cold("fast") and _numba_cache.is_cold("exact")  # the lane kernels are not
+    (sub / "tiles._make_tile_kernel.locals.run_tiles-248.py311.nbi").write_bytes(b"")
+    assert not _numba_cache.is_cold("fast") and not _numba_cache.is_cold("exact")
 
 
 def test_simulate_says_it_compiles_on_a_cold_cache(capsys, monkeypatch):
     from capri_gym.cli import main
 
-    monkeypatch.setattr(_numba_cache, "is_cold", lambda: True)
+    monkeypatch.setattr(_numba_cache, "is_cold", lambda core="scalar": True)
     assert main(["simulate", "--controller", "pd", "--T", "1", "--json"]) == 0
     captured = capsys.readouterr()
     assert "compiling the simulation kernels (first run only" in captured.err
