@@ -10,6 +10,8 @@ dropped).
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import signal
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -20,7 +22,7 @@ from capri_gym.controllers import Controller
 from capri_gym.rollout import BatchRollout, run_scenario
 from capri_gym.scenario import Scenario
 
-__all__ = ["Setting"]
+__all__ = ["Setting", "CompileAhead"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +78,11 @@ class Setting:
         lanes whose traces are dropped, so that memory stays bounded for any M."""
         return self.rollout(gains, seeds, traces=False).metrics
 
+    def compile_ahead(self) -> CompileAhead:
+        """Start compiling this setting's kernel in a new process, now (see
+        :class:`CompileAhead`)."""
+        return CompileAhead(self)
+
     def describe(self) -> dict[str, Any]:
         """Plain data for the run's config and provenance."""
         s = self.scenario.resolved()
@@ -90,3 +97,50 @@ class Setting:
             "belief_params": dataclasses.asdict(s.belief_params),
             "core": self.core,
         }
+
+
+class CompileAhead:
+    """A setting's kernel compiling in another process, into the disk cache.
+
+    This process then finds the kernel in the cache at its first call. A run that searches on
+    one core and reports on another starts the report core's compile here while it compiles
+    and runs the search core on the other CPU: on 2 cores the two first compiles overlap
+    instead of adding up. The child ignores Ctrl-C and is a daemon, so an interrupted run
+    exits at once (the child is stopped, not waited for); a failure only means that this
+    process compiles the kernel itself.
+    """
+
+    def __init__(self, setting: Setting) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._answer, send = ctx.Pipe(duplex=False)
+        self._process = ctx.Process(target=_compile_child, args=(setting, send), daemon=True)
+        self._process.start()
+        send.close()
+
+    def wait(self) -> str | None:
+        """Wait for the child: ``None`` when the kernel is compiled, else why not (one line)."""
+        self._process.join()
+        if self._answer.poll():
+            return self._answer.recv()
+        return f"the compiling process ended with exit code {self._process.exitcode}"
+
+
+def _compile_child(setting: Setting, answer: Any) -> None:
+    """The child of :class:`CompileAhead`: compile, say how it went, never a traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    try:
+        _compile(setting)
+    except Exception as exc:  # reported by the parent, which then compiles the kernel itself
+        first = (str(exc).splitlines() or [""])[0]
+        answer.send(f"{type(exc).__name__}: {first}")
+    else:
+        answer.send(None)
+
+
+def _compile(setting: Setting) -> None:
+    """Run ``setting``'s kernel once on a 10 ms episode: every compile-time constant of a
+    kernel (controller, stages, substeps, core, noise) is the setting's, the length is not."""
+    scenario = setting.scenario.replace(**{"sim.T": 0.01})
+    spec = setting.controller.spec
+    gains = (0.5 * (spec.lower + spec.upper))[None]  # inside the bounds, whatever the controller
+    scenario.lane_inputs(setting.controller, gains, [0], None, False).run(False, setting.core)

@@ -27,6 +27,7 @@ import dataclasses
 import datetime as _dt
 import importlib.util
 import json
+import multiprocessing
 import shlex
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -46,7 +47,7 @@ from capri_gym.trajectories import make_reference, paper_trajectory
 from tuning import report
 from tuning.config import TuneConfig
 from tuning.engine import Budget, Job, prepare_restarts, run_study
-from tuning.evaluator import Setting
+from tuning.evaluator import CompileAhead, Setting
 from tuning.objective import Objective
 from tuning.restarts import plot_restarts, restart_bests, restart_spread
 from tuning.space import SearchSpace
@@ -65,7 +66,7 @@ __all__ = ["tune", "RunResult", "best_tail", "resolve_traj", "make_setting", "pa
            "make_job"]
 
 
-COMPILE_NOTICE = ("compiling the simulation kernels (first run only: about 80 s for the fast and exact "
+COMPILE_NOTICE = ("compiling the simulation kernels (first run only: about 15 s for the fast and exact "
                   "lane kernels on a 2-core machine; later runs load them from the cache in seconds)")
 """Said before the first batch when the numba cache holds no compiled core yet."""
 
@@ -287,6 +288,7 @@ def tune(
     check_run_storage(storage_spec, run_dir)
     with run_lock(run_dir) if needs_lock(cfg, storage_spec) else contextlib.nullcontext():
         run_dir.mkdir(parents=True, exist_ok=True)
+        ahead = _compile_report_core_ahead(setting, cfg)
         stage1, stage1_info = stage1_gains(ctrl, cfg, space)
         log(stage1_line(ctrl.name, stage1_info, paper_label))
         study_name = f"{ctrl.name}-{traj_label(traj)}-{run_id}"
@@ -309,6 +311,9 @@ def tune(
                                                            command=list(command)))
         what = f"{ctrl.name} on {traj_label(traj)}"
         added, studies = run_budget(job, storage, cfg, more, run_dir, what, log)
+        failed = None if ahead is None else ahead.wait()  # the kernel is then in the cache
+        if failed is not None:
+            log(f"note: compiling the {cfg.report_core} core ahead failed ({failed}); compiling it here")
         best = _write_best(run_dir, studies, space, reported, ctrl, cfg, traj, (paper_label, paper), run_id)
         for line in bound_warnings(best):
             log(line)
@@ -402,6 +407,17 @@ def open_run_storage(job: Job, run_dir: Path) -> optuna.storages.BaseStorage:
     return storage
 
 
+def _compile_report_core_ahead(setting: Setting, cfg: TuneConfig) -> CompileAhead | None:
+    """On a cold kernel cache, the report core's first compile in another process while this
+    one compiles and runs the search core (:meth:`tuning.evaluator.Setting.compile_ahead`);
+    ``None`` when the search reports on its own core or the lane kernels are cached."""
+    if cfg.report_core == cfg.core or not _numba_cache.is_cold(cfg.report_core):
+        return None
+    if multiprocessing.current_process().daemon:  # a pool's worker may not start a process
+        return None
+    return setting.with_core(cfg.report_core).compile_ahead()
+
+
 def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, more: int | None,
                run_dir: Path, what: str, log: Any = print) -> tuple[int, list[optuna.Study]]:
     """Run what the budget asks for (:func:`plan_budget`), saying so first.
@@ -437,7 +453,7 @@ def run_budget(job: Job, storage: optuna.storages.BaseStorage, cfg: TuneConfig, 
     """
     budget, plan = plan_budget(cfg, more, [n_complete(storage, name) for name in job.study_names()])
     log(f"{what}: run {run_dir}: {plan}")
-    if budget is not None and _numba_cache.is_cold():
+    if budget is not None and _numba_cache.is_cold(cfg.core):
         log(COMPILE_NOTICE)
     try:
         added = 0 if budget is None else run_study(job, budget, cfg.workers, cfg.progress,
