@@ -1,7 +1,10 @@
 # Study `identify` (capri study identify): which model explains the experiment?
 # The knobs and their ranges were fixed before any fit, each from the specifications'
-# registers (capri-artefacts.md section 10, capri-model.md section 13) and the rig's physics;
-# the fit sees trajectory 1 only (Table 1, paper gains); trajectories 2 and 3 are held out.
+# registers (capri-artefacts.md section 10, capri-model.md section 13) and the rig's physics.
+# One joint fit of the knobs and of the registers (as categorical knobs) to every column of
+# Tables 1-2 (paper gains; a column whose gains equal another's is dropped), validated by
+# leaving one controller out and one trajectory out; a power test runs the same pipeline on
+# synthetic tables at known truths first.
 # Format: tuning/experiments/identify/study.py. The default profiles stay as they are: the fitted
 # point is written as a named profile under results/studies/identify/, never as a default.
 identify:
@@ -10,7 +13,7 @@ identify:
     With exact sensors the model-based controllers are 10^3-10^4 times better than the real rig;
     with the default artefacts C4 lands on the paper's 9 while C1 diverges and C3 is 15x off.
     Which of the unknowns the paper leaves open do its published tables pin down, which can they
-    not, and does a model fitted on trajectory 1 predict trajectories 2 and 3?
+    not, and could this method have found a rig model from tables like these at all?
   controllers: [pd, sli, spb, c1, c2, c3, c4]
   # The model that is fitted: the default artefacts plus motor friction (its levels are knobs).
   base: {artefacts: paper, artefacts.friction: {}}
@@ -18,16 +21,30 @@ identify:
   rows:
     ideal: {artefacts: ideal}
     default: {artefacts: paper}
-  seeds: [0, 1, 2]            # noise seeds of the fit
-  check_seeds: [10, 11, 12]   # a second set: the loss noise at the best point
-  fit: {trajectory: 1, trials: 400, sampler: tpe, seed: 0}
-  cv: {trials: 120}           # folds fitted on trajectory 2 and on trajectory 3
-  validate: [2, 3]
+  seeds: [0]                  # noise seed of the fit (every search)
+  check_seeds: [10, 11, 12]   # the report's seeds: validation rows and held-out folds
+  noise_sets: 8               # seed sets (20, 21, ...) of the loss noise at the best point
+  # 240 trials per restart: TPE over 9 knobs and 11 registers (16 random start-up trials).
+  fit: {trajectories: [1, 2, 3], trials: 240, restarts: 3, sampler: tpe, seed: 0, batch: 16}
+  cv: {trials: 240, loco: true, loto: true}   # every fold gets a restart's budget
   # Mean squared log10(simulated / paper): err2 weight 1, err1 0.25; a cell the paper prints
-  # as x (C2) must fail (weight 1); a failure where the paper is finite counts as 3 decades.
+  # as x (C1 3/1, C2) must fail (weight 1); a failure where the paper is finite counts as 3 decades.
   loss: {err2: 1.0, err1: 0.25, fail: 1.0, cap_decades: 3.0}
-  ensemble: {tolerance: 0.05, max_points: 10, noise_factor: 2.0}
+  ensemble: {tolerance: 0.05, noise_factor: 2.0}
   slices: {points: 9}
+  # Synthetic truths (the joint fit's best point on the paper's tables is added as a fourth):
+  # the default profile, a point drawn from the knobs' box, and a rig off the defaults in
+  # knobs and registers. Target seeds 100, 101; scatter at two levels, the paper fit's residual
+  # (upper bound) and the printed precision (lower bound): tuning/experiments/identify/power.py.
+  power:
+    seeds: [100, 101]
+    scatter: [residual, rounding]
+    truths:
+      default: {}
+      drawn: {draw: 1}
+      off-default:
+        knobs: {k_true: 0.85, J22_true: 1.2, coulomb: 0.25, clip: 9.5, pot_sigma: 0.003, delay: 0.0005}
+        registers: {M3_M4_variant: two_rotors, M8_phase: integral}
   knobs:
     clip:
       field: tachometers.clip_speed
@@ -153,11 +170,13 @@ identify:
     controllers: [sli, c2, c4]
     seeds: [0]
     check_seeds: [5]
+    noise_sets: 2
     sim: {T: 4.0}
-    fit: {trajectory: 1, trials: 10, sampler: tpe, seed: 0}
-    cv: {trials: 4}
+    fit: {trajectories: [1, 2, 3], trials: 8, restarts: 2, sampler: tpe, seed: 0, batch: 4}
+    cv: {trials: 4, loco: true, loto: true}
     slices: {points: 3}
-    ensemble: {tolerance: 0.05, max_points: 3, noise_factor: 2.0}
+    ensemble: {tolerance: 0.05, noise_factor: 2.0}
+    power: {seeds: [100], scatter: [residual], truths: {default: {}}}
     registers:
       M5_gain_scale: {field: controller.gain_scale, values: [0.25, 1.0, 0.5]}
       M9_a: {field: trajectory.a, values: [14.0, 1.4]}

@@ -125,9 +125,8 @@ def test_no_module_but_the_engine_runs_an_ask_tell_or_optimize_loop():
     engine = ROOT / "tuning" / "engine"
     found = [c for pkg in ("tuning", "capri_gym") for p in (ROOT / pkg).rglob("*.py")
              if engine not in p.parents for c in _calls(p, names)]
-    # the identification fit's one-trial loop over knobs (not gains) is the one left: its move
-    # into the engine is the identification issue's; nothing else may start a loop of its own
-    assert [c.split(":")[0] for c in found] == ["tuning/experiments/identify/fit.py"] * 2, found
+    # the identification's fit over knobs and registers runs through the engine too
+    assert found == [], found
     assert _calls(engine / "loops.py", {"ask", "tell"})  # the check itself sees calls where they are
 
 

@@ -1,19 +1,19 @@
-"""The identification: the Optuna fit, the near-optimal ensemble, loss slices, knob verdicts,
-the register enumeration, validation rows and leave-one-trajectory-out folds.
+"""The identification: a joint fit of the rig model to Tables 1-2 through the tuning engine,
+the threshold, the near-optimal ensemble, slices through every restart's best, verdicts per
+knob and register, and the cross-validation folds.
 
-Call order (:func:`identify`): fit on the fit trajectory (Optuna, SQLite, resumable) ->
-loss noise at the best point (a second set of seeds) -> ensemble (trials within
-``max(tolerance x best, noise_factor x noise)`` of the best loss) -> 1-D slices of the loss
-through the best point -> a verdict per knob -> every combination of the registers that touch
-the fit trajectory evaluated once at the best point (the others: once per value on the
-held-out cells) -> validation rows (ideal, default, fitted, trivial) on the held-out cells,
-with the ensemble's spread -> the findings scorecard -> the other folds (fit on trajectory 2,
-then 3; the held-out cells are the other trajectories').
+Call order (:func:`identify`): the cells (every column of Tables 1-2 the study fits, a column
+whose paper gains equal another's dropped: :func:`table_cells`) -> the search (R restarts of the
+engine over the knobs and the registers as categorical knobs, :func:`search`) -> the power test
+(:mod:`~tuning.experiments.identify.power`, which calibrates the threshold) -> the analysis of
+the fit (:func:`analyse`: loss noise over seed sets, threshold, ensemble, slices, verdicts, per
+restart and pooled) -> the validation rows on the report seeds -> the folds (leave one
+controller out, leave one trajectory out: :func:`folds`), each fitted with the main fit's
+per-restart budget.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -22,116 +22,223 @@ from typing import Any
 
 import numpy as np
 
+from capri_gym.controllers import get_controller
 from capri_gym.reproduce.config import load_repro_config
 from capri_gym.reproduce.findings import scorecard
 from capri_gym.reproduce.summary import COLUMNS
+from capri_gym.sources import code_digest
+from tuning.experiments.identify.search import Cells, LossObjective, ModelSpace, loss_at
 from tuning.experiments.identify.study import (
     Evaluator,
     IdentifySpec,
+    Knob,
     View,
     _digest,
-    cell_terms,
-    columns_of,
     loss_of,
     target_view,
 )
 
-__all__ = ["identify", "fit", "trivial_view", "verdict"]
+__all__ = [
+    "identify",
+    "search",
+    "analyse",
+    "folds",
+    "table_cells",
+    "trivial_loco",
+    "trivial_loto",
+    "verdict",
+    "space_for",
+    "noise_seed_sets",
+]
+
+NOISE_SEED_BASE = 20
+"""The loss-noise seed sets start here (set i: ``NOISE_SEED_BASE + i * len(seeds) ...``): apart
+from the fit seeds, the report seeds and the synthetic targets' seeds of the study files."""
 
 
-# ---- the fit ------------------------------------------------------------------------------------
-def fit(
-    spec: IdentifySpec,
-    ev: Evaluator,
-    target: View,
-    traj: int,
-    trials: int,
-    storage: Path,
-    progress: bool = True,
-) -> list[dict[str, Any]]:
-    """Optuna over the continuous knobs on the columns of ``traj`` (registers at their defaults).
+# ---- the cells ------------------------------------------------------------------------------------
+def table_cells(
+    spec: IdentifySpec, target: View, trajectories: Sequence[int] | None = None
+) -> tuple[Cells, list[dict[str, str]]]:
+    """The cells the fit compares, and the duplicates it drops.
 
-    The study lives in ``storage`` (SQLite) under a name hashed from everything that defines
-    the loss: a rerun resumes it and runs only the missing trials. The default point is the
-    first trial.
-
-    Returns
-    -------
-    list of dict
-        Every complete trial: ``{"number", "values": {knob: value}, "loss"}``.
+    Every (controller, column) of Tables 1-2 on ``trajectories`` (default the fit's) that the
+    target prints; a column ``t/1`` whose paper gains equal the controller's own gains of
+    trajectory t (``t/t``) is the same experiment, so it is dropped (it would count one cell
+    twice; the paper prints equal numbers for both).
     """
-    import optuna
-    from tqdm.auto import tqdm
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    cols = columns_of(traj)
-    name = (
-        "identify-"
-        + _digest(
-            {
-                "knobs": [k.__dict__ for k in spec.knobs],
-                "base": spec.base,
-                "seeds": spec.seeds,
-                "loss": spec.loss,
-                "cols": cols,
-                "controllers": spec.controllers,
-                "target": spec.target,
-                "sim": spec.sim,
-                "sampler": spec.sampler,
-                "seed": spec.sampler_seed,
-            }
-        )[:16]
-    )
-    storage.parent.mkdir(parents=True, exist_ok=True)
-    url = f"sqlite:///{storage}"
-    sampler = (
-        optuna.samplers.TPESampler(seed=spec.sampler_seed, multivariate=True, n_startup_trials=16)
-        if spec.sampler == "tpe"
-        else optuna.samplers.RandomSampler(seed=spec.sampler_seed)
-    )
-    study = optuna.create_study(
-        study_name=name, storage=url, direction="minimize", sampler=sampler, load_if_exists=True
-    )
-    dists = {
-        k.name: optuna.distributions.FloatDistribution(k.lo, k.hi, log=k.log, step=k.step) for k in spec.knobs
-    }
-    done = [t for t in study.get_trials(deepcopy=False) if t.state.is_finished()]
-    if not done:
-        study.enqueue_trial(spec.defaults)
-    regs = spec.default_registers
-    left = max(0, trials - len(done))
-    bar = tqdm(total=left, desc=f"identify fit traj {traj}", disable=not progress or not left, unit="trial")
-    for _ in range(left):
-        trial = study.ask(dists)
-        sim = ev.view(trial.params, regs, cols)
-        study.tell(trial, loss_of(cell_terms(sim, target, cols, spec.loss, spec.controllers)))
-        bar.update(1)
-    bar.close()
-    out = []
-    for t in study.get_trials(deepcopy=False):
-        if t.state == optuna.trial.TrialState.COMPLETE and t.value is not None and math.isfinite(t.value):
-            out.append(
-                {
-                    "number": t.number,
-                    "values": {k.name: float(t.params[k.name]) for k in spec.knobs},
-                    "loss": float(t.value),
-                }
-            )
-    return sorted(out, key=lambda r: (r["loss"], r["number"]))
+    trajs = spec.fit_trajectories if trajectories is None else tuple(trajectories)
+    cells, dropped = [], []
+    for c in spec.controllers:
+        ctrl = get_controller(c)
+        for col in COLUMNS:
+            t, g = (int(x) for x in col.split("/"))
+            if t not in trajs or (c, col) not in target:
+                continue
+            if (
+                g != t
+                and np.array_equal(ctrl.gains("paper", t, False), ctrl.gains(f"paper:{g}", t, False))
+                and (c, f"{t}/{t}") in target
+            ):
+                dropped.append({"controller": c, "column": col, "same_as": f"{t}/{t}"})
+                continue
+            cells.append((c, col))
+    return tuple(cells), dropped
 
 
-def trivial_view(target: View, traj: int) -> View:
-    """The trivial predictor: every cell = the controller's own cell ``traj/traj`` of the target."""
+def _geomean(values: Sequence[float]) -> float | None:
+    v = [x for x in values if x is not None and x > 0]
+    return float(np.exp(np.mean(np.log(v)))) if v else None
+
+
+def trivial_loco(target: View, held: Cells, fit: Cells) -> View:
+    """Leave one controller out: a held-out cell's err1 and err2 are the geometric means of the
+    other controllers' paper values in the same column (those that run); a column where none
+    runs is predicted to fail."""
     out: View = {}
-    for c, col in target:
-        own = target.get((c, f"{traj}/{traj}"))
-        if own is not None:
-            out[(c, col)] = dict(own)
+    for c, col in held:
+        others = [
+            target[(cc, col)]
+            for cc, cc_col in fit
+            if cc_col == col and (cc, col) in target and not target[(cc, col)]["failed"]
+        ]
+        if not others:
+            out[(c, col)] = {"failed": True, "err1": None, "err2": None}
+            continue
+        out[(c, col)] = {
+            "failed": False,
+            **{m: _geomean([o.get(m) for o in others]) for m in ("err1", "err2")},
+        }
     return out
 
 
-# ---- verdicts ------------------------------------------------------------------------------------
-def verdict(knob: Any, best: float, accepted: Sequence[float], edge: float = 0.05) -> dict[str, Any]:
+def trivial_loto(target: View, held: Cells, fit_trajectories: Sequence[int]) -> View:
+    """Leave one trajectory out: a held-out cell of controller c is the geometric mean of c's
+    own paper values (its own gains) on the fit trajectories; c failing on all of them predicts
+    a failure."""
+    out: View = {}
+    for c, col in held:
+        own = [
+            target[(c, f"{u}/{u}")]
+            for u in fit_trajectories
+            if (c, f"{u}/{u}") in target and not target[(c, f"{u}/{u}")]["failed"]
+        ]
+        if not own:
+            out[(c, col)] = {"failed": True, "err1": None, "err2": None}
+            continue
+        out[(c, col)] = {"failed": False, **{m: _geomean([o.get(m) for o in own]) for m in ("err1", "err2")}}
+    return out
+
+
+# ---- the search -----------------------------------------------------------------------------------
+def space_for(spec: IdentifySpec, ev: Evaluator, cells: Cells) -> ModelSpace:
+    """The knobs and the registers that can change ``cells`` (the others stay at their defaults)."""
+    trajs = {int(col[0]) for _, col in cells}
+    regs = tuple(r for r in spec.registers if any(ev.touches(r, t) for t in trajs))
+    fixed = {r.name: r.values[0] for r in spec.registers if r not in regs}
+    return ModelSpace(spec.knobs, regs, fixed)
+
+
+def objective_for(spec: IdentifySpec, ev: Evaluator, target: View, cells: Cells) -> LossObjective:
+    """The loss of ``cells`` against ``target`` on the fit seeds."""
+    return LossObjective(
+        ev, space_for(spec, ev, cells), target, cells, spec.seeds, spec.loss, spec.controllers
+    )
+
+
+def study_name(spec: IdentifySpec, obj: LossObjective, label: str) -> str:
+    """The study of a search: hashed from everything that defines its loss and its sampler, the
+    simulation code included (a change to the core starts new studies, never reuses stale trials)."""
+    key = {
+        "knobs": [k.__dict__ for k in obj.space.knobs],
+        "registers": [[r.name, r.field, list(map(str, r.values))] for r in obj.space.registers],
+        "fixed": {k: str(v) for k, v in obj.space.fixed.items()},
+        "base": spec.base,
+        "seeds": obj.seeds,
+        "loss": dict(obj.loss),
+        "cells": list(obj.cells),
+        "target": _digest(sorted((f"{c} {col}", v) for (c, col), v in obj.target.items())),
+        "sim": spec.sim,
+        "sampler": spec.sampler,
+        "seed": spec.sampler_seed,
+        "batch": spec.batch_size,
+        "code": code_digest(("tuning.experiments.identify.search",)),
+    }
+    return f"identify-{label}-{_digest(key)[:12]}"
+
+
+def search(
+    spec: IdentifySpec,
+    obj: LossObjective,
+    storage_path: Path,
+    label: str,
+    restarts: int,
+    trials: int,
+    progress: bool,
+) -> list[list[dict[str, Any]]]:
+    """``restarts`` independent searches of ``trials`` trials each through the tuning engine,
+    stored in ``storage_path`` (SQLite: a rerun resumes them and runs only the missing trials).
+    Every restart starts from the default point (its first trial).
+
+    Returns
+    -------
+    list of list of dict
+        Per restart, every complete trial: ``{"restart", "number", "vector", "loss"}``.
+    """
+    import optuna
+
+    from tuning.engine import Budget, Job, prepare_restarts, restart_names, run_study
+    from tuning.storage import open_storage, parse_storage
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage_path.parent.mkdir(parents=True, exist_ok=True)
+    sspec = parse_storage(f"sqlite:///{storage_path}")
+    storage = open_storage(sspec)
+    name = study_name(spec, obj, label)
+    start = obj.space.vector_of(spec.defaults, spec.default_registers)
+    studies = prepare_restarts(storage, name, obj.space, [("default", start)], 1, restarts)
+    finished = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    left = tuple(max(0, trials - len(s.get_trials(deepcopy=False, states=finished))) for s in studies)
+    if any(left):
+        job = Job(
+            obj,
+            obj.space,
+            sspec,
+            name,
+            spec.sampler,
+            spec.sampler_seed,
+            spec.batch_size,
+            restarts=restarts,
+            trials=trials,
+        )
+        run_study(job, Budget(left), 1, progress, f"identify {label}")
+    out = []
+    for r, n in enumerate(restart_names(name, restarts)):
+        study = optuna.load_study(study_name=n, storage=storage)
+        done = [
+            t
+            for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+            if t.value is not None and math.isfinite(t.value)
+        ]
+        out.append(
+            sorted(
+                (
+                    {
+                        "restart": r,
+                        "number": t.number,
+                        "vector": obj.space.vector(t.params).tolist(),
+                        "loss": float(t.value),
+                    }
+                    for t in done
+                ),
+                key=lambda x: (x["loss"], x["number"]),
+            )
+        )
+    return out
+
+
+# ---- verdicts -------------------------------------------------------------------------------------
+def verdict(knob: Knob, best: float, accepted: Sequence[float], edge: float = 0.05) -> dict[str, Any]:
     """Identified (interval), bounded on one side, or not identifiable, from the accepted values.
 
     ``accepted`` holds the slice points within the threshold and the ensemble's values; the
@@ -159,135 +266,236 @@ def verdict(knob: Any, best: float, accepted: Sequence[float], edge: float = 0.0
     }
 
 
-# ---- the study ------------------------------------------------------------------------------------
-def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, Any]:
-    """Run the whole identification; every number of the report, as plain data."""
-    t0 = time.perf_counter()
-    ev = Evaluator(spec, out / ".cache")
-    target = target_view(spec, ev)
-    traj = spec.fit_trajectory
-    fcols = columns_of(traj)
-    hcols = [c for t in spec.validate for c in columns_of(t)]
-    trials = fit(spec, ev, target, traj, spec.trials, out / "study.db", progress)
-    best = trials[0]
-    regs0 = spec.default_registers
-
-    def terms(view: View, cols: Sequence[str]) -> list[dict[str, Any]]:
-        return cell_terms(view, target, cols, spec.loss, spec.controllers)
-
-    # loss noise: the best point on a second set of seeds
-    check = loss_of(terms(ev.view(best["values"], regs0, fcols, spec.check_seeds), fcols))
-    noise = abs(check - best["loss"])
-    delta = max(spec.ensemble["tolerance"] * best["loss"], spec.ensemble["noise_factor"] * noise)
-    threshold = best["loss"] + delta
-    near = [t for t in trials if t["loss"] <= threshold]
-    # slices and verdicts
-    slices, verdicts = {}, []
-    for k in spec.knobs:
-        grid = sorted(set(k.grid(spec.slice_points).tolist()) | {best["values"][k.name]})
-        losses = [
-            loss_of(terms(ev.view(dict(best["values"], **{k.name: float(v)}), regs0, fcols), fcols))
-            for v in grid
-        ]
-        slices[k.name] = {"values": grid, "loss": losses}
-        acc = [v for v, lo in zip(grid, losses) if lo <= threshold] + [t["values"][k.name] for t in near]
-        verdicts.append(verdict(k, best["values"][k.name], acc))
-    registers = _registers(spec, ev, target, best["values"], threshold, fcols, hcols)
-    # validation rows on the held-out cells (and on the fit cells)
-    views = {name: ev.view({}, regs0, COLUMNS, base=ov) for name, ov in spec.rows.items()}
-    views["fitted"] = ev.view(best["values"], regs0, COLUMNS)
-    views["trivial"] = trivial_view(target, traj)
-    ens = _spread(near, int(spec.ensemble["max_points"]))
-    ens_views = [ev.view(t["values"], regs0, [*fcols, *hcols]) for t in ens]
-    validation = _validation(spec, target, views, ens_views, fcols, hcols)
-    cards = _scorecards(target, views)
-    folds = _folds(spec, ev, target, out, progress)
+def register_verdict(name: str, values: Sequence[Any], accepted: set[int]) -> dict[str, Any]:
+    """A register's accepted values (indices into ``values``): one (identified), several, or all."""
+    acc = [str(values[i]) for i in sorted(accepted)]
+    kind = (
+        "identified"
+        if len(accepted) == 1
+        else "not identifiable"
+        if len(accepted) == len(values)
+        else "narrowed"
+    )
     return {
-        "fit_trajectory": traj,
-        "fit_columns": list(fcols),
-        "heldout_columns": hcols,
-        "target": spec.target,
-        "trials": trials,
-        "best": best,
-        "check_loss": check,
-        "noise": noise,
-        "threshold": threshold,
-        "delta": delta,
-        "ensemble": near,
-        "ensemble_evaluated": len(ens),
-        "slices": slices,
-        "verdicts": verdicts,
-        "registers": registers,
-        "validation": validation,
-        "scorecard": cards,
-        "folds": folds,
-        "views": {r: _plain(v) for r, v in views.items()},
-        "target_view": _plain(target),
-        "evaluations": ev.computed,
-        "wall_s": time.perf_counter() - t0,
+        "register": name,
+        "accepted": acc,
+        "rejected": [str(v) for i, v in enumerate(values) if i not in accepted],
+        "verdict": kind,
     }
 
 
-def _spread(near: Sequence[dict[str, Any]], n: int) -> list[dict[str, Any]]:
-    """Up to ``n`` members of the ensemble evenly spaced in loss rank (the best included), so
-    that the held-out spread is not that of the sampler's densest cluster only."""
-    if len(near) <= n:
-        return list(near)
-    idx = sorted({int(round(i)) for i in np.linspace(0, len(near) - 1, n)})
-    return [near[i] for i in idx]
+# ---- the analysis of one search -------------------------------------------------------------------
+def noise_seed_sets(spec: IdentifySpec) -> list[tuple[int, ...]]:
+    """``noise_sets`` seed sets the size of the fit's, apart from every other seed of the study."""
+    n = len(spec.seeds)
+    return [tuple(NOISE_SEED_BASE + i * n + j for j in range(n)) for i in range(spec.noise_sets)]
 
 
+def slice_points(space: ModelSpace, v: np.ndarray, n: int) -> list[tuple[str, float, np.ndarray]]:
+    """One-coordinate moves from ``v``: each knob over ``n`` points of its range (and ``v``'s
+    own value), each searched register through every value."""
+    out = []
+    for j, k in enumerate(space.knobs):
+        for x in sorted(set(k.grid(n).tolist()) | {float(v[j])}):
+            w = np.array(v, dtype=float)
+            w[j] = x
+            out.append((k.name, float(x), w))
+    for j, r in enumerate(space.registers, start=len(space.knobs)):
+        for i in range(len(r.values)):
+            w = np.array(v, dtype=float)
+            w[j] = i
+            out.append((r.name, float(i), w))
+    return out
+
+
+def _verdicts(
+    space: ModelSpace,
+    best: np.ndarray,
+    members: Sequence[np.ndarray],
+    slices: Sequence[Mapping[str, Any]],
+    threshold: float,
+) -> dict[str, Any]:
+    """Per knob and per register, from the ensemble ``members`` and the slice points below the
+    threshold."""
+    below = [s for s in slices if s["loss"] <= threshold]
+    knobs = []
+    for j, k in enumerate(space.knobs):
+        acc = [float(m[j]) for m in members] + [s["value"] for s in below if s["name"] == k.name]
+        knobs.append(verdict(k, float(best[j]), acc))
+    regs = []
+    for j, r in enumerate(space.registers, start=len(space.knobs)):
+        acc = {int(m[j]) for m in members} | {int(s["value"]) for s in below if s["name"] == r.name}
+        regs.append(register_verdict(r.name, r.values, acc))
+    return {"knobs": knobs, "registers": regs}
+
+
+def analyse(
+    spec: IdentifySpec,
+    obj: LossObjective,
+    runs: Sequence[Sequence[Mapping[str, Any]]],
+    delta_floor: float = 0.0,
+    with_slices: bool = True,
+) -> dict[str, Any]:
+    """Best point, loss noise, threshold, ensemble, slices and verdicts of one search.
+
+    The threshold is ``best + max(tolerance x best, noise_factor x sd, delta_floor)``: ``sd`` is
+    the standard deviation of the best point's loss over :func:`noise_seed_sets`, and
+    ``delta_floor`` the margin the power test found necessary for the truth to be accepted.
+    The verdicts are given on the pooled ensemble (every restart's trials below the threshold,
+    slices through every restart's best) and for each restart alone (its own trials and
+    slices, its own best + the same margin); ``agree`` tells whether every restart reaches the
+    same verdict.
+    """
+    pool = sorted((t for run in runs for t in run), key=lambda t: (t["loss"], t["restart"], t["number"]))
+    best = pool[0]
+    bests = [run[0] for run in runs if run]
+    vbest = np.array(best["vector"])
+    sets = noise_seed_sets(spec)
+    noise_losses = [loss_at(obj, [vbest], s)[0] for s in sets]
+    sd = float(np.std(noise_losses, ddof=1))
+    delta = max(spec.ensemble["tolerance"] * best["loss"], spec.ensemble["noise_factor"] * sd, delta_floor)
+    threshold = best["loss"] + delta
+    slices: list[dict[str, Any]] = []
+    if with_slices:
+        pts = [
+            (r, name, x, w)
+            for r, b in enumerate(bests)
+            for name, x, w in slice_points(obj.space, np.array(b["vector"]), spec.slice_points)
+        ]
+        losses = loss_at(obj, [w for *_, w in pts])
+        slices = [
+            {"restart": r, "name": name, "value": x, "loss": lo} for (r, name, x, _), lo in zip(pts, losses)
+        ]
+    members = [np.array(t["vector"]) for t in pool if t["loss"] <= threshold]
+    pooled = _verdicts(obj.space, vbest, members, slices, threshold)
+    per_restart = []  # each restart as if it had run alone: its own best + the same delta
+    for r, b in enumerate(bests):
+        own = [np.array(t["vector"]) for t in runs[r] if t["loss"] <= b["loss"] + delta]
+        per_restart.append(
+            _verdicts(
+                obj.space,
+                np.array(b["vector"]),
+                own,
+                [s for s in slices if s["restart"] == r],
+                b["loss"] + delta,
+            )
+        )
+    agree = {
+        v["knob"]: len({p["knobs"][j]["verdict"] for p in per_restart}) == 1
+        for j, v in enumerate(pooled["knobs"])
+    }
+    agree.update(
+        {
+            v["register"]: len({tuple(p["registers"][j]["accepted"]) for p in per_restart}) == 1
+            for j, v in enumerate(pooled["registers"])
+        }
+    )
+    return {
+        "best": best,
+        "restart_bests": bests,
+        "point": _point_json(obj.space, vbest),
+        "noise_losses": noise_losses,
+        "noise_sd": sd,
+        "delta": delta,
+        "delta_floor": delta_floor,
+        "threshold": threshold,
+        "ensemble_size": len(members),
+        "ensemble_restarts": sorted({t["restart"] for t in pool if t["loss"] <= threshold}),
+        "slices": slices,
+        "verdicts": pooled,
+        "per_restart": per_restart,
+        "agree": agree,
+    }
+
+
+def _point_json(space: ModelSpace, v: np.ndarray) -> dict[str, Any]:
+    knobs, regs = space.point(v)
+    return {"knobs": knobs, "registers": regs}
+
+
+def point_of(space: ModelSpace, p: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, Any]]:
+    """A ``{"knobs", "registers"}`` mapping of :func:`analyse` back as (knobs, registers)."""
+    return dict(p["knobs"]), dict(p["registers"])
+
+
+# ---- folds ----------------------------------------------------------------------------------------
+def folds(
+    spec: IdentifySpec, ev: Evaluator, target: View, cells: Cells, storage: Path, label: str, progress: bool
+) -> list[dict[str, Any]]:
+    """Leave-one-controller-out (every controller that the paper shows running somewhere; C2's
+    cells, which must fail, stay in every fit) and leave-one-trajectory-out folds. Each fold is
+    one search with the main fit's per-restart budget; its best point predicts the held-out
+    cells on the report seeds, against the fold's trivial predictor."""
+    plan: list[tuple[str, Cells, Cells, View]] = []
+    if spec.loco:
+        for c in spec.controllers:
+            held = tuple(x for x in cells if x[0] == c)
+            if not held or all(target[x]["failed"] for x in held):
+                continue
+            fit = tuple(x for x in cells if x[0] != c)
+            plan.append((f"without {c}", fit, held, trivial_loco(target, held, fit)))
+    if spec.loto:
+        for t in sorted({int(col[0]) for _, col in cells}):
+            held = tuple(x for x in cells if int(x[1][0]) == t)
+            fit = tuple(x for x in cells if int(x[1][0]) != t)
+            if held and fit:
+                trajs = sorted({int(col[0]) for _, col in fit})
+                plan.append((f"without trajectory {t}", fit, held, trivial_loto(target, held, trajs)))
+    out = []
+    for i, (name, fit, held, trivial) in enumerate(plan):
+        obj = objective_for(spec, ev, target, fit)
+        runs = search(spec, obj, storage, f"{label}-fold{i}", 1, spec.cv_trials, progress)
+        best = runs[0][0]
+        knobs, regs = obj.space.point(np.array(best["vector"]))
+        full = ModelSpace(spec.knobs, spec.registers)
+        held_obj = LossObjective(ev, full, target, held, spec.check_seeds, spec.loss, spec.controllers)
+        view = ev.batch_views([(knobs, regs)], held, spec.check_seeds)[0]
+        out.append(
+            {
+                "fold": name,
+                "fit_cells": [list(x) for x in fit],
+                "heldout_cells": [list(x) for x in held],
+                "trials": len(runs[0]),
+                "best_loss": best["loss"],
+                "point": {"knobs": knobs, "registers": regs},
+                "searched_registers": [r.name for r in obj.space.registers],
+                "heldout": {
+                    "fitted": loss_of(held_obj.terms(view)),
+                    "trivial": loss_of(held_obj.terms(trivial)),
+                },
+                "n_terms": len(held_obj.terms(view)),
+                "view": _plain(view),
+            }
+        )
+    return out
+
+
+def fold_spread(
+    spec: IdentifySpec, main: Mapping[str, Any], fold_rows: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    """Per knob: the folds' fitted values, their range, and whether they leave the main fit's
+    accepted interval (the folds disagree beyond it: a sign of a misspecified model)."""
+    out = []
+    for v, k in zip(main["verdicts"]["knobs"], spec.knobs):
+        vals = [f["point"]["knobs"][k.name] for f in fold_rows]
+        lo, hi = v["interval"]
+        outside = [f["fold"] for f, x in zip(fold_rows, vals) if not lo - 1e-12 <= x <= hi + 1e-12]
+        out.append(
+            {
+                "knob": k.name,
+                "values": vals,
+                "min": min(vals) if vals else None,
+                "max": max(vals) if vals else None,
+                "interval": [lo, hi],
+                "outside": outside,
+            }
+        )
+    return out
+
+
+# ---- views and the scorecard ----------------------------------------------------------------------
 def _plain(view: View) -> list[dict[str, Any]]:
     return [{"controller": c, "column": col, **row} for (c, col), row in sorted(view.items())]
-
-
-def _validation(
-    spec: IdentifySpec,
-    target: View,
-    views: Mapping[str, View],
-    ens: Sequence[View],
-    fcols: Sequence[str],
-    hcols: Sequence[str],
-) -> dict[str, Any]:
-    """Per model row: loss on the fit cells, on the held-out cells (and per trajectory), the
-    held-out cells themselves, and the ensemble's range per held-out cell."""
-    out: dict[str, Any] = {"rows": {}, "cells": []}
-    for name, view in views.items():
-        ht = cell_terms(view, target, hcols, spec.loss, spec.controllers)
-        row = {
-            "fit": loss_of(cell_terms(view, target, fcols, spec.loss, spec.controllers)),
-            "heldout": loss_of(ht),
-            "n_terms": len(ht),
-        }
-        for t in sorted({int(c[0]) for c in hcols}):
-            row[f"traj{t}"] = loss_of([x for x in ht if x["column"].startswith(f"{t}/")])
-        out["rows"][name] = row
-    out["ensemble_heldout"] = [
-        loss_of(cell_terms(v, target, hcols, spec.loss, spec.controllers)) for v in ens
-    ]
-    for c in spec.controllers:
-        for col in [*fcols, *hcols]:
-            t = target.get((c, col))
-            if t is None:
-                continue
-            cell = {
-                "controller": c,
-                "column": col,
-                "fit": col in fcols,
-                "paper_failed": t["failed"],
-                "paper_err1": t.get("err1"),
-                "paper_err2": t.get("err2"),
-            }
-            for name, view in views.items():
-                s = view.get((c, col)) or {}
-                cell[f"{name}_failed"] = s.get("failed")
-                cell[f"{name}_err1"], cell[f"{name}_err2"] = s.get("err1"), s.get("err2")
-            e2 = [v[(c, col)]["err2"] for v in ens if (c, col) in v and v[(c, col)]["err2"] is not None]
-            cell["ensemble_err2_lo"] = min(e2) if e2 else None
-            cell["ensemble_err2_hi"] = max(e2) if e2 else None
-            cell["ensemble_failed"] = sum(1 for v in ens if (c, col) in v and v[(c, col)]["failed"])
-            out["cells"].append(cell)
-    return out
 
 
 def _scorecards(target: View, views: Mapping[str, View]) -> dict[str, Any]:
@@ -302,125 +510,49 @@ def _scorecards(target: View, views: Mapping[str, View]) -> dict[str, Any]:
     return out
 
 
-def _registers(
-    spec: IdentifySpec,
-    ev: Evaluator,
-    target: View,
-    best: Mapping[str, float],
-    threshold: float,
-    fcols: Sequence[str],
-    hcols: Sequence[str],
-) -> dict[str, Any]:
-    """Every combination of the registers that touch the fit cells at the best point (one
-    evaluation each); each register's values on the held-out cells (one flip from the defaults)."""
-    fitregs = [r for r in spec.registers if any(ev.touches(r, int(c[0])) for c in fcols)]
-    other = [r for r in spec.registers if r not in fitregs]
-    regs0 = spec.default_registers
+# ---- the study ------------------------------------------------------------------------------------
+def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, Any]:
+    """Run the whole identification; every number of the report, as plain data."""
+    from tuning.experiments.identify.power import power_test
 
-    def terms(regs: Mapping[str, Any], cols: Sequence[str]) -> list[dict[str, Any]]:
-        return cell_terms(ev.view(best, regs, cols), target, cols, spec.loss, spec.controllers)
-
-    combos = []
-    for vals in itertools.product(*[r.values for r in fitregs]):
-        regs = dict(regs0, **{r.name: v for r, v in zip(fitregs, vals)})
-        combos.append(
-            {"registers": {r.name: v for r, v in zip(fitregs, vals)}, "loss": loss_of(terms(regs, fcols))}
-        )
-    base_terms = terms(regs0, fcols)
-    best_combo = (
-        min(combos, key=lambda c: c["loss"]) if combos else {"registers": {}, "loss": loss_of(base_terms)}
-    )
-    choices = []
-    for r in spec.registers:
-        for v in r.values:
-            regs = dict(regs0, **{r.name: v})
-            on_fit = r in fitregs
-            fl = (
-                min((c["loss"] for c in combos if c["registers"][r.name] == v), default=float("nan"))
-                if on_fit
-                else float("nan")
-            )
-            ht = terms(regs, hcols)
-            ft = terms(regs, fcols) if on_fit else []
-            decide = _deciding(base_terms, ft) if on_fit and v != r.values[0] else []
-            fails = [
-                f"{t['controller'].upper()} {t['column']}"
-                for t in ft
-                if t["metric"] == "err2" and t["sim"] is None
-            ]
-            choices.append(
-                {
-                    "register": r.name,
-                    "field": r.field,
-                    "value": v,
-                    "default": v == r.values[0],
-                    "on_fit": on_fit,
-                    "best_fit_loss": fl,
-                    "flip_fit_loss": loss_of(ft) if ft else None,
-                    "heldout_loss": loss_of(ht),
-                    "fails_on_fit": fails,
-                    "deciding": decide,
-                    "rejected": bool(on_fit and fl > threshold),
-                }
-            )
-    return {
-        "combos": combos,
-        "best_combo": best_combo,
-        "choices": choices,
-        "fit_registers": [r.name for r in fitregs],
-        "heldout_registers": [r.name for r in other],
+    t0 = time.perf_counter()
+    ev = Evaluator(spec, out / ".cache")
+    target = target_view(spec, ev)
+    cells, dropped = table_cells(spec, target)
+    obj = objective_for(spec, ev, target, cells)
+    storage = out / "study.db"
+    runs = search(spec, obj, storage, "joint", spec.restarts, spec.trials, progress)
+    first = analyse(spec, obj, runs, with_slices=False)
+    power = power_test(spec, ev, cells, first, storage, progress) if spec.power else None
+    main = analyse(spec, obj, runs, delta_floor=power["delta"] if power else 0.0)
+    knobs, regs = point_of(obj.space, main["point"])
+    all_cells = tuple((c, col) for c in spec.controllers for col in COLUMNS if (c, col) in target)
+    views = {
+        name: ev.view({}, spec.default_registers, COLUMNS, spec.check_seeds, base=ov)
+        for name, ov in spec.rows.items()
     }
-
-
-def _deciding(base: Sequence[Mapping[str, Any]], flip: Sequence[Mapping[str, Any]], n: int = 3) -> list[str]:
-    """The cells whose weighted squared term changes most between the defaults and a flip."""
-    b = {(t["controller"], t["column"], t["metric"]): t for t in base}
-    d = []
-    for t in flip:
-        k = (t["controller"], t["column"], t["metric"])
-        if k in b:
-            d.append((t["w"] * (t["r"] ** 2 - b[k]["r"] ** 2), t, b[k]))
-    d.sort(key=lambda x: -abs(x[0]))
-    return [
-        f"{t['controller'].upper()} {t['column']} {t['metric']}: {_v(bb['sim'])} -> {_v(t['sim'])} "
-        f"(paper {_v(t['target'])})"
-        for _, t, bb in d[:n]
-        if abs(_) > 1e-9
-    ]
-
-
-def _v(x: Any) -> str:
-    return "x" if x is None else f"{x:.3g}"
-
-
-def _folds(
-    spec: IdentifySpec, ev: Evaluator, target: View, out: Path, progress: bool
-) -> list[dict[str, Any]]:
-    """Leave-one-trajectory-out: fit on each other trajectory, predict the rest."""
-    folds = []
-    if spec.cv_trials <= 0:
-        return folds
-    regs0 = spec.default_registers
-    for traj in (t for t in (1, 2, 3) if t != spec.fit_trajectory):
-        fcols = columns_of(traj)
-        hcols = [c for t in (1, 2, 3) if t != traj for c in columns_of(t)]
-        trials = fit(spec, ev, target, traj, spec.cv_trials, out / "study.db", progress)
-        best = trials[0]
-        rows = {name: ev.view({}, regs0, hcols, base=ov) for name, ov in spec.rows.items()}
-        rows["fitted"] = ev.view(best["values"], regs0, hcols)
-        rows["trivial"] = trivial_view(target, traj)
-        losses = {
-            name: loss_of(cell_terms(v, target, hcols, spec.loss, spec.controllers))
-            for name, v in rows.items()
-        }
-        folds.append(
-            {
-                "fit_trajectory": traj,
-                "fit_columns": list(fcols),
-                "heldout_columns": hcols,
-                "trials": len(trials),
-                "best": best,
-                "heldout": losses,
-            }
-        )
-    return folds
+    views["fitted"] = ev.batch_views([(knobs, regs)], all_cells, spec.check_seeds)[0]
+    rows = {}
+    for name, view in views.items():
+        rows[name] = {"loss": loss_of(obj.terms(view)), "n_terms": len(obj.terms(view))}
+    fold_rows = folds(spec, ev, target, cells, storage, "joint", progress)
+    return {
+        "cells": [list(x) for x in cells],
+        "dropped": dropped,
+        "target": spec.target,
+        "trials": [t for run in runs for t in run],
+        "space": {
+            "knobs": [k.name for k in obj.space.knobs],
+            "registers": [r.name for r in obj.space.registers],
+        },
+        "fit": main,
+        "power": power,
+        "rows": rows,
+        "scorecard": _scorecards(target, views),
+        "folds": fold_rows,
+        "fold_spread": fold_spread(spec, main, fold_rows),
+        "views": {r: _plain(v) for r, v in views.items()},
+        "target_view": _plain(target),
+        "evaluations": ev.computed,
+        "wall_s": time.perf_counter() - t0,
+    }

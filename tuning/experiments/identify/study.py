@@ -15,13 +15,15 @@ The study file (``configs/studies/identify.yaml``) holds one top-level key ``ide
       controllers: [pd, sli, spb, c1, c2, c3, c4]
       base: {artefacts: paper, artefacts.friction: {}}   # dotted Scenario overrides of the model
       rows: {ideal: {artefacts: ideal}, default: {artefacts: paper}}   # baselines
-      seeds: [0, 1, 2]            # fit seeds; check_seeds: a second set (loss noise)
-      fit: {trajectory: 1, trials: 400, sampler: tpe, seed: 0}
-      cv: {trials: 120}            # leave-one-trajectory-out folds on trajectories 2 and 3
+      seeds: [0]                  # fit seeds; check_seeds: the report's (held-out) seeds
+      noise_sets: 8               # seed sets of the loss noise at the best point (threshold)
+      fit: {trajectories: [1, 2, 3], trials: 240, restarts: 3, sampler: tpe, seed: 0, batch: 16}
+      cv: {trials: 240, loco: true, loto: true}   # leave-one-controller / trajectory-out folds
       loss: {err2: 1.0, err1: 0.25, fail: 1.0, cap_decades: 3.0}
       knobs:  {name: {field, range: [lo, hi], log, step, default, unit, why}}
       registers: {name: {field, values: [...], why}}   # the first value is the default
       target: paper | {synthetic: {knob: value}, seeds: [...], registers: {...}}
+      power: {truths: {name: {knobs, registers, draw}}, seeds: [...], scatter: [residual, ...]}
       quick: {...}                 # keys replaced for --quick
 
 A knob's ``field`` is a dotted Scenario field (``artefacts.potentiometer.sigma``), or one of
@@ -93,13 +95,18 @@ _TOP = (
     "target",
     "ensemble",
     "slices",
-    "validate",
+    "noise_sets",
+    "power",
     "sim",
     "quick",
 )
 _KNOB_KEYS = ("field", "range", "log", "step", "default", "unit", "why")
 _REG_KEYS = ("field", "values", "labels", "why")
-_FIT_KEYS = ("trajectory", "trials", "sampler", "seed")
+_FIT_KEYS = ("trajectories", "trials", "restarts", "sampler", "seed", "batch")
+_CV_KEYS = ("trials", "loco", "loto")
+_POWER_KEYS = ("truths", "seeds", "scatter")
+_TRUTH_KEYS = ("knobs", "registers", "draw")
+SCATTER_LEVELS = ("residual", "rounding", "none")
 _LOSS_KEYS = ("err2", "err1", "fail", "cap_decades")
 _VIEW_METRICS = ("err1", "err2", "chattering2", "ic_peak2", "ic_rms2")
 
@@ -172,19 +179,24 @@ class IdentifySpec:
     rows: dict[str, dict[str, Any]]
     seeds: tuple[int, ...]
     check_seeds: tuple[int, ...]
-    fit_trajectory: int
+    fit_trajectories: tuple[int, ...]
     trials: int
+    restarts: int
+    batch_size: int
     sampler: str
     sampler_seed: int
     cv_trials: int
+    loco: bool
+    loto: bool
+    noise_sets: int
     loss: dict[str, float]
     knobs: tuple[Knob, ...]
     registers: tuple[Register, ...]
     target: dict[str, Any]
     ensemble: dict[str, float]
     slice_points: int
-    validate: tuple[int, ...]
     sim: dict[str, Any]
+    power: dict[str, Any] = field(default_factory=dict)
     quick: bool = False
     source: dict[str, Any] = field(default_factory=dict, compare=False)
 
@@ -197,10 +209,6 @@ class IdentifySpec:
     def default_registers(self) -> dict[str, Any]:
         """Register -> its default (first) value."""
         return {r.name: r.values[0] for r in self.registers}
-
-    def trajectories(self) -> tuple[int, ...]:
-        """The fit trajectory then the validation trajectories."""
-        return (self.fit_trajectory, *[t for t in self.validate if t != self.fit_trajectory])
 
 
 def is_identify(data: Mapping[str, Any]) -> bool:
@@ -238,12 +246,14 @@ def parse_identify(data: Mapping[str, Any], name: str, quick: bool = False) -> I
         raise ValueError(f"{where}: unknown controller(s) {bad}; allowed: {', '.join(CONTROLLER_NAMES)}")
     fit = _map(d.get("fit") or {}, f"{where}: fit")
     check_keys(fit, _FIT_KEYS, f"key(s) of {where}: fit")
-    traj = fit.get("trajectory", 1)
-    if traj not in (1, 2, 3):
-        raise ValueError(f"{where}: fit.trajectory must be 1, 2 or 3, got {traj!r}")
+    trajs = fit.get("trajectories", [1, 2, 3])
+    if not isinstance(trajs, list) or not trajs or any(t not in (1, 2, 3) for t in trajs) \
+            or len(set(trajs)) != len(trajs):
+        raise ValueError(f"{where}: fit.trajectories must list distinct trajectories of 1, 2, 3, "
+                         f"got {trajs!r}")
     sampler = fit.get("sampler", "tpe")
-    if sampler not in ("tpe", "random"):
-        raise ValueError(f"{where}: fit.sampler={sampler!r}; allowed: tpe, random")
+    if sampler not in ("tpe", "cma", "random"):
+        raise ValueError(f"{where}: fit.sampler={sampler!r}; allowed: tpe, cma, random")
     loss = {"err2": 1.0, "err1": 0.25, "fail": 1.0, "cap_decades": 3.0}
     lraw = _map(d.get("loss") or {}, f"{where}: loss")
     check_keys(lraw, _LOSS_KEYS, f"key(s) of {where}: loss")
@@ -254,7 +264,7 @@ def parse_identify(data: Mapping[str, Any], name: str, quick: bool = False) -> I
     regs = tuple(
         _register(k, v, where) for k, v in _map(d.get("registers") or {}, f"{where}: registers").items()
     )
-    ens = {"tolerance": 0.05, "max_points": 12, "noise_factor": 2.0}
+    ens = {"tolerance": 0.05, "noise_factor": 2.0}
     ens.update(
         {
             k: float(v)
@@ -263,10 +273,8 @@ def parse_identify(data: Mapping[str, Any], name: str, quick: bool = False) -> I
         }
     )
     cv = _map(d.get("cv") or {}, f"{where}: cv")
-    check_keys(cv, ("trials",), f"key(s) of {where}: cv")
-    validate = tuple(d.get("validate", [t for t in (1, 2, 3) if t != traj]))
-    if any(t not in (1, 2, 3) for t in validate):
-        raise ValueError(f"{where}: validate must list trajectories 1-3, got {list(validate)}")
+    check_keys(cv, _CV_KEYS, f"key(s) of {where}: cv")
+    trials = _int(fit.get("trials", 240), f"{where}: fit.trials", 1)
     spec = IdentifySpec(
         name=name,
         title=str(d.get("title", name)),
@@ -279,19 +287,24 @@ def parse_identify(data: Mapping[str, Any], name: str, quick: bool = False) -> I
         },
         seeds=_seeds(d.get("seeds", [0, 1, 2]), f"{where}: seeds"),
         check_seeds=_seeds(d.get("check_seeds", [10, 11, 12]), f"{where}: check_seeds"),
-        fit_trajectory=int(traj),
-        trials=_int(fit.get("trials", 400), f"{where}: fit.trials", 1),
+        fit_trajectories=tuple(int(t) for t in trajs),
+        trials=trials,
+        restarts=_int(fit.get("restarts", 3), f"{where}: fit.restarts", 1),
+        batch_size=_int(fit.get("batch", 16), f"{where}: fit.batch", 1),
         sampler=str(sampler),
         sampler_seed=_int(fit.get("seed", 0), f"{where}: fit.seed", 0),
-        cv_trials=_int(cv.get("trials", 0), f"{where}: cv.trials", 0),
+        cv_trials=_int(cv.get("trials", trials), f"{where}: cv.trials", 0),
+        loco=bool(cv.get("loco", True)),
+        loto=bool(cv.get("loto", True)),
+        noise_sets=_int(d.get("noise_sets", 8), f"{where}: noise_sets", 2),
         loss=loss,
         knobs=knobs,
         registers=regs,
         target=_target(d.get("target", "paper"), knobs, regs, where),
         ensemble=ens,
         slice_points=_int(d.get("slices", {}).get("points", 9), f"{where}: slices.points", 3),
-        validate=validate,
         sim=dict(_map(d.get("sim") or {}, f"{where}: sim")),
+        power=_power(d.get("power") or {}, knobs, regs, where),
         quick=quick,
         source=raw,
     )
@@ -395,13 +408,51 @@ def _target(t: Any, knobs: Sequence[Knob], regs: Sequence[Register], where: str)
     }
 
 
+def _power(p: Any, knobs: Sequence[Knob], regs: Sequence[Register], where: str) -> dict[str, Any]:
+    """The power test's truths (knob and register values, or a seeded draw from the box),
+    target seeds and scatter levels."""
+    p = _map(p, f"{where}: power")
+    check_keys(p, _POWER_KEYS, f"key(s) of {where}: power")
+    if not p:
+        return {}
+    by_knob, by_reg = {k.name: k for k in knobs}, {r.name: r for r in regs}
+    truths = {}
+    for name, t in _map(p.get("truths") or {}, f"{where}: power.truths").items():
+        w = f"{where}: power truth {name!r}"
+        t = _map(t or {}, w)
+        check_keys(t, _TRUTH_KEYS, f"key(s) of {w}")
+        kv = dict(_map(t.get("knobs") or {}, f"{w}: knobs"))
+        for k, v in kv.items():
+            if k not in by_knob:
+                raise ValueError(f"{w}: unknown knob {k!r}; allowed: {', '.join(by_knob)}")
+            kb = by_knob[k]
+            if not kb.lo <= _num(v, f"{w}: knobs.{k}") <= kb.hi:
+                raise ValueError(f"{w}: knobs.{k} = {v} is outside its range [{kb.lo:g}, {kb.hi:g}]")
+        rv = dict(_map(t.get("registers") or {}, f"{w}: registers"))
+        for r, v in rv.items():
+            if r not in by_reg or v not in by_reg[r].values:
+                allowed = list(by_reg[r].values) if r in by_reg else list(by_reg)
+                raise ValueError(f"{w}: register {r} = {v!r}; allowed: {allowed}")
+        draw = t.get("draw")
+        truths[str(name)] = {"knobs": kv, "registers": rv,
+                             "draw": None if draw is None else _int(draw, f"{w}: draw", 0)}
+    if len(truths) < 1:
+        raise ValueError(f"{where}: power.truths must name at least one truth")
+    scatter = list(p.get("scatter", ["residual"]))
+    bad = [s for s in scatter if s not in SCATTER_LEVELS]
+    if bad or not scatter:
+        raise ValueError(f"{where}: power.scatter {bad or scatter}; allowed: {', '.join(SCATTER_LEVELS)}")
+    return {"truths": truths, "seeds": _seeds(p.get("seeds", [100, 101]), f"{where}: power.seeds"),
+            "scatter": scatter}
+
+
 def _check_buildable(spec: IdentifySpec, where: str) -> None:
     """Build the scenario at both ends of every knob and at every register value."""
     ev = Evaluator(spec, None)
     for k in spec.knobs:
         for v in (k.lo, k.hi):
             try:
-                ev.scenario({k.name: v}, spec.default_registers, spec.fit_trajectory)
+                ev.scenario({k.name: v}, spec.default_registers, spec.fit_trajectories[0])
             except ValueError as exc:
                 raise ValueError(f"{where}: knob {k.name!r} = {v}: {exc}") from None
     for r in spec.registers:
@@ -534,6 +585,60 @@ class Evaluator:
                 out[(c, col)] = self._cell(s, desc, c, regs, g, use)
         return out
 
+    def batch_views(
+        self,
+        points: Sequence[tuple[Mapping[str, float], Mapping[str, Any]]],
+        cells: Sequence[tuple[str, str]],
+        seeds: Sequence[int] | None = None,
+    ) -> list[View]:
+        """The cells ``(controller, column)`` of every point ``(knobs, registers)``, one view per
+        point, from as few compiled calls as there are distinct (controller, options,
+        trajectory, sampling, current limits): the points' lanes (their own plant, belief and
+        artefact arrays, seeds x points x gain columns) go through one ``run_batch`` call each.
+
+        A lane's result does not depend on the batch it runs in (the scalar core runs each lane
+        on its own), so a cell here equals :meth:`view`'s bit for bit; these cells are not
+        written to the evaluation cache (the fit's trials are stored in its study).
+        """
+        from capri_gym.metrics import compute_metrics
+        from capri_gym.sim.cores import run_lanes
+
+        seeds = tuple(self.spec.seeds if seeds is None else seeds)
+        groups: dict[tuple, dict[str, Any]] = {}
+        for p, (knobs, regs) in enumerate(points):
+            for c, col in cells:
+                traj, gcol = (int(x) for x in col.split("/"))
+                s, _ = self._scenario(knobs, regs, traj, None)
+                rnd = any(s.artefacts.random_stages) or s.artefacts.mismatch is not None
+                use = np.asarray(seeds if rnd else (0,), dtype=np.int64)
+                ctrl = s.controller(c, **self.controller_options(regs, c))
+                gains = "paper" if gcol == traj else f"paper:{gcol}"
+                li = s.lane_inputs(ctrl, gains, use, check_bounds=False)
+                ref = s.samples
+                key = (ctrl.cid, li.options.tobytes(), id(ref), li.sim, s.current_limits, s.metric_window,
+                       np.asarray(li.x0).tobytes())
+                g = groups.setdefault(key, {"ref": ref, "li": li, "rows": [], "G": [], "P": [], "Pb": [],
+                                            "A": [], "seeds": []})
+                n = len(use)
+                g["rows"].append((p, c, col, n))
+                g["G"].append(li.gains_si)
+                g["P"].append(li.plants)
+                g["Pb"].append(np.broadcast_to(li.beliefs, (n, li.beliefs.shape[-1])))
+                g["A"].append(np.broadcast_to(li.artefacts, (n, li.artefacts.shape[-1])))
+                g["seeds"].append(use)
+        out: list[View] = [{} for _ in points]
+        for (cid, _, _, sim, limits, window, _), g in groups.items():
+            li = g["li"]
+            res = run_lanes(cid, np.vstack(g["G"]), li.options, np.vstack(g["P"]), np.vstack(g["Pb"]),
+                            np.vstack(g["A"]), g["ref"], li.x0, np.concatenate(g["seeds"]), sim)
+            m = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window, i_max=limits)
+            i = 0
+            for p, c, col, n in g["rows"]:
+                out[p][(c, col)] = _summary({k: v[i:i + n] for k, v in m.items()}, self.fail_fraction)
+                i += n
+            self.computed += len(g["rows"])
+        return out
+
     def _scenario(
         self, knobs: Mapping[str, float], regs: Mapping[str, Any], traj: int, base: Mapping[str, Any] | None
     ) -> tuple[Scenario, dict[str, Any]]:
@@ -604,6 +709,11 @@ def _summary(m: Mapping[str, np.ndarray], fail_fraction: float) -> dict[str, Any
 
 
 # ---- the loss -----------------------------------------------------------------------------------
+def paper_target() -> View:
+    """Tables 1-2 as a view (``failed`` where the paper prints x)."""
+    return paper_view(load_repro_config())
+
+
 def target_view(spec: IdentifySpec, ev: Evaluator) -> View:
     """The cells the study fits and validates against: Tables 1-2, or a synthetic target."""
     if spec.target["kind"] == "paper":

@@ -83,15 +83,30 @@ def index_lines(root: Path) -> list[str]:
                      "measured in this table.", ""]
     identify = root / "identify" / "results.json"
     if identify.is_file():
-        v = json.loads(identify.read_text())["validation"]["rows"]
+        r = json.loads(identify.read_text())
         out.append("| [identify](identify/README.md) | which model explains the experiment | - | - | - | - |")
-        body += ["## identify", "",
-                 f"- Fitted on trajectory 1, held-out loss on trajectories 2-3 (decades^2): fitted "
-                 f"{fmt(v['fitted']['heldout'])}, the default profile {fmt(v['default']['heldout'])}, ideal "
-                 f"sensors {fmt(v['ideal']['heldout'])}"
-                 + (f", the trivial predictor {fmt(v['trivial']['heldout'])}" if "trivial" in v else "")
-                 + ".", ""]
+        body += ["## identify", "", *_identify_lines(r), ""]
     return [*out, "", *body]
+
+
+def _identify_lines(r: dict) -> list[str]:
+    """The identification's held-out answer and its power, from its results.json."""
+    lines = []
+    for kind, test in (("controller", lambda f: "trajectory" not in f["fold"]),
+                       ("trajectory", lambda f: "trajectory" in f["fold"])):
+        folds = [f for f in r["folds"] if test(f)]
+        if folds:
+            wins = sum(f["heldout"]["fitted"] < f["heldout"]["trivial"] for f in folds)
+            lines.append(f"- Joint fit, one {kind} held out: the fit beats the trivial predictor in "
+                         f"{wins} of {len(folds)} folds (held-out loss, decades^2: "
+                         + "; ".join(f"{f['fold']} {fmt(f['heldout']['fitted'])} against "
+                                     f"{fmt(f['heldout']['trivial'])}" for f in folds) + ").")
+    for s in (r.get("power") or {}).get("summary", []):
+        lines.append(f"- Power test ({s['truths']} synthetic truths, scatter {s['level']}): every knob "
+                     f"and register recovered in {s['recovered_all']} of {s['truths']}; the fitted model "
+                     f"beats the trivial predictor on {s['heldout_wins']} of {s['heldout_folds']} held-out "
+                     "trajectories.")
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
