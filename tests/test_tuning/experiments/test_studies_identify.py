@@ -15,7 +15,8 @@ from _paths import ROOT
 from capri_gym.artefacts import get_profile
 from capri_gym.config import load_config
 from capri_gym.scenario import Scenario
-from tuning.experiments.identify.fit import identify, table_cells, trivial_loco, trivial_loto
+from tuning.experiments.identify.fit import table_cells, trivial_loco, trivial_loto
+from tuning.experiments.identify.pipeline import identify
 from tuning.experiments.identify.power import printed_halfwidth, scatter_target
 from tuning.experiments.identify.search import ModelSpace
 from tuning.experiments.identify.study import Evaluator, paper_target, parse_identify

@@ -2,20 +2,19 @@
 the threshold, the near-optimal ensemble, slices through every restart's best, verdicts per
 knob and register, and the cross-validation folds.
 
-Call order (:func:`identify`): the cells (every column of Tables 1-2 the study fits, a column
-whose paper gains equal another's dropped: :func:`table_cells`) -> the search (R restarts of the
-engine over the knobs and the registers as categorical knobs, :func:`search`) -> the power test
-(:mod:`~tuning.experiments.identify.power`, which calibrates the threshold) -> the analysis of
-the fit (:func:`analyse`: loss noise over seed sets, threshold, ensemble, slices, verdicts, per
-restart and pooled) -> the validation rows on the report seeds -> the folds (leave one
-controller out, leave one trajectory out: :func:`folds`), each fitted with the main fit's
-per-restart budget.
+Call order (:func:`tuning.experiments.identify.pipeline.identify`): the cells (every column of
+Tables 1-2 the study fits, a column whose paper gains equal another's dropped:
+:func:`table_cells`) -> the search (R restarts of the engine over the knobs and the registers
+as categorical knobs, :func:`search`) -> the power test (:mod:`~tuning.experiments.identify.power`,
+which calibrates the threshold) -> the analysis of the fit (:func:`analyse`: loss noise over seed
+sets, threshold, ensemble, slices, verdicts, per restart and pooled) -> the validation rows on the
+report seeds -> the folds (leave one controller out, leave one trajectory out: :func:`folds`),
+each fitted with the main fit's per-restart budget.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,11 +34,9 @@ from tuning.experiments.identify.study import (
     View,
     _digest,
     loss_of,
-    target_view,
 )
 
 __all__ = [
-    "identify",
     "search",
     "analyse",
     "folds",
@@ -508,51 +505,3 @@ def _scorecards(target: View, views: Mapping[str, View]) -> dict[str, Any]:
         st = {f.key: v.status for f, v in scorecard(view, {}, th) if f.key != "transients"}
         out["rows"][name] = {"status": st, "agree": sum(st[k] == ref[k] for k in judged), "of": len(judged)}
     return out
-
-
-# ---- the study ------------------------------------------------------------------------------------
-def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, Any]:
-    """Run the whole identification; every number of the report, as plain data."""
-    from tuning.experiments.identify.power import power_test
-
-    t0 = time.perf_counter()
-    ev = Evaluator(spec, out / ".cache")
-    target = target_view(spec, ev)
-    cells, dropped = table_cells(spec, target)
-    obj = objective_for(spec, ev, target, cells)
-    storage = out / "study.db"
-    runs = search(spec, obj, storage, "joint", spec.restarts, spec.trials, progress)
-    first = analyse(spec, obj, runs, with_slices=False)
-    power = power_test(spec, ev, cells, first, storage, progress) if spec.power else None
-    main = analyse(spec, obj, runs, delta_floor=power["delta"] if power else 0.0)
-    knobs, regs = point_of(obj.space, main["point"])
-    all_cells = tuple((c, col) for c in spec.controllers for col in COLUMNS if (c, col) in target)
-    views = {
-        name: ev.view({}, spec.default_registers, COLUMNS, spec.check_seeds, base=ov)
-        for name, ov in spec.rows.items()
-    }
-    views["fitted"] = ev.batch_views([(knobs, regs)], all_cells, spec.check_seeds)[0]
-    rows = {}
-    for name, view in views.items():
-        rows[name] = {"loss": loss_of(obj.terms(view)), "n_terms": len(obj.terms(view))}
-    fold_rows = folds(spec, ev, target, cells, storage, "joint", progress)
-    return {
-        "cells": [list(x) for x in cells],
-        "dropped": dropped,
-        "target": spec.target,
-        "trials": [t for run in runs for t in run],
-        "space": {
-            "knobs": [k.name for k in obj.space.knobs],
-            "registers": [r.name for r in obj.space.registers],
-        },
-        "fit": main,
-        "power": power,
-        "rows": rows,
-        "scorecard": _scorecards(target, views),
-        "folds": fold_rows,
-        "fold_spread": fold_spread(spec, main, fold_rows),
-        "views": {r: _plain(v) for r, v in views.items()},
-        "target_view": _plain(target),
-        "evaluations": ev.computed,
-        "wall_s": time.perf_counter() - t0,
-    }

@@ -38,12 +38,7 @@ from typing import Any
 import numpy as np
 
 from capri_gym.reproduce.summary import COLUMNS
-from tuning.experiments.identify.fit import (
-    analyse,
-    folds,
-    objective_for,
-    point_of,
-)
+from tuning.experiments.identify.fit import analyse, folds, objective_for, point_of, search
 from tuning.experiments.identify.search import Cells, ModelSpace, loss_at
 from tuning.experiments.identify.study import Evaluator, IdentifySpec, View, paper_target
 
@@ -189,8 +184,6 @@ def power_test(
 
 
 def _search(spec: IdentifySpec, obj: Any, storage: Path, label: str, progress: bool) -> list:
-    from tuning.experiments.identify.fit import search
-
     return search(spec, obj, storage, label, 1, spec.trials, progress)
 
 

@@ -38,7 +38,7 @@ import yaml
 from capri_gym.provenance import provenance, write_json
 from capri_gym.reproduce.findings import LABEL
 from capri_gym.reproduce.tables import markdown_table
-from tuning.experiments.identify.fit import identify
+from tuning.experiments.identify.pipeline import identify
 from tuning.experiments.identify.study import Evaluator, IdentifySpec, parse_identify
 from tuning.experiments.studies.cells import log_run, run_log
 
@@ -121,6 +121,33 @@ def _mean(xs: Sequence[float]) -> float | None:
     return sum(xs) / len(xs) if xs else None
 
 
+def _short_searches(r: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The power runs whose search ended above the truth's own loss (negative gap): there the
+    search, not the tables, set the result."""
+    return [x for x in (r.get("power") or {}).get("rows", []) if x["gap"] < 0]
+
+
+def _misspecification(r: Mapping[str, Any]) -> str:
+    """What the folds' spread says, given whether the joint fit's restarts agree."""
+    mis = [s["knob"] for s in r["fold_spread"] if s["outside"]]
+    if not mis:
+        return "Every fold's fitted knobs lie inside the joint fit's accepted intervals."
+    knobs = [k for k in r["space"]["knobs"] if k in r["fit"]["agree"]]
+    split = [k for k in knobs if not r["fit"]["agree"][k]]
+    text = f"The folds fit values outside the joint fit's accepted interval for {', '.join(mis)}. "
+    if split or _short_searches(r):
+        return text + (
+            f"The joint fit's own restarts disagree on {len(split)} of {len(knobs)} knobs"
+            + (f" ({', '.join(split)})" if split else "")
+            + f" and {len(_short_searches(r))} of {len(r['power']['rows']) if r.get('power') else 0} power "
+            "runs ended above their truth's loss, so this spread cannot be told apart from the search's own: "
+            "no misspecification verdict at this budget."
+        )
+    return (
+        text + "The restarts agree, so different subsets of the tables want different plants: misspecified."
+    )
+
+
 def _sigma(r: Mapping[str, Any], level: str) -> str:
     return f" (sd {_f(r['power']['sigma_residual'], 2)} decades)" if level == "residual" else ""
 
@@ -195,7 +222,6 @@ def verdict_text(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
         for v in fit["verdicts"]["registers"]
         if v["verdict"] == "identified" and fit["agree"].get(v["register"])
     ]
-    mis = [s["knob"] for s in r["fold_spread"] if s["outside"]]
     p = r.get("power")
     power = (
         "no power test was run"
@@ -219,15 +245,17 @@ def verdict_text(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
         f"{spec.restarts} "
         "restarts). "
     )
-    if mis:
+    short = _short_searches(r)
+    if short:
+        n = len(r["power"]["rows"])
         text += (
-            "The folds fit values outside the joint fit's accepted interval for "
-            + ", ".join(mis)
-            + ": the model is misspecified (or these knobs are traded against each "
-            "other), so its fitted values are descriptions of these tables, not measurements of the rig."
+            f"In {len(short)} of {n} power runs the search (one restart of {spec.trials} trials) ended above "
+            f"the truth's own loss: at this budget the search over {len(r['space']['knobs'])} knobs and "
+            f"{len(r['space']['registers'])} registers does not converge, and it, not the tables, limits "
+            "the power; the budget needs the convergence rule of the tuner's budgets "
+            "(results/tuning/convergence/) before these verdicts can be final. "
         )
-    else:
-        text += "Every fold's fitted knobs lie inside the joint fit's accepted intervals."
+    text += _misspecification(r)
     return text
 
 
@@ -744,7 +772,10 @@ def _power_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
         "",
         "*Gap*: the truth's loss minus the best trial's, on the fit seeds (the fit adapts to the scatter). A "
         "run's threshold is at least the largest gap of the other truths' runs (never its own); the paper "
-        f"fit's threshold uses the largest gap of all, {_f(p['delta'])} decades^2.",
+        f"fit's threshold uses the largest gap of all, {_f(p['delta'])} decades^2. A negative gap means the "
+        "search ended above the truth's own loss: it did not find the truth's basin "
+        f"({len(_short_searches(r))} of {len(p['rows'])} runs). The *default* truth is also every search's "
+        "first trial, so its recovery checks the analysis, not the search.",
         "",
         markdown_table(
             [
@@ -910,7 +941,6 @@ def _folds_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
         ]
         for s in r["fold_spread"]
     ]
-    mis = [s["knob"] for s in r["fold_spread"] if s["outside"]]
     return [
         "## Validation: leave one controller out, leave one trajectory out",
         "",
@@ -936,12 +966,7 @@ def _folds_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
             ["knob", "folds' min", "folds' max", "joint fit's accepted interval", "folds outside it"], spread
         ),
         "",
-        (
-            "**Misspecification.** The folds fit values outside the joint fit's accepted interval for "
-            f"{', '.join(mis)}: different subsets of the tables want different plants."
-            if mis
-            else "Every fold's fitted knobs lie inside the joint fit's accepted intervals."
-        ),
+        "**Misspecification.** " + _misspecification(r),
         "",
     ]
 

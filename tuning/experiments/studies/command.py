@@ -82,11 +82,10 @@ def run(args: argparse.Namespace) -> int:
     s = res.stats
     if hasattr(res, "result"):  # an identification study
         r = res.result
-        v = r["validation"]["rows"]
-        print(f"study {res.spec.name}: {len(r['trials'])} fit trials, {s.computed} new evaluations in "
-              f"{s.wall_s:.0f} s; "
-              f"held-out loss fitted {v['fitted']['heldout']:.3g} vs trivial {v['trivial']['heldout']:.3g}; "
-              f"report {res.out / 'README.md'}")
+        wins = sum(f["heldout"]["fitted"] < f["heldout"]["trivial"] for f in r["folds"])
+        print(f"study {res.spec.name}: {len(r['trials'])} fit trials, {s.computed} cell evaluations in "
+              f"{s.wall_s:.0f} s; best loss {r['fit']['best']['loss']:.3g}; the fit beats the trivial "
+              f"predictor in {wins} of {len(r['folds'])} held-out folds; report {res.out / 'README.md'}")
         print(f"rerun: {shlex.join(command)}")
         return 0
     print(
