@@ -38,6 +38,7 @@ from tuning.experiments.identify.study import (
 
 __all__ = [
     "search",
+    "pooled_best",
     "analyse",
     "folds",
     "table_cells",
@@ -326,12 +327,17 @@ def _verdicts(
     return {"knobs": knobs, "registers": regs}
 
 
+def pooled_best(space: ModelSpace, runs: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """The best trial over every restart (``best``) and its point (``point``: knobs, registers)."""
+    best = min((t for run in runs for t in run), key=lambda t: (t["loss"], t["restart"], t["number"]))
+    return {"best": best, "point": _point_json(space, np.array(best["vector"]))}
+
+
 def analyse(
     spec: IdentifySpec,
     obj: LossObjective,
     runs: Sequence[Sequence[Mapping[str, Any]]],
     delta_floor: float = 0.0,
-    with_slices: bool = True,
 ) -> dict[str, Any]:
     """Best point, loss noise, threshold, ensemble, slices and verdicts of one search.
 
@@ -344,7 +350,7 @@ def analyse(
     same verdict.
     """
     pool = sorted((t for run in runs for t in run), key=lambda t: (t["loss"], t["restart"], t["number"]))
-    best = pool[0]
+    best = pooled_best(obj.space, runs)["best"]
     bests = [run[0] for run in runs if run]
     vbest = np.array(best["vector"])
     sets = noise_seed_sets(spec)
@@ -352,17 +358,11 @@ def analyse(
     sd = float(np.std(noise_losses, ddof=1))
     delta = max(spec.ensemble["tolerance"] * best["loss"], spec.ensemble["noise_factor"] * sd, delta_floor)
     threshold = best["loss"] + delta
-    slices: list[dict[str, Any]] = []
-    if with_slices:
-        pts = [
-            (r, name, x, w)
-            for r, b in enumerate(bests)
-            for name, x, w in slice_points(obj.space, np.array(b["vector"]), spec.slice_points)
-        ]
-        losses = loss_at(obj, [w for *_, w in pts])
-        slices = [
-            {"restart": r, "name": name, "value": x, "loss": lo} for (r, name, x, _), lo in zip(pts, losses)
-        ]
+    pts = [(r, name, x, w) for r, b in enumerate(bests)
+           for name, x, w in slice_points(obj.space, np.array(b["vector"]), spec.slice_points)]
+    losses = loss_at(obj, [w for *_, w in pts])
+    slices = [{"restart": r, "name": name, "value": x, "loss": lo}
+              for (r, name, x, _), lo in zip(pts, losses)]
     members = [np.array(t["vector"]) for t in pool if t["loss"] <= threshold]
     pooled = _verdicts(obj.space, vbest, members, slices, threshold)
     per_restart = []  # each restart as if it had run alone: its own best + the same delta
@@ -439,14 +439,15 @@ def folds(
                 trajs = sorted({int(col[0]) for _, col in fit})
                 plan.append((f"without trajectory {t}", fit, held, trivial_loto(target, held, trajs)))
     out = []
+    full = ModelSpace(spec.knobs, spec.registers)
     for i, (name, fit, held, trivial) in enumerate(plan):
         obj = objective_for(spec, ev, target, fit)
         runs = search(spec, obj, storage, f"{label}-fold{i}", 1, spec.cv_trials, progress)
         best = runs[0][0]
         knobs, regs = obj.space.point(np.array(best["vector"]))
-        full = ModelSpace(spec.knobs, spec.registers)
         held_obj = LossObjective(ev, full, target, held, spec.check_seeds, spec.loss, spec.controllers)
         view = ev.batch_views([(knobs, regs)], held, spec.check_seeds)[0]
+        terms = held_obj.terms(view)
         out.append(
             {
                 "fold": name,
@@ -456,11 +457,8 @@ def folds(
                 "best_loss": best["loss"],
                 "point": {"knobs": knobs, "registers": regs},
                 "searched_registers": [r.name for r in obj.space.registers],
-                "heldout": {
-                    "fitted": loss_of(held_obj.terms(view)),
-                    "trivial": loss_of(held_obj.terms(trivial)),
-                },
-                "n_terms": len(held_obj.terms(view)),
+                "heldout": {"fitted": loss_of(terms), "trivial": loss_of(held_obj.terms(trivial))},
+                "n_terms": len(terms),
                 "view": _plain(view),
             }
         )

@@ -16,6 +16,7 @@ from tuning.experiments.identify.fit import (
     folds,
     objective_for,
     point_of,
+    pooled_best,
     search,
     table_cells,
 )
@@ -34,7 +35,7 @@ def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, 
     obj = objective_for(spec, ev, target, cells)
     storage = out / "study.db"
     runs = search(spec, obj, storage, "joint", spec.restarts, spec.trials, progress)
-    first = analyse(spec, obj, runs, with_slices=False)
+    first = pooled_best(obj.space, runs)
     power = power_test(spec, ev, cells, first, storage, progress) if spec.power else None
     main = analyse(spec, obj, runs, delta_floor=power["delta"] if power else 0.0)
     knobs, regs = point_of(obj.space, main["point"])

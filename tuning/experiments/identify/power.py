@@ -119,7 +119,7 @@ def power_test(
             target = scatter_target(clean, paper, level, sigma, np.random.default_rng([104729, li, ti]))
             obj = objective_for(spec, ev, target, cells)
             label = f"power-{level}-{ti}"
-            found = _search(spec, obj, storage, label, progress)
+            found = search(spec, obj, storage, label, 1, spec.trials, progress)
             tvec = obj.space.vector_of(knobs, regs)
             truth_loss = loss_at(obj, [tvec])[0]
             runs.append(
@@ -181,10 +181,6 @@ def power_test(
         "rows": rows,
         "summary": _summary(rows, levels),
     }
-
-
-def _search(spec: IdentifySpec, obj: Any, storage: Path, label: str, progress: bool) -> list:
-    return search(spec, obj, storage, label, 1, spec.trials, progress)
 
 
 def _loto_only(spec: IdentifySpec) -> IdentifySpec:

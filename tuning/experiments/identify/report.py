@@ -699,7 +699,9 @@ def _method_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
         "report "
         f"seeds {list(spec.check_seeds)}. Trivial predictors: a held-out controller's cell is the geometric "
         "mean of the other controllers' paper values in that column; a held-out trajectory's cell is the "
-        "geometric mean of the controller's own paper values on the fit trajectories.",
+        "geometric mean of the controller's own paper values on the fit trajectories. A fold is one "
+        "search (one restart, one fit seed): its held-out loss is a single draw, with no spread; only "
+        "the joint fit has restarts to compare.",
         "",
     ]
 
@@ -768,7 +770,9 @@ def _power_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
         "carry (a lower bound). The paper's tables give no repeated runs, so the scatter of the rig itself "
         "lies between the two. The whole pipeline then ran on each synthetic table as on the paper's: the "
         "search (one restart, the same budget), threshold, ensemble and slices, verdicts, and "
-        "leave-one-trajectory-out folds (held-out loss against the trivial predictor).",
+        "leave-one-trajectory-out folds (held-out loss against the trivial predictor). Each run is one "
+        "draw (one scatter draw, one restart): the rates below are counts over four truths, not "
+        "intervals.",
         "",
         "*Gap*: the truth's loss minus the best trial's, on the fit seeds (the fit adapts to the scatter). A "
         "run's threshold is at least the largest gap of the other truths' runs (never its own); the paper "

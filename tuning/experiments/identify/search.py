@@ -162,10 +162,6 @@ class LossObjective:
     loss: Mapping[str, float]
     controllers: tuple[str, ...]
 
-    def views(self, V: np.ndarray) -> list[View]:
-        """The simulated cells of each vector."""
-        return self.evaluator.batch_views([self.space.point(v) for v in V], self.cells, self.seeds)
-
     def terms(self, view: View) -> list[dict[str, Any]]:
         """The loss terms of a view on this objective's cells."""
         cols = sorted({col for _, col in self.cells})
@@ -175,7 +171,7 @@ class LossObjective:
                 if (t["controller"], t["column"]) in keep]
 
     def __call__(self, V: np.ndarray) -> ObjectiveResult:
-        costs = [loss_of(self.terms(view)) for view in self.views(np.atleast_2d(V))]
+        costs = loss_at(self, np.atleast_2d(V))
         return ObjectiveResult(np.array(costs), [{} for _ in costs])
 
 
