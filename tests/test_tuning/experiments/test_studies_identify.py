@@ -206,3 +206,29 @@ def test_bad_study_files_are_one_line_errors(tmp_path: Path, edit, message, caps
     err = capsys.readouterr().err.strip()
     assert err.startswith("capri study: error:") and len(err.splitlines()) == 1 and message in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "cma"])
+def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Path, sampler: str) -> None:
+    """The joint fit of budget B on a study that holds a longer run (the convergence curves')
+    gets the trials a search of budget B runs, in the same order: a restart's trials do not
+    depend on its budget."""
+    from tuning.experiments.identify.fit import objective_for, search
+
+    spec = parse_identify(_synthetic(), "synthetic")
+    spec = spec.__class__(**{**spec.__dict__, "sampler": sampler})
+    ev = Evaluator(spec, None)
+    target = paper_target()
+    cells, _ = table_cells(spec, target)
+    obj = objective_for(spec, ev, target, cells)
+
+    def order(runs: list) -> list:
+        return [[(t["number"], t["vector"], t["loss"]) for t in sorted(r, key=lambda t: t["number"])]
+                for r in runs]
+
+    long = search(spec, obj, tmp_path / "long.db", "joint", 2, 32, False)
+    short = search(spec, obj, tmp_path / "short.db", "joint", 2, 16, False)
+    assert [len(r) for r in long] == [32, 32]
+    cut = search(spec, obj, tmp_path / "long.db", "joint", 2, 16, False)  # runs nothing new
+    assert order(cut) == order(short)
+    assert order(cut) == [r[:16] for r in order(long)]

@@ -176,7 +176,10 @@ def search(
 ) -> list[list[dict[str, Any]]]:
     """``restarts`` independent searches of ``trials`` trials each through the tuning engine,
     stored in ``storage_path`` (SQLite: a rerun resumes them and runs only the missing trials).
-    Every restart starts from the default point (its first trial).
+    Every restart starts from the default point (its first trial). A study that holds more
+    trials (a longer convergence run of the same search, :mod:`~tuning.experiments.identify.
+    convergence`) gives its first ``trials``: a restart's sequence of trials does not depend on
+    its length, so these are the trials a search of this budget runs.
 
     Returns
     -------
@@ -216,7 +219,7 @@ def search(
         done = [
             t
             for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
-            if t.value is not None and math.isfinite(t.value)
+            if t.number < trials and t.value is not None and math.isfinite(t.value)
         ]
         out.append(
             sorted(

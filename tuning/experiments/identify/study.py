@@ -44,10 +44,12 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from capri_gym import __version__
@@ -626,12 +628,19 @@ class Evaluator:
                 g["Pb"].append(np.broadcast_to(li.beliefs, (n, li.beliefs.shape[-1])))
                 g["A"].append(np.broadcast_to(li.artefacts, (n, li.artefacts.shape[-1])))
                 g["seeds"].append(use)
-        out: list[View] = [{} for _ in points]
-        for (cid, _, _, sim, limits, window, _), g in groups.items():
+        def run(item: tuple[tuple, dict[str, Any]]) -> dict[str, np.ndarray]:
+            (cid, _, _, sim, limits, window, _), g = item
             li = g["li"]
             res = run_lanes(cid, np.vstack(g["G"]), li.options, np.vstack(g["P"]), np.vstack(g["Pb"]),
                             np.vstack(g["A"]), g["ref"], li.x0, np.concatenate(g["seeds"]), sim)
-            m = compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window, i_max=limits)
+            return compute_metrics(res.err, res.cmd, res.status, res.t_end, sim.Ts, window, i_max=limits)
+
+        # Most groups hold one lane (a point's registers make its own group), which run_batch
+        # runs on one thread: the groups themselves run side by side (the kernels release the GIL).
+        with ThreadPoolExecutor(max_workers=max(1, numba.get_num_threads())) as pool:
+            metrics = list(pool.map(run, groups.items()))
+        out: list[View] = [{} for _ in points]
+        for g, m in zip(groups.values(), metrics):
             i = 0
             for p, c, col, n in g["rows"]:
                 out[p][(c, col)] = _summary({k: v[i:i + n] for k, v in m.items()}, self.fail_fraction)
