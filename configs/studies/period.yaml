@@ -14,7 +14,7 @@ axes:
                label: "Ts (s)"}
 nominal: {sim.period: 0.001}
 controllers: [pd, sli, spb, c1, c2, c3, c4]
-trajectories: [1]
+trajectories: [1, 2, 3]
 artefacts: [ideal, paper, all_nosat]   # all_nosat: the rig without tachometer clipping (a second rig model)
 seeds: 4
 gains:

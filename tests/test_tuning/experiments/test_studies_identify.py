@@ -232,3 +232,4 @@ def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Pa
     cut = search(spec, obj, tmp_path / "long.db", "joint", 2, 16, False)  # runs nothing new
     assert order(cut) == order(short)
     assert order(cut) == [r[:16] for r in order(long)]
+

@@ -192,3 +192,27 @@ def test_the_sensitivity_claim_holds_only_beyond_both_rate_intervals():
     assert _verdict(case(0.19, 0.23), "c3", "sli") == "too close to call"
     assert _verdict(case(0.30, 0.22, n=20), "c3", "sli") == "too close to call"  # few draws: wide
     assert _verdict(case(1.0, 1.0), "c3", "sli") == "more"  # both always fail: the ratio decides
+
+
+def test_the_sobol_sample_size_check_shrinks_the_intervals_and_finds_a_clear_top_parameter():
+    """On y = 4 x1 + x2 (x3 inert) the total index of x1 is the largest and its interval clears
+    x2's at N = 256; the prefixes N/4 and N/2 are SALib's own samples of that size."""
+    from types import SimpleNamespace
+
+    import numpy as np
+    from SALib.sample import sobol
+
+    from tuning.experiments.studies.answers.uncertainty import _sample_size
+    from tuning.experiments.studies.spec import salib_problem
+
+    axes = [SimpleNamespace(field=f"x{i}", bounds=(0.0, 1.0)) for i in (1, 2, 3)]
+    sweep = SimpleNamespace(axes=axes, design="sobol", draws=256, seed=0)
+    X = sobol.sample(salib_problem(sweep), 256, calc_second_order=False, seed=0)
+    assert np.array_equal(sobol.sample(salib_problem(sweep), 64, calc_second_order=False, seed=0), X[:64 * 5])
+    y = 4 * X[:, 0] + X[:, 1]
+    rows = [{a.field: float(x) for a, x in zip(axes, row)} for row in X]
+    res = _sample_size(sweep, rows, y)
+    assert [s["n"] for s in res["steps"]] == [64, 128, 256]
+    assert all(s["top"] == "x1" for s in res["steps"])
+    assert res["separated"] and res["n_separate"] is None
+    assert res["steps"][-1]["max_conf"] < res["steps"][0]["max_conf"]  # more samples, narrower

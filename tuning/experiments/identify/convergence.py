@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -35,7 +36,7 @@ from tuning.experiments.identify.fit import objective_for, search, table_cells
 from tuning.experiments.identify.search import loss_at
 from tuning.experiments.identify.study import Evaluator, IdentifySpec, parse_identify, target_view
 
-__all__ = ["run", "main"]
+__all__ = ["run", "write", "read", "budget_record", "main"]
 
 STUDY_FILE = Path("configs/studies/identify.yaml")
 LABEL = "identify"
@@ -124,6 +125,35 @@ def write(out: Path, results: Sequence[dict[str, Any]], spec: IdentifySpec, comm
     (out / "README.md").write_text(_readme(results, spec, command))
 
 
+def read(out: Path) -> list[dict[str, Any]]:
+    """The results written by :func:`write` in ``out``, curves included."""
+    data = json.loads((out / "convergence.json").read_text())
+    rows: dict[str, dict[int, list[float]]] = {}
+    with (out / "curves.csv").open() as fh:
+        next(fh)
+        for line in fh:
+            s, r, _, v = line.strip().split(",")
+            rows.setdefault(s, {}).setdefault(int(r), []).append(float(v))
+    return [{**r, "curves": [v for _, v in sorted(rows[r["sampler"]].items())]} for r in data["results"]]
+
+
+def budget_record(study_dir: Path, spec: IdentifySpec) -> dict[str, Any] | None:
+    """What the convergence curves in ``<study_dir>/convergence`` say about the study's budget
+    (``None`` when they were not measured): the rule's sampler and budget, and whether the
+    study file's ``fit.sampler`` and ``fit.trials`` follow them."""
+    path = study_dir / "convergence" / "convergence.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    d = data["defaults"][LABEL]
+    runs = {r["sampler"]: {"restarts": r["restarts"], "trials": r["trials"], "budget": r["budget"],
+                           "median_end": d["median_end"].get(r["sampler"])} for r in data["results"]}
+    return {"sampler": d["sampler"], "budget": d["budget"], "converged": d["converged"], "runs": runs,
+            "gain": data["rule"]["gain"],
+            "follows": spec.sampler == d["sampler"] and spec.trials == d["budget"],
+            "commit": data["provenance"].get("git", {}).get("commit")}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line (module docstring)."""
     p = argparse.ArgumentParser(prog="python -m tuning.experiments.identify.convergence",
@@ -133,22 +163,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=960)
     p.add_argument("--study-dir", default="results/studies/identify",
                    help="where the joint fit's study.db lives (default: the study's)")
+    p.add_argument("--out", default=None, help="default: <study-dir>/convergence")
+    p.add_argument("--merge", nargs="+", default=None, metavar="DIR",
+                   help="write --out from the results in these folders (runs nothing)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    study_dir = Path(args.study_dir)
+    out = Path(args.out) if args.out else study_dir / "convergence"
+    argv = sys.argv[1:] if argv is None else argv
+    if args.merge:
+        results = [r for d in args.merge for r in read(Path(d))]
+        commands = [json.loads((Path(d) / "convergence.json").read_text())["command"] for d in args.merge]
+        write(out, results, load_spec(), "; ".join(commands))
+        return 0
     if args.restarts < 2 or args.trials < 32:
         p.error(f"--restarts {args.restarts} --trials {args.trials}: a curve needs >= 2 restarts and "
                 ">= 32 trials")
     spec = load_spec()
-    study_dir = Path(args.study_dir)
     results = []
     for sampler in args.samplers:
         r = run(spec, sampler, args.restarts, args.trials, study_dir, not args.no_progress)
         results.append(r)
         print(f"{sampler}: budget {r['budget']}, median best at the end "
               f"{np.median(np.array(r['curves'])[:, -1]):.4g}, {r['wall_s'] / 60:.1f} min", flush=True)
-    argv = sys.argv[1:] if argv is None else argv
     command = " ".join(["python -m tuning.experiments.identify.convergence", *argv])
-    write(study_dir / "convergence", results, spec, command)
+    write(out, results, spec, command)
     return 0
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from capri_gym.reproduce.summary import COLUMNS
+from tuning.experiments.identify.convergence import budget_record
 from tuning.experiments.identify.fit import (
     _plain,
     _scorecards,
@@ -54,6 +55,7 @@ def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, 
         "dropped": dropped,
         "target": spec.target,
         "trials": [t for run in runs for t in run],
+        "budget": budget_record(out, spec),
         "space": {
             "knobs": [k.name for k in obj.space.knobs],
             "registers": [r.name for r in obj.space.registers],

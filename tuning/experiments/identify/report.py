@@ -252,11 +252,38 @@ def verdict_text(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
             f"In {len(short)} of {n} power runs the search (one restart of {spec.trials} trials) ended above "
             f"the truth's own loss: at this budget the search over {len(r['space']['knobs'])} knobs and "
             f"{len(r['space']['registers'])} registers does not converge, and it, not the tables, limits "
-            "the power; the budget needs the convergence rule of the tuner's budgets "
-            "(results/tuning/convergence/) before these verdicts can be final. "
+            "the power"
+            + ("; the budget needs convergence curves (`python -m tuning.experiments.identify.convergence`) "
+               "before these verdicts can be final. " if not (r.get("budget") or {}).get("converged") else
+               ", although the joint fit's restarts met the convergence rule: a single restart does not "
+               "find every truth's basin. ")
         )
     text += _misspecification(r)
     return text
+
+
+SAMPLER_NAMES = {"tpe": "Optuna's TPE", "cma": "the engine's CMA-ES", "random": "random search"}
+
+
+def budget_text(spec: IdentifySpec, b: Mapping[str, Any] | None) -> str:
+    """Where the budget comes from: the convergence curves' rule, or that it was not measured."""
+    if not b:
+        return ("**Budget.** Not measured: no convergence curves (`python -m "
+                "tuning.experiments.identify.convergence`) beside this report.")
+    runs = "; ".join(
+        f"{SAMPLER_NAMES.get(s, s)}, {x['restarts']} x {x['trials']}: "
+        + (f"converged at {x['budget']}" if x["budget"] else "not converged")
+        + f" (median best at the end {_f(x['median_end'])})"
+        for s, x in b["runs"].items())
+    rule = (f"**Budget.** From the convergence curves of this search (`convergence/README.md`; the tuner's "
+            f"rule: doubling the trials lowers the median best by less than {100 * b['gain']:g} %): {runs}. ")
+    if b["follows"]:
+        return rule + (f"The study uses the favoured sampler at the rule's budget ({spec.trials} trials)."
+                       if b["converged"] else
+                       f"The favoured sampler never met the rule: the study uses the curves' length "
+                       f"({spec.trials} trials), short of convergence.")
+    return rule + (f"**The study file does not follow them**: it runs {spec.sampler} with {spec.trials} "
+                   f"trials against the curves' {b['sampler']} with {b['budget']}.")
 
 
 def remark4_text(r: Mapping[str, Any]) -> str:
@@ -667,11 +694,11 @@ def _method_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
         "fail "
         f"(weight {spec.loss['fail']:g}).",
         "",
-        f"**Search.** The tuning engine (`tuning.engine.run_study`): {spec.restarts} restarts of Optuna "
-        f"{spec.sampler.upper()} with their own sampler seeds, {spec.trials} trials each in batches of "
-        f"{spec.batch_size}, each starting from the default point; fit seed(s) {list(spec.seeds)}. The "
-        "studies "
-        "live in `study.db` (SQLite): a rerun resumes them.",
+        f"**Search.** The tuning engine (`tuning.engine.run_study`): {spec.restarts} restarts of "
+        f"{SAMPLER_NAMES.get(spec.sampler, spec.sampler)} with their own sampler seeds, {spec.trials} trials "
+        f"each in batches of {spec.batch_size}, each starting from the default point; fit seed(s) "
+        f"{list(spec.seeds)}. The studies live in `study.db` (SQLite): a rerun resumes them. "
+        + budget_text(spec, r.get("budget")),
         "",
         f"**Threshold and ensemble.** The best point's loss on {sets} further seed sets "
         f"({', '.join(str(list(s)) for s in _sets(spec, sets))}) has a standard deviation of "

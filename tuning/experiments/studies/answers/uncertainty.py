@@ -33,6 +33,13 @@ def sweeps(spec: StudySpec) -> tuple[Any, Any]:
     return mc, oat
 
 
+def scenarios(spec: StudySpec) -> list[Any]:
+    """The sweeps that are scenarios of their own (a grid that is neither the nominal point, the
+    joint draws nor one at a time: the 1:50 reading of J22)."""
+    mc, oat = sweeps(spec)
+    return [s for s in spec.sweeps if s is not mc and s is not oat and s.name != "nominal"]
+
+
 def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
     """Per (trajectory, sensors) and controller, frozen gains: err2 at the nominal plant; over the
     joint draws the failure rate, median and 90th-percentile err2 and err2 ratio, and the
@@ -59,9 +66,28 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
                     }
                     for a in oat.axes
                 }
+            for sc in scenarios(spec):
+                v.setdefault("scenarios", {})[sc.name] = [
+                    _scenario_point(one(rs, controller=ctrl, sweep=sc.name, **pt), e0, pt)
+                    for pt in _grid(sc)]
             case[ctrl] = v
         out["cases"][f"traj{traj}/{art}"] = case
     return out
+
+
+def _grid(sweep: Any) -> list[dict[str, Any]]:
+    """The points of a grid sweep as {axis field: value} (every combination)."""
+    import itertools
+
+    return [dict(zip([a.field for a in sweep.axes], vals))
+            for vals in itertools.product(*[a.values for a in sweep.axes])]
+
+
+def _scenario_point(row: Row | None, e0: float, point: dict[str, Any]) -> dict[str, Any]:
+    """err2 of one scenario point, failed/usable, and its ratio to the nominal err2."""
+    e = err2(row)
+    return {"point": {k: v for k, v in point.items()}, "err2": e, "failed": not ok(row),
+            "usable": usable(row), "ratio": e / e0 if ok(row) and math.isfinite(e0) else math.nan}
 
 
 def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
@@ -87,7 +113,34 @@ def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
         v["sensitivity"], v["sensitivity_conf"], first = _salib(mc, draws, y)
         if first:
             v["first_order"], v["first_order_conf"] = first
+        if mc.design == "sobol":
+            v["sample_size"] = _sample_size(mc, draws, y)
     return v
+
+
+def _sample_size(mc: Any, draws: Sequence[Row], y: np.ndarray) -> dict[str, Any]:
+    """How the S_T intervals shrink with the base sample N: the indices on the first N/4, N/2
+    and all N base samples (a prefix of a Saltelli sample is the Saltelli sample of that size:
+    the Sobol sequence's first points), and the N at which the most sensitive parameter's
+    interval would clear the runner-up's if the half-widths keep shrinking as 1/sqrt(N)
+    (``n_separate``; ``None`` when the two indices are equal or already separated)."""
+    block = len(mc.axes) + 2
+    n_base = len(draws) // block
+    sizes = sorted({max(2, n_base // 4), max(2, n_base // 2), n_base})
+    steps = []
+    for n in sizes:
+        s, c, _ = _salib(mc, draws[:n * block], y[:n * block])
+        ranked = sorted(s, key=lambda k: s[k], reverse=True)
+        steps.append({"n": n, "top": ranked[0], "second": ranked[1] if len(ranked) > 1 else None,
+                      "top_conf": c[ranked[0]], "max_conf": max(c.values()),
+                      "gap": s[ranked[0]] - (s[ranked[1]] if len(ranked) > 1 else 0.0),
+                      "widths": c[ranked[0]] + (c[ranked[1]] if len(ranked) > 1 else 0.0)})
+    last = steps[-1]
+    need = None
+    if last["gap"] > 0 and last["widths"] > last["gap"]:
+        need = int(math.ceil(n_base * (last["widths"] / last["gap"]) ** 2))
+    return {"steps": steps, "n_base": n_base, "n_separate": need,
+            "separated": bool(last["gap"] > 0 and last["widths"] <= last["gap"])}
 
 
 def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float], Any]:
@@ -195,7 +248,54 @@ def lines(spec: StudySpec, rows: Sequence[Row], numbers: dict[str, Any]) -> list
             )
         out.append("")
         out += _paper_claim(case, key)
+        out += _sample_size_lines(case, key, mc)
+        out += _scenario_lines(case, key, spec)
     return out + _model_lines(rows, numbers)
+
+
+def _sample_size_lines(case: dict[str, Any], key: str, mc: Any) -> list[str]:
+    """Is N large enough? The widest S_T half-width at N/4, N/2, N, and the N the ranking needs."""
+    rows = [(c, v["sample_size"]) for c, v in case.items() if "sample_size" in v]
+    if not rows:
+        return []
+    n_base = rows[0][1]["n_base"]
+    out = [f"Sample size ({key}): the S_T half-widths on the first N/4, N/2 and all N = {n_base} base "
+           "samples,"
+           " and the base sample at which the most sensitive parameter would be separated "
+           "from the runner-up (half-widths shrinking as 1/sqrt(N)).", "",
+           "| controller | widest half-width at " + " / ".join(f"N = {s['n']}" for s in rows[0][1]["steps"])
+           + " | top two at N | separated at N | N to separate |",
+           "| --- | --- | --- | --- | --- |"]
+    for c, ss in rows:
+        last = ss["steps"][-1]
+        widths = " / ".join(fmt(s["max_conf"], 2) for s in ss["steps"])
+        need = ("-" if ss["separated"] else
+                (f"~{ss['n_separate']} ({ss['n_separate'] * (len(mc.axes) + 2)} draws)"
+                 if ss["n_separate"] else "equal indices"))
+        out.append(f"| {c.upper()} | {widths} | {last['top']}, {last['second']} | "
+                   f"{'yes' if ss['separated'] else 'no'} | {need} |")
+    return [*out, ""]
+
+
+def _scenario_lines(case: dict[str, Any], key: str, spec: StudySpec) -> list[str]:
+    """Each scenario sweep (the 1:50 reading of J22): err2 and its ratio to the nominal."""
+    out: list[str] = []
+    for sc in scenarios(spec):
+        pts = _grid(sc)
+        if not pts:
+            continue
+        head = " | ".join(", ".join(f"{k} = {fmt(v) if isinstance(v, float) else v}" for k, v in p.items())
+                          for p in pts)
+        out += [f"Scenario `{sc.name}` ({key}): err2 (ratio to the nominal plant's; u = unusable, "
+                "x = failed).", "",
+                f"| controller | err2 nominal | {head} |",
+                "| --- | --- | " + " | ".join("---" for _ in pts) + " |"]
+        for c, v in case.items():
+            cells = [("x" if p["failed"] else f"{fmt(p['err2'])}{'' if p['usable'] else ' u'} "
+                      f"({fmt(p['ratio'], 3)})") for p in v.get("scenarios", {}).get(sc.name, [])]
+            out.append(f"| {c.upper()} | {fmt(v['err2_nominal'])}{_u_mark(v)} | " + " | ".join(cells) + " |")
+        out.append("")
+    return out
 
 
 def _u_mark(v: dict[str, Any]) -> str:
