@@ -163,18 +163,29 @@ def criteria(m: Mapping[str, np.ndarray], costs: np.ndarray, n: int, cfg: Object
         Weights (for the cost terms).
     """
     s = costs.shape[1]
-    terms = _terms(m, cfg)
+    means = {k: _row_means(m[k], n, s) for k in CRITERIA}
+    means.update({k: _row_means(v, n, s) for k, v in _terms(m, cfg).items()})
+    diverged = np.asarray(m["diverged"], dtype=bool).reshape(n, s).sum(axis=1).tolist()
+    failed = np.asarray(m["failed"], dtype=bool).reshape(n, s).sum(axis=1).tolist()
+    t_end = np.asarray(m["t_end"], dtype=float).reshape(n, s).min(axis=1).tolist()
+    lane = costs.tolist()
     out = []
     for i in range(n):
-        lanes = slice(i * s, (i + 1) * s)
-        row: dict[str, Any] = {k: _mean_or_none(np.asarray(m[k], dtype=float)[lanes]) for k in CRITERIA}
-        row.update({k: _mean_or_none(v[lanes]) for k, v in terms.items()})
-        row["n_diverged"] = int(np.sum(np.asarray(m["diverged"], dtype=bool)[lanes]))
-        row["n_failed"] = int(np.sum(np.asarray(m["failed"], dtype=bool)[lanes]))
-        row["t_end_min"] = float(np.min(np.asarray(m["t_end"], dtype=float)[lanes]))
-        row["lane_costs"] = [float(c) for c in costs[i]]
+        row: dict[str, Any] = {k: v[i] for k, v in means.items()}
+        row.update(n_diverged=diverged[i], n_failed=failed[i], t_end_min=t_end[i], lane_costs=lane[i])
         out.append(row)
     return out
+
+
+def _row_means(x: np.ndarray, n: int, s: int) -> list[float | None]:
+    """:func:`_mean_or_none` of each trial's S lanes, bit for bit: a row of finite values is
+    one contiguous row of the (N, S) array, which numpy sums as it sums that row alone (the
+    same pairwise order); a row with a non-finite value goes through the filter."""
+    x = np.asarray(x, dtype=float).reshape(n, s)
+    with np.errstate(invalid="ignore", over="ignore"):
+        means = x.mean(axis=1).tolist()
+    finite = np.isfinite(x).all(axis=1).tolist()
+    return [means[i] if finite[i] else _mean_or_none(x[i]) for i in range(n)]
 
 
 @dataclass(frozen=True)

@@ -224,3 +224,22 @@ def test_the_seed_cvar_is_the_packages_one_cvar():
     costs = np.arange(20.0).reshape(2, 10)
     cvar = ObjectiveConfig(aggregation="cvar", cvar_alpha=0.3)
     np.testing.assert_array_equal(aggregate(costs, cvar), [8.0, 18.0])
+
+
+@pytest.mark.parametrize("s", [1, 2, 4, 7, 8, 9, 33])
+def test_the_trials_seed_means_are_each_rows_filtered_mean_bit_for_bit(s):
+    """The criteria's per-trial means, computed for every trial at once, equal the mean of each
+    trial's finite lanes (None when there are none) on values over 16 decades with nan and inf."""
+    from tuning.objective import _mean_or_none, _row_means
+
+    rng = np.random.default_rng(s)
+    n = 60
+    x = rng.normal(size=n * s) * 10 ** rng.uniform(-8, 8, size=n * s)
+    x[rng.random(n * s) < 0.05] = np.nan
+    x[rng.random(n * s) < 0.02] = np.inf
+    x[: s] = np.nan  # one trial with no finite lane
+    want = [_mean_or_none(x[i * s:(i + 1) * s]) for i in range(n)]
+    got = _row_means(x, n, s)
+    assert got[0] is None
+    assert [type(v) for v in got] == [type(v) for v in want]
+    assert all(a is None and b is None or a == b for a, b in zip(got, want))
