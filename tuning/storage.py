@@ -28,13 +28,13 @@ import os
 import socket
 import sqlite3
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import optuna
 
-__all__ = ["StorageSpec", "parse_storage", "open_storage", "WORKER",
+__all__ = ["StorageSpec", "parse_storage", "open_storage", "add_trials", "WORKER",
            "ALLOWED_FORMS", "exclusive", "check_study_file", "check_nothing_lost", "run_lock",
            "RunBusy"]
 
@@ -165,6 +165,84 @@ def open_storage(spec: StorageSpec, heartbeat_interval: int = 10, grace_period: 
             spec.url, heartbeat_interval=heartbeat_interval, grace_period=grace_period,
             engine_kwargs={"pool_pre_ping": True}, **{key: callback},
         )
+
+
+def add_trials(study: optuna.Study, trials: Sequence[optuna.trial.FrozenTrial]) -> None:
+    """Add finished ``trials`` to ``study``, as ``study.add_trials`` does, in one transaction on
+    an SQL storage (SQLite, PostgreSQL).
+
+    Optuna's ``add_trials`` creates each trial through the ORM: about 29 statements and a
+    commit per trial, 6 ms each on this machine (the main job's study phase was 80 % of this).
+    Here a batch is a handful of multi-row inserts of the same rows Optuna writes (its own
+    models and encodings: trials, values, params with their distributions, user and system
+    attributes, intermediate values), numbered under the same study-row lock; a trial reads
+    back from the study as one added by Optuna. Other storages, unfinished trials and
+    multi-objective templates without values take Optuna's path.
+    """
+    backend = getattr(study._storage, "_backend", study._storage)  # Optuna wraps RDB in a cache
+    if not trials or not isinstance(backend, optuna.storages.RDBStorage) or any(
+            not t.state.is_finished() for t in trials):
+        study.add_trials(trials)
+        return
+    for t in trials:
+        t._validate()
+    _rdb_add_finished(backend, study._study_id, trials)
+
+
+def _rdb_add_finished(storage: optuna.storages.RDBStorage, study_id: int,
+                      trials: Sequence[optuna.trial.FrozenTrial]) -> None:
+    import json
+
+    import sqlalchemy
+    from optuna import distributions
+    from optuna.storages._rdb import models
+    from optuna.storages._rdb.storage import _create_scoped_session
+
+    with _create_scoped_session(storage.scoped_session) as session:
+        models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
+        known: dict[str, distributions.BaseDistribution] = {}
+        for name in {n for t in trials for n in t.distributions}:
+            first = (session.query(models.TrialParamModel).join(models.TrialModel)
+                     .filter(models.TrialModel.study_id == study_id)
+                     .filter(models.TrialParamModel.param_name == name).first())
+            if first is not None:
+                known[name] = distributions.json_to_distribution(first.distribution_json)
+        for t in trials:
+            for name, dist in t.distributions.items():
+                if name in known:
+                    distributions.check_distribution_compatibility(known[name], dist)
+                known.setdefault(name, dist)
+        n = (session.query(sqlalchemy.func.count(models.TrialModel.trial_id))
+             .filter(models.TrialModel.study_id == study_id).scalar())
+        rows = [models.TrialModel(study_id=study_id, number=n + i, state=t.state,
+                                  datetime_start=t.datetime_start, datetime_complete=t.datetime_complete)
+                for i, t in enumerate(trials)]
+        session.add_all(rows)
+        session.flush()  # the trial ids
+        values, params, user, system, steps = [], [], [], [], []
+        for row, t in zip(rows, trials):
+            tid = row.trial_id
+            for k, v in enumerate(t.values or []):
+                stored, kind = models.TrialValueModel.value_to_stored_repr(v)
+                values.append({"trial_id": tid, "objective": k, "value": stored, "value_type": kind})
+            for name, v in t.params.items():
+                dist = t.distributions[name]
+                params.append({"trial_id": tid, "param_name": name, "param_value": dist.to_internal_repr(v),
+                               "distribution_json": distributions.distribution_to_json(dist)})
+            user += [{"trial_id": tid, "key": k, "value_json": json.dumps(v)}
+                     for k, v in t.user_attrs.items()]
+            system += [{"trial_id": tid, "key": k, "value_json": json.dumps(v)}
+                       for k, v in t.system_attrs.items()]
+            for step, v in t.intermediate_values.items():
+                stored, kind = models.TrialIntermediateValueModel.intermediate_value_to_stored_repr(v)
+                steps.append({"trial_id": tid, "step": step, "intermediate_value": stored,
+                              "intermediate_value_type": kind})
+        for model, batch in ((models.TrialValueModel, values), (models.TrialParamModel, params),
+                             (models.TrialUserAttributeModel, user),
+                             (models.TrialSystemAttributeModel, system),
+                             (models.TrialIntermediateValueModel, steps)):
+            if batch:
+                session.execute(sqlalchemy.insert(model), batch)
 
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"

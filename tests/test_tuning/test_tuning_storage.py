@@ -64,3 +64,54 @@ def test_a_journal_that_is_not_one_is_refused(tmp_path):
     with pytest.raises(ValueError, match="is not an Optuna journal"):
         check_study_file(parse_storage(f"journal:///{path}"))
     check_study_file(parse_storage(f"journal:///{tmp_path / 'new.log'}"))  # a new file is fine
+
+
+@pytest.mark.parametrize("directions", [["minimize"], ["minimize", "maximize"]])
+def test_a_batch_added_in_one_transaction_reads_back_as_optunas_add_trials(tmp_path, directions):
+    """The engine's SQL writer (tuning.storage.add_trials) stores what Optuna's add_trials stores:
+    numbers after the study's earlier trials, params with their distributions, values (inf too),
+    user and system attributes, intermediate values, states and times; failed trials too."""
+    import datetime as dt
+
+    import optuna
+
+    from tuning.storage import add_trials, open_storage, parse_storage
+
+    dists = {"kp": optuna.distributions.FloatDistribution(0.0, 10.0, log=False),
+             "lam": optuna.distributions.FloatDistribution(1.0, 100.0, log=True),
+             "reg": optuna.distributions.CategoricalDistribution([0, 1, 2])}
+    t0 = dt.datetime(2026, 12, 25, 12, 0, 0)
+
+    def batch(k0: int) -> list:
+        out = []
+        for k in range(k0, k0 + 5):
+            values = [float(k), float("inf") if k == k0 + 2 else -k] if len(directions) > 1 else None
+            out.append(optuna.trial.create_trial(
+                params={"kp": 0.3 * k, "lam": 1.0 + k, "reg": k % 3}, distributions=dists,
+                value=None if values else (float("inf") if k == k0 + 2 else 0.25 * k), values=values,
+                user_attrs={"criteria": {"err2": k * 1.5, "lane_costs": [1.0, None]}, "origin": "cma:0"},
+                system_attrs={"fixed_params": {"kp": 1.0}}, intermediate_values={0: 1.0, 3: float(k)}))
+            out[-1].datetime_start, out[-1].datetime_complete = t0, t0 + dt.timedelta(seconds=k)
+        out.append(optuna.trial.create_trial(params={"kp": 1.0, "lam": 2.0, "reg": 0}, distributions=dists,
+                                             state=optuna.trial.TrialState.FAIL))
+        return out
+
+    studies = []
+    for name, add in (("optuna", lambda s, ts: s.add_trials(ts)), ("engine", add_trials)):
+        storage = open_storage(parse_storage(f"sqlite:///{tmp_path}/{name}.db"))
+        study = optuna.create_study(storage=storage, study_name="s", directions=directions)
+        study.add_trials(batch(0)[:1])  # an earlier trial: numbers continue after it
+        add(study, batch(10))
+        add(study, batch(20))
+        studies.append(optuna.load_study(study_name="s", storage=open_storage(
+            parse_storage(f"sqlite:///{tmp_path}/{name}.db"))))
+
+    def seen(study):
+        return [(t.number, t.state, t.values, t.params, t.distributions, t.user_attrs, t.system_attrs,
+                 t.intermediate_values, t.datetime_start if t.state.name == "COMPLETE" else None,
+                 t.datetime_complete if t.state.name == "COMPLETE" else None)
+                for t in study.get_trials(deepcopy=False)]
+
+    want, got = seen(studies[0]), seen(studies[1])
+    assert len(got) == 13 and [g[0] for g in got] == list(range(13))
+    assert got == want

@@ -20,7 +20,7 @@ from tuning.engine.cma import CmaLane
 from tuning.engine.setup import STORES_CONSTRAINTS, Budget
 from tuning.objective import Objective, ObjectiveResult
 from tuning.space import SearchSpace
-from tuning.storage import WORKER
+from tuning.storage import WORKER, add_trials
 
 __all__ = ["OnBatch", "CmaStart", "Heartbeat", "optimize", "optimize_de", "best_unit_points"]
 
@@ -97,7 +97,7 @@ class _Mirror:
         trials = self.memory.get_trials(deepcopy=False)[self._copied:]
         self._copied += len(trials)
         study = self.study
-        return lambda: study.add_trials(trials)
+        return lambda: add_trials(study, trials)
 
 
 _FINISHED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
@@ -170,7 +170,7 @@ class _Lane:
             state, lane, study = self.cma.state(), self.cma, self.study
 
             def write() -> None:
-                study.add_trials(trials)
+                add_trials(study, trials)
                 lane.save(study, state)
 
             return write
@@ -335,7 +335,7 @@ def optimize_de(study: optuna.Study, objective: Objective, space: SearchSpace, b
         if (limit is not None and done + len(gains) > limit) or (deadline and time.monotonic() > deadline):
             raise _Stop
         result: ObjectiveResult = objective(gains)
-        study.add_trials([
+        add_trials(study, [
             optuna.trial.create_trial(params=space.params(g), distributions=distributions, value=float(c),
                                       user_attrs={"criteria": cr, "worker": WORKER, "origin": origin})
             for g, c, cr in zip(gains, result.costs, result.criteria)])
