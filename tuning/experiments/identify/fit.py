@@ -380,16 +380,11 @@ def analyse(
                 b["loss"] + delta,
             )
         )
-    agree = {
-        v["knob"]: len({p["knobs"][j]["verdict"] for p in per_restart}) == 1
-        for j, v in enumerate(pooled["knobs"])
-    }
-    agree.update(
-        {
-            v["register"]: len({tuple(p["registers"][j]["accepted"]) for p in per_restart}) == 1
-            for j, v in enumerate(pooled["registers"])
-        }
-    )
+    agree = _agreement(pooled, per_restart)
+    # the restarts that found the best basin (their best within the threshold): a restart
+    # stuck in a worse basin judges another landscape, so agreement is also read among these
+    basin = [r for r, b in enumerate(bests) if b["loss"] <= threshold]
+    agree_basin = _agreement(pooled, [per_restart[r] for r in basin])
     return {
         "best": best,
         "restart_bests": bests,
@@ -405,7 +400,19 @@ def analyse(
         "verdicts": pooled,
         "per_restart": per_restart,
         "agree": agree,
+        "basin_restarts": basin,
+        "agree_basin": agree_basin,
     }
+
+
+def _agreement(pooled: Mapping[str, Any], per_restart: Sequence[Mapping[str, Any]]) -> dict[str, bool]:
+    """Knob or register -> whether every one of ``per_restart`` reaches the same verdict (the
+    same kind for a knob, the same accepted values for a register)."""
+    agree = {v["knob"]: len({p["knobs"][j]["verdict"] for p in per_restart}) == 1
+             for j, v in enumerate(pooled["knobs"])}
+    agree.update({v["register"]: len({tuple(p["registers"][j]["accepted"]) for p in per_restart}) == 1
+                  for j, v in enumerate(pooled["registers"])})
+    return agree
 
 
 def _point_json(space: ModelSpace, v: np.ndarray) -> dict[str, Any]:

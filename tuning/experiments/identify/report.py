@@ -243,7 +243,10 @@ def verdict_text(spec: IdentifySpec, r: Mapping[str, Any]) -> str:
         + ("; registers " + ", ".join(f"{v['register']} = {v['accepted'][0]}" for v in regs) if regs else "")
         + f" ({len(agree)} of {len(fit['agree'])} knob and register verdicts agree across the "
         f"{spec.restarts} "
-        "restarts). "
+        "restarts"
+        + (f"; {sum(fit['agree_basin'].values())} across the {len(fit['basin_restarts'])} restarts that "
+           "found the best basin" if len(fit.get("basin_restarts", [])) >= 2 else "")
+        + "). "
     )
     short = _short_searches(r)
     if short:
@@ -863,6 +866,7 @@ def _knobs_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
                     for p in per
                 ),
                 "yes" if fit["agree"][k.name] else "**no**",
+                *_basin_agree(fit, k.name),
             ]
         )
     return [
@@ -888,13 +892,35 @@ def _knobs_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
                 "at bound",
                 "each restart alone",
                 "restarts agree",
+                *(["basin restarts agree"] if "agree_basin" in fit else []),
             ],
             rows,
         ),
         "",
+        *_basin_note(fit),
         "Why each range: " + " ".join(f"**{k.name}**: {k.why}" for k in spec.knobs),
         "",
     ]
+
+
+def _basin_agree(fit: Mapping[str, Any], name: str) -> list[str]:
+    """The column: whether the restarts that found the best basin agree on ``name`` (none for
+    results from before that rule; '-' with fewer than two such restarts)."""
+    if "agree_basin" not in fit:
+        return []
+    if len(fit["basin_restarts"]) < 2:
+        return ["-"]
+    return ["yes" if fit["agree_basin"][name] else "**no**"]
+
+
+def _basin_note(fit: Mapping[str, Any]) -> list[str]:
+    """Which restarts found the best basin (their best within the threshold)."""
+    if "basin_restarts" not in fit:
+        return []
+    b = fit["basin_restarts"]
+    return [(f"*Basin restarts*: the restarts whose best is within the threshold, {len(b)} of "
+            f"{len(fit['restart_bests'])} ({', '.join(map(str, b)) or 'none'}); a restart stuck in a worse "
+            "basin judges another landscape. With fewer than two, their agreement is not judged (-)."), ""]
 
 
 def _registers_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
@@ -919,6 +945,7 @@ def _registers_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
                 ", ".join(v["rejected"]) or "-",
                 "; ".join(", ".join(p["accepted"]) for p in per),
                 "yes" if fit["agree"][v["register"]] else "**no**",
+                *_basin_agree(fit, v["register"]),
                 regs[v["register"]].why,
             ]
         )
@@ -938,6 +965,7 @@ def _registers_section(spec: IdentifySpec, r: Mapping[str, Any]) -> list[str]:
                 "rejected",
                 "each restart alone",
                 "restarts agree",
+                *(["basin restarts agree"] if "agree_basin" in fit else []),
                 "the choices",
             ],
             rows,
