@@ -141,7 +141,7 @@ def run(controller: str, sampler: str, cfg: TuneConfig) -> dict[str, Any]:
     }
 
 
-def _plot(results: Sequence[dict[str, Any]], path: Path) -> None:
+def _plot(results: Sequence[dict[str, Any]], path: Path, ylabel: str = "best objective so far") -> None:
     from tuning.report import pyplot
 
     plt = pyplot()
@@ -163,7 +163,7 @@ def _plot(results: Sequence[dict[str, Any]], path: Path) -> None:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("trials per restart")
-        ax.set_ylabel("best objective so far")
+        ax.set_ylabel(ylabel)
         ax.set_title(name.upper())
         ax.legend(fontsize=7)
     fig.tight_layout()

@@ -233,3 +233,22 @@ def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Pa
     assert order(cut) == order(short)
     assert order(cut) == [r[:16] for r in order(long)]
 
+
+
+def test_the_committed_convergence_curves_give_their_budget() -> None:
+    """The budgets and the favoured sampler of results/studies/identify/convergence recompute
+    from its curves (the doubling rule, the lower median at the end)."""
+    from tuning.experiments.convergence import budget_rule
+    from tuning.experiments.identify.convergence import LABEL, read
+
+    results = read(ROOT / "results" / "studies" / "identify" / "convergence")
+    assert {r["sampler"] for r in results} >= {"tpe", "cma"}
+    for r in results:
+        c = np.asarray(r["curves"])
+        assert c.shape == (r["restarts"], r["trials"]) and r["restarts"] >= 5
+        assert np.all(np.diff(c, axis=1) <= 0)  # best so far never rises
+        assert budget_rule(c) == r["budget"]
+    best = min(results, key=lambda r: float(np.median(np.asarray(r["curves"])[:, -1])))
+    data = json.loads((ROOT / "results/studies/identify/convergence/convergence.json").read_text())
+    assert data["defaults"][LABEL]["sampler"] == best["sampler"]
+    assert data["defaults"][LABEL]["budget"] == (best["budget"] or best["trials"])

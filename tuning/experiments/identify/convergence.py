@@ -82,7 +82,10 @@ def _readme(results: Sequence[dict[str, Any]], spec: IdentifySpec, command: str)
         cps = "; ".join(f"{n}: {v['median']:.3g} [{v['min']:.3g}, {v['max']:.3g}]"
                         for n, v in r["checkpoints"].items() if int(n) in (64, 128, 256, 512, 768, 1024))
         h = r["held_out"]
+        end = np.asarray(r["curves"])[:, -1]
+        near = int(np.sum(end <= 1.05 * end.min()))
         rows.append(f"| {r['sampler']} | {r['restarts']} x {r['trials']} | {cps} | {r['budget']} | "
+                    f"{near} of {len(end)} | "
                     f"{h['min']:.3g} / {h['median']:.3g} / {h['max']:.3g} | {r['wall_s'] / 60:.0f} |")
     verdict = (f"converged by the rule at {d['budget']} trials per restart" if d["converged"] else
                f"**not converged** by the rule within {d['budget']} trials per restart")
@@ -98,9 +101,12 @@ def _readme(results: Sequence[dict[str, Any]], spec: IdentifySpec, command: str)
         f"32, 48, 64, ... from which doubling, and every further doubling measured, lowers the "
         f"median best by less than {100 * GAIN:g} %.", "",
         "| sampler | restarts x trials | best so far at 64 / 128 / 256 / 512 / 768 (median [min, max]) | "
-        "budget by the rule | finals on the report seeds: min / median / max | wall (min) |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "budget by the rule | restarts within 5 % of the best at the end | finals on the report seeds: "
+        "min / median / max | wall (min) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
         *rows, "",
+        "The rule reads the median; the restarts themselves end in different basins (the column "
+        "before the finals), which is why the study judges its verdicts per restart as well.", "",
         f"**The default this gives** (`fit.sampler`, `fit.trials` in `{STUDY_FILE}`): "
         f"{d['sampler']}, {d['budget']} trials per restart, {verdict}; median best at the end: "
         + ", ".join(f"{s} {v:.3g}" for s, v in d["median_end"].items()) + ".", "",
@@ -108,20 +114,24 @@ def _readme(results: Sequence[dict[str, Any]], spec: IdentifySpec, command: str)
     ])
 
 
-def write(out: Path, results: Sequence[dict[str, Any]], spec: IdentifySpec, command: str) -> None:
-    """convergence.json, curves.csv, convergence.png and README.md in ``out``."""
+def write(out: Path, results: Sequence[dict[str, Any]], spec: IdentifySpec, command: str,
+          measured: Sequence[dict[str, Any]] | None = None) -> None:
+    """convergence.json, curves.csv, convergence.png and README.md in ``out``; ``measured``:
+    the provenance of the runs a merge joins (their commits, not the merge's)."""
     out.mkdir(parents=True, exist_ok=True)
     summary = [{k: v for k, v in r.items() if k != "curves"} for r in results]
+    prov = provenance(seeds=list(spec.seeds))
     write_json(out / "convergence.json", {
         "results": summary, "rule": {"gain": GAIN, "first": 16}, "defaults": defaults(results),
         "study_file": str(STUDY_FILE), "command": command,
-        "provenance": provenance(seeds=list(spec.seeds))})
+        "provenance": measured[0] if measured else prov, "measured_by": list(measured or [prov]),
+        "written_by": prov})
     with (out / "curves.csv").open("w") as fh:
         fh.write("sampler,restart,trials,best_so_far\n")
         for r in results:
             for i, row in enumerate(r["curves"]):
                 fh.writelines(f"{r['sampler']},{i},{n + 1},{v!r}\n" for n, v in enumerate(row))
-    _plot(results, out / "convergence.png")
+    _plot(results, out / "convergence.png", "best loss so far (decades^2)")
     (out / "README.md").write_text(_readme(results, spec, command))
 
 
@@ -173,8 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if args.merge:
         results = [r for d in args.merge for r in read(Path(d))]
-        commands = [json.loads((Path(d) / "convergence.json").read_text())["command"] for d in args.merge]
-        write(out, results, load_spec(), "; ".join(commands))
+        data = [json.loads((Path(d) / "convergence.json").read_text()) for d in args.merge]
+        write(out, results, load_spec(), "; ".join(x["command"] for x in data),
+              [x["provenance"] for x in data])
         return 0
     if args.restarts < 2 or args.trials < 32:
         p.error(f"--restarts {args.restarts} --trials {args.trials}: a curve needs >= 2 restarts and "
