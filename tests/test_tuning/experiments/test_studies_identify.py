@@ -234,7 +234,6 @@ def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Pa
     assert order(cut) == [r[:16] for r in order(long)]
 
 
-
 def test_the_committed_convergence_curves_give_their_budget() -> None:
     """The budgets and the favoured sampler of results/studies/identify/convergence recompute
     from its curves (the doubling rule, the lower median at the end)."""
