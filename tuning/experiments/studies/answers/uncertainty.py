@@ -140,7 +140,7 @@ def _sample_size(mc: Any, draws: Sequence[Row], y: np.ndarray) -> dict[str, Any]
     if last["gap"] > 0 and last["widths"] > last["gap"]:
         need = int(math.ceil(n_base * (last["widths"] / last["gap"]) ** 2))
     return {"steps": steps, "n_base": n_base, "n_separate": need,
-            "separated": bool(last["gap"] > 0 and last["widths"] <= last["gap"])}
+            "separated": bool(last["gap"] > 0 and last["widths"] < last["gap"])}
 
 
 def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float], Any]:
