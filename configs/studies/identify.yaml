@@ -25,6 +25,9 @@ identify:
   check_seeds: [10, 11, 12]   # the report's seeds: validation rows and held-out folds
   noise_sets: 8               # seed sets (20, 21, ...) of the loss noise at the best point
   # 240 trials per restart: TPE over 9 knobs and 11 registers (16 random start-up trials).
+  # The convergence curves (results/studies/identify/convergence) give CMA-ES at 384 trials
+  # per restart (TPE does not converge within 768); the committed results predate them, and
+  # this budget changes with their rerun.
   fit: {trajectories: [1, 2, 3], trials: 240, restarts: 3, sampler: tpe, seed: 0, batch: 16}
   cv: {trials: 240, loco: true, loto: true}   # every fold gets a restart's budget
   # Mean squared log10(simulated / paper): err2 weight 1, err1 0.25; a cell the paper prints
