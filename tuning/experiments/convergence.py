@@ -42,7 +42,7 @@ from tuning.objective import Objective
 from tuning.space import SearchSpace
 from tuning.tune import make_setting, paper_gains, stage1_gains
 
-__all__ = ["curves", "checkpoints", "checkpoint_stats", "budget_rule", "run", "main"]
+__all__ = ["curves", "best_so_far", "checkpoints", "checkpoint_stats", "budget_rule", "run", "main"]
 
 GAIN = 0.02
 """Doubling the budget must lower the median best by less than this (2 %)."""
@@ -50,10 +50,14 @@ GAIN = 0.02
 
 def curves(studies: Sequence[optuna.Study]) -> np.ndarray:
     """(R, N) best so far of each restart after 1 .. N trials (in evaluation order)."""
-    rows = []
-    for s in studies:
-        v = [t.value for t in s.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
-        rows.append(np.minimum.accumulate(np.asarray(v, dtype=float)))
+    return best_so_far([[t.value for t in s.get_trials(deepcopy=False)
+                         if t.state == optuna.trial.TrialState.COMPLETE] for s in studies])
+
+
+def best_so_far(values: Sequence[Sequence[float]]) -> np.ndarray:
+    """(R, N) running minimum of each restart's values (in evaluation order), cut to the
+    shortest restart's N."""
+    rows = [np.minimum.accumulate(np.asarray(v, dtype=float)) for v in values]
     n = min(len(r) for r in rows)
     return np.array([r[:n] for r in rows])
 

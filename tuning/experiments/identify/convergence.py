@@ -2,18 +2,19 @@
 restarts, per sampler; the budget of ``fit.trials`` by the tuner's rule (doubling gains < 2 %).
 
 The search is the joint fit's (:func:`tuning.experiments.identify.fit.search`, label
-``joint``): the same studies, in the same ``study.db``. A restart's trials do not depend on
-its budget (its sampler is seeded from its start, TPE's start-up phase is 16 trials for any
-budget >= 64, the batches are full), so the joint fit of a budget B <= the curves' length reads
-the first B trials of these studies and runs nothing again.
+``joint``): the same studies, in the same ``study.db``, so the joint fit of a budget B (a
+multiple of the batch, at least 64 with the study file's batch of 16) reads the first B trials
+of these studies and runs nothing again (see :func:`~tuning.experiments.identify.fit.search`
+for why they are the trials a search of budget B runs).
 
 Usage::
 
-    python -m tuning.experiments.identify.convergence --samplers tpe cma --restarts 5 --trials 960
+    python -m tuning.experiments.identify.convergence --samplers tpe cma --restarts 5 --trials 768
 
 writes ``results/studies/identify/convergence/`` (README.md, convergence.json, curves.csv,
-convergence.png); ``configs/studies/identify.yaml`` holds the budget and sampler it gives (a
-test compares them).
+convergence.png; ``--out DIR`` elsewhere, ``--merge DIR ...`` joins runs of one sampler each).
+``fit.sampler`` and ``fit.trials`` of ``configs/studies/identify.yaml`` are meant to follow
+the rule's sampler and budget; the identification's report says whether they do.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 import yaml
 
 from capri_gym.provenance import provenance, write_json
-from tuning.experiments.convergence import GAIN, _plot, budget_rule, checkpoint_stats, defaults
+from tuning.experiments.convergence import GAIN, _plot, best_so_far, budget_rule, checkpoint_stats, defaults
 from tuning.experiments.identify.fit import objective_for, search, table_cells
 from tuning.experiments.identify.search import loss_at
 from tuning.experiments.identify.study import Evaluator, IdentifySpec, parse_identify, target_view
@@ -60,9 +61,7 @@ def run(spec: IdentifySpec, sampler: str, restarts: int, trials: int, out: Path,
     t0 = time.perf_counter()
     runs = search(spec, obj, out / "study.db", "joint", restarts, trials, progress)
     wall = time.perf_counter() - t0
-    rows = [np.minimum.accumulate([t["loss"] for t in sorted(r, key=lambda t: t["number"])]) for r in runs]
-    n = min(len(r) for r in rows)
-    c = np.array([r[:n] for r in rows])
+    c = best_so_far([[t["loss"] for t in sorted(r, key=lambda t: t["number"])] for r in runs])
     finals = [min(r, key=lambda t: t["loss"]) for r in runs]
     held = np.array(loss_at(obj, [np.array(t["vector"]) for t in finals], spec.check_seeds))
     return {
@@ -160,8 +159,7 @@ def budget_record(study_dir: Path, spec: IdentifySpec) -> dict[str, Any] | None:
                            "median_end": d["median_end"].get(r["sampler"])} for r in data["results"]}
     return {"sampler": d["sampler"], "budget": d["budget"], "converged": d["converged"], "runs": runs,
             "gain": data["rule"]["gain"],
-            "follows": spec.sampler == d["sampler"] and spec.trials == d["budget"],
-            "commit": data["provenance"].get("git", {}).get("commit")}
+            "follows": spec.sampler == d["sampler"] and spec.trials == d["budget"]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -170,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 description=__doc__.splitlines()[0])
     p.add_argument("--samplers", nargs="+", default=["tpe", "cma"], choices=["tpe", "cma", "random"])
     p.add_argument("--restarts", type=int, default=5)
-    p.add_argument("--trials", type=int, default=960)
+    p.add_argument("--trials", type=int, default=768)
     p.add_argument("--study-dir", default="results/studies/identify",
                    help="where the joint fit's study.db lives (default: the study's)")
     p.add_argument("--out", default=None, help="default: <study-dir>/convergence")

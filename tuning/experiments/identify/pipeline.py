@@ -46,9 +46,8 @@ def identify(spec: IdentifySpec, out: Path, progress: bool = True) -> dict[str, 
         for name, ov in spec.rows.items()
     }
     views["fitted"] = ev.batch_views([(knobs, regs)], all_cells, spec.check_seeds)[0]
-    rows = {}
-    for name, view in views.items():
-        rows[name] = {"loss": loss_of(obj.terms(view)), "n_terms": len(obj.terms(view))}
+    terms = {name: obj.terms(view) for name, view in views.items()}
+    rows = {name: {"loss": loss_of(t), "n_terms": len(t)} for name, t in terms.items()}
     fold_rows = folds(spec, ev, target, cells, storage, "joint", progress)
     return {
         "cells": [list(x) for x in cells],
