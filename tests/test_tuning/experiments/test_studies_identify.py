@@ -211,12 +211,14 @@ def test_bad_study_files_are_one_line_errors(tmp_path: Path, edit, message, caps
 @pytest.mark.parametrize("sampler", ["tpe", "cma"])
 def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Path, sampler: str) -> None:
     """The joint fit of budget B on a study that holds a longer run (the convergence curves')
-    gets the trials a search of budget B runs, in the same order: a restart's trials do not
-    depend on its budget."""
+    gets the trials a search of budget B runs, in the same order, when the two budgets give TPE
+    the same start-up phase (batch 4: 10 random trials for both 40 and 80)."""
+    import dataclasses
+
     from tuning.experiments.identify.fit import objective_for, search
 
     spec = parse_identify(_synthetic(), "synthetic")
-    spec = spec.__class__(**{**spec.__dict__, "sampler": sampler})
+    spec = dataclasses.replace(spec, sampler=sampler, batch_size=4)
     ev = Evaluator(spec, None)
     target = paper_target()
     cells, _ = table_cells(spec, target)
@@ -226,12 +228,13 @@ def test_a_shorter_budget_reads_the_first_trials_of_a_longer_search(tmp_path: Pa
         return [[(t["number"], t["vector"], t["loss"]) for t in sorted(r, key=lambda t: t["number"])]
                 for r in runs]
 
-    long = search(spec, obj, tmp_path / "long.db", "joint", 2, 32, False)
-    short = search(spec, obj, tmp_path / "short.db", "joint", 2, 16, False)
-    assert [len(r) for r in long] == [32, 32]
-    cut = search(spec, obj, tmp_path / "long.db", "joint", 2, 16, False)  # runs nothing new
+    long = search(spec, obj, tmp_path / "long.db", "joint", 2, 80, False)
+    short = search(spec, obj, tmp_path / "short.db", "joint", 2, 40, False)
+    assert [len(r) for r in long] == [80, 80]
+    cut = search(spec, obj, tmp_path / "long.db", "joint", 2, 40, False)  # runs nothing new
     assert order(cut) == order(short)
-    assert order(cut) == [r[:16] for r in order(long)]
+    assert order(cut) == [r[:40] for r in order(long)]
+    assert len({t[2] for r in order(long) for t in r[10:]}) > 1  # past the start-up, still searching
 
 
 def test_the_committed_convergence_curves_give_their_budget() -> None:

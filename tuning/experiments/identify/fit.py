@@ -178,8 +178,12 @@ def search(
     stored in ``storage_path`` (SQLite: a rerun resumes them and runs only the missing trials).
     Every restart starts from the default point (its first trial). A study that holds more
     trials (a longer convergence run of the same search, :mod:`~tuning.experiments.identify.
-    convergence`) gives its first ``trials``: a restart's sequence of trials does not depend on
-    its length, so these are the trials a search of this budget runs.
+    convergence`) gives its first ``trials``. These are the trials a search of this budget runs
+    when both budgets are multiples of the batch and give TPE the same start-up phase
+    (:func:`tuning.engine.setup.startup_trials`: ``max(10, batch)`` random trials once the
+    budget is at least 4x that; every budget >= 64 with the batch of 16): each restart's
+    sampler is seeded from its start, and its batches are the same. A study resumed after an
+    interruption is re-seeded there and does not repeat a fresh run beyond that point.
 
     Returns
     -------
