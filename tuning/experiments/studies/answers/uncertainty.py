@@ -69,25 +69,22 @@ def numbers(spec: StudySpec, rows: Sequence[Row]) -> dict[str, Any]:
             for sc in scenarios(spec):
                 v.setdefault("scenarios", {})[sc.name] = [
                     _scenario_point(one(rs, controller=ctrl, sweep=sc.name, **pt), e0, pt)
-                    for pt in _grid(sc)]
+                    for pt in _points(spec, sc)]
             case[ctrl] = v
         out["cases"][f"traj{traj}/{art}"] = case
     return out
 
 
-def _grid(sweep: Any) -> list[dict[str, Any]]:
-    """The points of a grid sweep as {axis field: value} (every combination)."""
-    import itertools
-
-    return [dict(zip([a.field for a in sweep.axes], vals))
-            for vals in itertools.product(*[a.values for a in sweep.axes])]
+def _points(spec: StudySpec, sweep: Any) -> list[dict[str, Any]]:
+    """The sweep's points as the study ran them ({axis field: value})."""
+    return [p.values for p in spec.points() if p.sweep == sweep.name]
 
 
 def _scenario_point(row: Row | None, e0: float, point: dict[str, Any]) -> dict[str, Any]:
     """err2 of one scenario point, failed/usable, and its ratio to the nominal err2."""
     e = err2(row)
-    return {"point": {k: v for k, v in point.items()}, "err2": e, "failed": not ok(row),
-            "usable": usable(row), "ratio": e / e0 if ok(row) and math.isfinite(e0) else math.nan}
+    return {"point": dict(point), "err2": e, "failed": not ok(row), "usable": usable(row),
+            "ratio": e / e0 if ok(row) and math.isfinite(e0) else math.nan}
 
 
 def _draws(mc: Any, rows: Sequence[Row], e0: float) -> dict[str, Any]:
@@ -130,17 +127,26 @@ def _sample_size(mc: Any, draws: Sequence[Row], y: np.ndarray) -> dict[str, Any]
     steps = []
     for n in sizes:
         s, c, _ = _salib(mc, draws[:n * block], y[:n * block])
-        ranked = sorted(s, key=lambda k: s[k], reverse=True)
-        steps.append({"n": n, "top": ranked[0], "second": ranked[1] if len(ranked) > 1 else None,
-                      "top_conf": c[ranked[0]], "max_conf": max(c.values()),
-                      "gap": s[ranked[0]] - (s[ranked[1]] if len(ranked) > 1 else 0.0),
-                      "widths": c[ranked[0]] + (c[ranked[1]] if len(ranked) > 1 else 0.0)})
+        top, second, gap, widths = _top_two(s, c)
+        steps.append({"n": n, "top": top, "second": second, "max_conf": max(c.values()), "gap": gap,
+                      "widths": widths})
     last = steps[-1]
+    separated = last["gap"] > 0 and last["widths"] < last["gap"]
     need = None
-    if last["gap"] > 0 and last["widths"] > last["gap"]:
+    if last["gap"] > 0 and not separated:
         need = int(math.ceil(n_base * (last["widths"] / last["gap"]) ** 2))
-    return {"steps": steps, "n_base": n_base, "n_separate": need,
-            "separated": bool(last["gap"] > 0 and last["widths"] < last["gap"])}
+    return {"steps": steps, "n_base": n_base, "n_separate": need, "separated": bool(separated)}
+
+
+def _top_two(s: dict[str, float], c: dict[str, float]) -> tuple[str, str | None, float, float]:
+    """The most sensitive parameter, the runner-up, the gap between their indices and the sum
+    of their half-widths (the two intervals are apart when the gap is larger)."""
+    ranked = sorted(s, key=lambda k: s[k], reverse=True)
+    first = ranked[0]
+    second = ranked[1] if len(ranked) > 1 else None
+    if second is None:
+        return first, None, s[first], c.get(first, 0.0)
+    return first, second, s[first] - s[second], c.get(first, 0.0) + c.get(second, 0.0)
 
 
 def _salib(sweep: Any, draws: Sequence[Row], y: np.ndarray) -> tuple[dict[str, float], dict[str, float], Any]:
@@ -176,18 +182,15 @@ def _top(v: dict[str, Any]) -> str:
     s, c = v.get("sensitivity", {}), v.get("sensitivity_conf", {})
     if not s:
         return "-"
-    ranked = sorted(s, key=lambda n: s[n], reverse=True)
-    first = ranked[0]
+    first, second, gap, widths = _top_two(s, c)
     if s[first] == 0.0:
         return "none (log10 err2 does not vary over the draws)"
     text = f"{first} {fmt(s[first], 2)} +- {fmt(c.get(first, math.nan), 2)}"
     if "first_order" in v:
         f1, f1c = v["first_order"], v.get("first_order_conf", {})
         text += f" (first order {fmt(f1[first], 2)} +- {fmt(f1c.get(first, math.nan), 2)})"
-    if len(ranked) > 1 and first in c:
-        second = ranked[1]
-        if s[first] - c[first] <= s[second] + c.get(second, 0.0):
-            text += f" (not separated from {second} {fmt(s[second], 2)} +- {fmt(c.get(second, math.nan), 2)})"
+    if second is not None and first in c and gap <= widths:
+        text += f" (not separated from {second} {fmt(s[second], 2)} +- {fmt(c.get(second, math.nan), 2)})"
     return text
 
 
@@ -281,9 +284,7 @@ def _scenario_lines(case: dict[str, Any], key: str, spec: StudySpec) -> list[str
     """Each scenario sweep (the 1:50 reading of J22): err2 and its ratio to the nominal."""
     out: list[str] = []
     for sc in scenarios(spec):
-        pts = _grid(sc)
-        if not pts:
-            continue
+        pts = _points(spec, sc)
         head = " | ".join(", ".join(f"{k} = {fmt(v) if isinstance(v, float) else v}" for k, v in p.items())
                           for p in pts)
         out += [f"Scenario `{sc.name}` ({key}): err2 (ratio to the nominal plant's; u = unusable, "
